@@ -1,0 +1,21 @@
+//! fabric-model: the procedural woven-fabric appearance model of fabricfit.
+//!
+//! Parameters ([`params`]), weave patterns from drafts ([`pattern`]), yarn geometry
+//! ([`yarn`]), the BRDF ([`brdf`]), deterministic noise ([`noise`]), scenes as data
+//! ([`scene`]) and a parallel renderer with forward-mode derivatives ([`render`]). This crate
+//! knows nothing of files, images, candle or argmin.
+
+pub mod brdf;
+pub mod noise;
+pub mod params;
+pub mod pattern;
+pub mod real;
+pub mod render;
+pub mod scene;
+pub mod shading;
+pub mod yarn;
+
+pub use params::{FabricParams, CONTINUOUS_COUNT, CONTINUOUS_NAMES};
+pub use pattern::{BuiltinPattern, WeavePattern, YarnKind};
+pub use render::{render, render_jacobian, Image, JacobianImage, RenderSettings, Window};
+pub use scene::{PreparedScene, Scene};

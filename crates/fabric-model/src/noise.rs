@@ -1,0 +1,227 @@
+//! Deterministic noise for the yarn imperfections (seed Eqs. 5 and 7).
+//!
+//! `R` is the Tiny Encryption Algorithm used as a hash (as the seed suggests), `P` a 1-D
+//! gradient (Perlin) noise whose lattice gradients come from the same hash. Everything is a
+//! pure function of integers, so renders are bit-identical across threads and runs.
+
+use crate::pattern::CellInfo;
+
+/// TEA rounds. Zafar et al. (2010, "GPU random numbers via the tiny encryption algorithm")
+/// found 8 rounds enough for image synthesis; 16 leaves margin at negligible cost.
+const TEA_ROUNDS: u32 = 16;
+
+/// Tiny Encryption Algorithm on a 64-bit block with a fixed key: a fast, well-mixed hash.
+#[inline]
+pub fn tea(mut v0: u32, mut v1: u32) -> (u32, u32) {
+    const KEY: [u32; 4] = [0xa341_316c, 0xc801_3ea4, 0xad90_777d, 0x7e95_761e];
+    let mut sum: u32 = 0;
+    for _ in 0..TEA_ROUNDS {
+        sum = sum.wrapping_add(0x9e37_79b9);
+        v0 = v0.wrapping_add(
+            (v1 << 4).wrapping_add(KEY[0]) ^ v1.wrapping_add(sum) ^ (v1 >> 5).wrapping_add(KEY[1]),
+        );
+        v1 = v1.wrapping_add(
+            (v0 << 4).wrapping_add(KEY[2]) ^ v0.wrapping_add(sum) ^ (v0 >> 5).wrapping_add(KEY[3]),
+        );
+    }
+    (v0, v1)
+}
+
+/// `R(seed)`: a uniform number in (0, 1] (never 0, so `-ln R` is finite).
+#[inline]
+pub fn unit_random(seed: u64) -> f64 {
+    let (a, _) = tea(seed as u32, (seed >> 32) as u32);
+    (a as f64 + 1.0) / 4_294_967_296.0
+}
+
+/// Quintic fade of improved Perlin noise: C2 between lattice cells.
+#[inline]
+fn fade(t: f64) -> f64 {
+    t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+}
+
+/// 1-D Perlin gradient noise with values in [-0.5, 0.5]; zero at every integer (the trap
+/// DESIGN.md 3.3 warns about), so callers evaluate it at non-integer arguments.
+pub fn perlin_1d(x: f64, salt: u32) -> f64 {
+    let i0 = x.floor();
+    let f = x - i0;
+    let i0 = i0 as i64;
+    let grad = |i: i64| -> f64 {
+        let (h, _) = tea(
+            i as u32,
+            ((i >> 32) as u32) ^ salt.wrapping_mul(0x27d4_eb2d),
+        );
+        (h as f64 / 4_294_967_295.0) * 2.0 - 1.0
+    };
+    let g0 = grad(i0) * f;
+    let g1 = grad(i0 + 1) * (f - 1.0);
+    let s = fade(f);
+    g0 + s * (g1 - g0)
+}
+
+/// Scale C of Eq. 7.
+pub const PERLIN_SCALE: f64 = 100.0;
+/// Non-integer step along a yarn between the Perlin arguments of consecutive floats (the
+/// golden ratio conjugate: never an integer multiple, so P is never sampled at a zero).
+const FLOAT_STEP: f64 = 0.618_033_988_749_895;
+/// Offset between the Perlin arguments of neighbouring yarns (decorrelates them).
+const YARN_STEP: f64 = 37.414_213_562_373_1;
+
+/// The per-segment noise of one yarn float.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SegmentNoise {
+    /// `R(C·P(ξ))` of Eq. 7, in (0, 1]: the heightfield factor is `β − 0.1Q + 0.15Q·r`.
+    pub normal_random: f64,
+    /// `U_s(ξ)` of Eq. 5: unit-mean exponential; exactly 1 when Q = 0.
+    pub specular_scale: f64,
+}
+
+impl SegmentNoise {
+    pub const NONE: SegmentNoise = SegmentNoise {
+        normal_random: 1.0,
+        specular_scale: 1.0,
+    };
+
+    /// The noise of the segment `cell` belongs to, at noise level `q` (0..=10).
+    pub fn of(cell: &CellInfo, q: u32) -> Self {
+        if q == 0 {
+            return Self::NONE;
+        }
+        // P runs along each yarn, separately for warp and weft (the kind salts the lattice).
+        let x = 0.5 + cell.float_start as f64 * FLOAT_STEP + cell.yarn as f64 * YARN_STEP;
+        let p = perlin_1d(x, cell.top.index() as u32 + 1);
+        let normal_seed = (PERLIN_SCALE * p).floor() as i64 as u64 ^ (cell.segment_key() << 1);
+        let normal_random = unit_random(normal_seed ^ 0x5eed_0000_0000_0001);
+        // Seed of Eq. 5: segment index combined with Q (hashed as a pair, not multiplied, so
+        // that (segment 2, Q 3) and (segment 3, Q 2) stay independent).
+        let (a, b) = tea(
+            cell.segment_key() as u32,
+            (cell.segment_key() >> 32) as u32 ^ q,
+        );
+        let spec_seed = ((a as u64) << 32) | b as u64;
+        let specular_scale = -unit_random(spec_seed).ln();
+        Self {
+            normal_random,
+            specular_scale,
+        }
+    }
+
+    /// The heightfield factor `k = β·U_n(ξ) = β − 0.1Q + 0.15Q·R(C·P(ξ))` of Eqs. 6–7.
+    /// Written without the division by β, so β = 0 is fine; it may be ≤ 0 for small β.
+    pub fn heightfield_factor<R: crate::real::Real>(&self, beta: R, q: u32) -> R {
+        let q = q as f64;
+        beta + R::cst(-0.1 * q + 0.15 * q * self.normal_random)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pattern::{CellInfo, YarnKind};
+
+    fn cell(yarn: i64, float_start: i64) -> CellInfo {
+        CellInfo {
+            top: YarnKind::Warp,
+            yarn,
+            float_start,
+            float_len: 3,
+        }
+    }
+
+    #[test]
+    fn tea_matches_reference_vector() {
+        // Same key and rounds through an independent straight-line implementation.
+        let (mut v0, mut v1) = (1u32, 2u32);
+        let k = [0xa341_316cu32, 0xc801_3ea4, 0xad90_777d, 0x7e95_761e];
+        let mut sum = 0u32;
+        for _ in 0..16 {
+            sum = sum.wrapping_add(0x9e3779b9);
+            v0 = v0.wrapping_add(
+                ((v1 << 4).wrapping_add(k[0]))
+                    ^ (v1.wrapping_add(sum))
+                    ^ ((v1 >> 5).wrapping_add(k[1])),
+            );
+            v1 = v1.wrapping_add(
+                ((v0 << 4).wrapping_add(k[2]))
+                    ^ (v0.wrapping_add(sum))
+                    ^ ((v0 >> 5).wrapping_add(k[3])),
+            );
+        }
+        assert_eq!(tea(1, 2), (v0, v1));
+        assert_ne!(tea(1, 2), tea(2, 1));
+    }
+
+    #[test]
+    fn unit_random_is_uniform_in_open_closed_unit_interval() {
+        let n = 100_000;
+        let mut bins = [0usize; 10];
+        let mut mean_exp = 0.0;
+        for i in 0..n {
+            let r = unit_random(i as u64);
+            assert!(r > 0.0 && r <= 1.0);
+            bins[((r * 10.0) as usize).min(9)] += 1;
+            mean_exp += -r.ln();
+        }
+        for b in bins {
+            assert!((b as f64 / n as f64 - 0.1).abs() < 0.005, "{bins:?}");
+        }
+        // U_s = −ln R has unit mean (Eq. 5).
+        assert!((mean_exp / n as f64 - 1.0).abs() < 0.02);
+    }
+
+    #[test]
+    fn perlin_is_zero_at_integers_and_bounded() {
+        for i in -5..5 {
+            assert_eq!(perlin_1d(i as f64, 1), 0.0);
+        }
+        let mut nonzero = 0;
+        for i in 0..1000 {
+            let v = perlin_1d(i as f64 * 0.37 + 0.5, 1);
+            assert!(v.abs() <= 0.5);
+            if v.abs() > 1e-3 {
+                nonzero += 1;
+            }
+        }
+        assert!(nonzero > 900);
+        // Continuity: small steps give small changes.
+        let a = perlin_1d(3.3, 2);
+        let b = perlin_1d(3.3 + 1e-6, 2);
+        assert!((a - b).abs() < 1e-5);
+    }
+
+    #[test]
+    fn zero_noise_level_means_no_noise() {
+        let n = SegmentNoise::of(&cell(3, 7), 0);
+        assert_eq!(n, SegmentNoise::NONE);
+        assert_eq!(n.heightfield_factor(0.8f64, 0), 0.8);
+    }
+
+    #[test]
+    fn noise_varies_by_segment_and_level() {
+        let a = SegmentNoise::of(&cell(3, 7), 5);
+        let b = SegmentNoise::of(&cell(3, 10), 5);
+        let c = SegmentNoise::of(&cell(3, 7), 6);
+        assert_ne!(a.specular_scale, b.specular_scale);
+        assert_ne!(a.specular_scale, c.specular_scale);
+        assert_eq!(a, SegmentNoise::of(&cell(3, 7), 5));
+        // Eq. 7 range: k ∈ [β − 0.1Q, β + 0.05Q].
+        for q in 1..=10 {
+            for y in 0..50 {
+                let n = SegmentNoise::of(&cell(y, y * 3 - 20), q);
+                let k = n.heightfield_factor(1.0f64, q);
+                assert!(k >= 1.0 - 0.1 * q as f64 - 1e-12 && k <= 1.0 + 0.05 * q as f64 + 1e-12);
+                assert!(n.specular_scale.is_finite() && n.specular_scale >= 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn specular_noise_has_unit_mean_over_segments() {
+        let n = 20_000;
+        let m: f64 = (0..n)
+            .map(|i| SegmentNoise::of(&cell(i % 97, i / 97 * 4), 7).specular_scale)
+            .sum::<f64>()
+            / n as f64;
+        assert!((m - 1.0).abs() < 0.03, "{m}");
+    }
+}

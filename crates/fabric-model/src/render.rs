@@ -1,0 +1,522 @@
+//! The parallel renderer: values (f32) and values with the Jacobian ∂pixel/∂θ (forward-mode
+//! duals), from the same shading code.
+//!
+//! Each output pixel covers a rectangle of a window of the full image; samples inside it are
+//! a Hammersley set with a per-pixel Cranley–Patterson shift (stratified for any count,
+//! deterministic for a seed). Pixels are independent, so rows run in parallel with rayon and
+//! the result does not depend on the thread count.
+
+use crate::noise::tea;
+use crate::params::{FabricParams, CONTINUOUS_COUNT};
+use crate::real::{Dual32, Dual64, Partials};
+use crate::scene::PreparedScene;
+use crate::shading::{local_to_global, shade, NoiseCache, Shader, ShadingPoint, LOCAL_COUNT};
+use rayon::prelude::*;
+
+/// A rectangle of the full-resolution image, in pixels (x right, y down).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Window {
+    pub x0: f64,
+    pub y0: f64,
+    pub x1: f64,
+    pub y1: f64,
+}
+
+impl Window {
+    pub fn full(scene: &PreparedScene) -> Self {
+        Self {
+            x0: 0.0,
+            y0: 0.0,
+            x1: scene.width() as f64,
+            y1: scene.height() as f64,
+        }
+    }
+}
+
+/// What to render: which part of the image, at which resolution, how many samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenderSettings {
+    pub window: Window,
+    pub width: u32,
+    pub height: u32,
+    pub spp: u32,
+    pub seed: u64,
+}
+
+impl RenderSettings {
+    /// The whole image at the scene's own resolution.
+    pub fn full(scene: &PreparedScene, spp: u32, seed: u64) -> Self {
+        Self {
+            window: Window::full(scene),
+            width: scene.width(),
+            height: scene.height(),
+            spp,
+            seed,
+        }
+    }
+    pub fn validate(&self) -> Result<(), String> {
+        let w = &self.window;
+        if !(w.x0.is_finite() && w.y0.is_finite() && w.x1 > w.x0 && w.y1 > w.y0) {
+            return Err(format!("render window {w:?} is empty or not finite"));
+        }
+        if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
+            return Err(format!(
+                "output size {}x{} is out of range [1, 16384]",
+                self.width, self.height
+            ));
+        }
+        if self.spp == 0 || self.spp > 65536 {
+            return Err(format!(
+                "samples per pixel {} is out of range [1, 65536]",
+                self.spp
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A linear RGB image with its fabric coverage (fraction of samples that hit the fabric).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<[f32; 3]>,
+    pub coverage: Vec<f32>,
+}
+
+/// A render with ∂pixel/∂θ: `jacobian[p][c][i]` is the derivative of channel `c` of pixel
+/// `p` with respect to continuous parameter `i` (ordered as `CONTINUOUS_NAMES`).
+#[derive(Clone, Debug)]
+pub struct JacobianImage {
+    pub image: Image,
+    pub jacobian: Vec<[[f32; CONTINUOUS_COUNT]; 3]>,
+}
+
+/// One pixel's result in full precision.
+#[derive(Clone, Copy)]
+struct PixelOut {
+    value: [f64; 3],
+    coverage: f64,
+    d: [[f64; CONTINUOUS_COUNT]; 3],
+}
+
+/// Base-2 radical inverse (van der Corput).
+#[inline]
+fn radical_inverse(i: u32) -> f64 {
+    i.reverse_bits() as f64 / 4_294_967_296.0
+}
+
+#[inline]
+fn unit_from(x: u32) -> f64 {
+    x as f64 / 4_294_967_296.0
+}
+
+/// Render one pixel at output position (ix, iy).
+fn render_pixel<R: Partials>(
+    sh: &Shader<R>,
+    scene: &PreparedScene,
+    st: &RenderSettings,
+    ix: u32,
+    iy: u32,
+    cache: &mut NoiseCache,
+) -> PixelOut {
+    let w = &st.window;
+    let sx = (w.x1 - w.x0) / st.width as f64;
+    let sy = (w.y1 - w.y0) / st.height as f64;
+    let im = &scene.scene.image;
+    let (cx, cy) = (scene.width() as f64 * 0.5, scene.height() as f64 * 0.5);
+    let vignette = im.vignette_sigma_px.map(|s| -0.5 / (s * s));
+    let gain = im.exposure * scene.scene.light.intensity;
+    let (h0, h1) = tea(
+        ix ^ (st.seed as u32).wrapping_mul(0x9e37_79b9),
+        iy ^ ((st.seed >> 32) as u32),
+    );
+    let (r0, r1) = (unit_from(h0), unit_from(h1));
+    let n = st.spp;
+    let mut out = PixelOut {
+        value: [0.0; 3],
+        coverage: 0.0,
+        d: [[0.0; CONTINUOUS_COUNT]; 3],
+    };
+    let mut hits = 0u32;
+    for i in 0..n {
+        let u = ((i as f64 + 0.5) / n as f64 + r0).fract();
+        let v = (radical_inverse(i) + r1).fract();
+        let px = w.x0 + (ix as f64 + u) * sx;
+        let py = w.y0 + (iy as f64 + v) * sy;
+        let Some(hit) = scene.hit(scene.ray(px, py)) else {
+            continue;
+        };
+        hits += 1;
+        let to_light = scene.light_pos - hit.position;
+        let d2 = to_light.length_squared();
+        let mut irradiance = gain / d2;
+        if let Some(k) = vignette {
+            irradiance *= (k * ((px - cx).powi(2) + (py - cy).powi(2))).exp();
+        }
+        let pt = ShadingPoint {
+            s_mm: hit.s_mm,
+            t_mm: hit.t_mm,
+            wi: hit.to_local(to_light / d2.sqrt()),
+            wo: hit.to_local((scene.camera_pos - hit.position).normalize()),
+            irradiance,
+        };
+        let (kind, rgb) = shade(sh, &pt, cache);
+        for c in 0..3 {
+            out.value[c] += rgb[c].value();
+        }
+        if R::COUNT > 0 {
+            let map = local_to_global(kind);
+            for c in 0..3 {
+                for (l, &g) in map.iter().enumerate() {
+                    out.d[c][g] += rgb[c].partial(l);
+                }
+            }
+        }
+    }
+    let inv = 1.0 / n as f64;
+    out.coverage = hits as f64 * inv;
+    let miss = 1.0 - out.coverage;
+    for c in 0..3 {
+        out.value[c] = out.value[c] * inv + im.background[c] * miss;
+        if let Some(cl) = im.clamp {
+            if out.value[c] > cl {
+                // A saturated sensor pixel does not respond to the parameters.
+                out.value[c] = cl;
+                out.d[c] = [0.0; CONTINUOUS_COUNT];
+                continue;
+            }
+        }
+        for g in 0..CONTINUOUS_COUNT {
+            out.d[c][g] *= inv;
+        }
+    }
+    out
+}
+
+/// Progress callback: called with the number of rows just finished.
+pub type Progress<'a> = Option<&'a (dyn Fn(u64) + Sync)>;
+
+fn render_rows<R: Partials, T: Send>(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    st: &RenderSettings,
+    progress: Progress,
+    convert: impl Fn(PixelOut) -> T + Sync,
+) -> Result<Vec<T>, String> {
+    st.validate()?;
+    params.validate().map_err(|e| e[0].to_string())?;
+    let sh = Shader::<R>::new(params)?;
+    let rows: Vec<Vec<T>> = (0..st.height)
+        .into_par_iter()
+        .map(|iy| {
+            let mut cache = NoiseCache::default();
+            let row = (0..st.width)
+                .map(|ix| convert(render_pixel(&sh, scene, st, ix, iy, &mut cache)))
+                .collect();
+            if let Some(p) = progress {
+                p(1);
+            }
+            row
+        })
+        .collect();
+    Ok(rows.into_iter().flatten().collect())
+}
+
+fn split_image(width: u32, height: u32, px: Vec<([f32; 3], f32)>) -> Image {
+    let (rgb, coverage) = px.into_iter().unzip();
+    Image {
+        width,
+        height,
+        rgb,
+        coverage,
+    }
+}
+
+/// Render values only (f32 shading).
+pub fn render(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    st: &RenderSettings,
+    progress: Progress,
+) -> Result<Image, String> {
+    let px = render_rows::<f32, _>(params, scene, st, progress, |p| {
+        (p.value.map(|v| v as f32), p.coverage as f32)
+    })?;
+    Ok(split_image(st.width, st.height, px))
+}
+
+/// Render values only, with f64 shading (the reference for f32 accuracy and for tests).
+pub fn render_f64(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    st: &RenderSettings,
+) -> Result<Vec<[f64; 3]>, String> {
+    render_rows::<f64, _>(params, scene, st, None, |p| p.value)
+}
+
+fn split_jacobian(
+    width: u32,
+    height: u32,
+    px: Vec<([f32; 3], f32, [[f32; CONTINUOUS_COUNT]; 3])>,
+) -> JacobianImage {
+    let mut rgb = Vec::with_capacity(px.len());
+    let mut coverage = Vec::with_capacity(px.len());
+    let mut jacobian = Vec::with_capacity(px.len());
+    for (v, c, d) in px {
+        rgb.push(v);
+        coverage.push(c);
+        jacobian.push(d);
+    }
+    JacobianImage {
+        image: Image {
+            width,
+            height,
+            rgb,
+            coverage,
+        },
+        jacobian,
+    }
+}
+
+/// Render values and ∂pixel/∂θ for every continuous parameter (f32 dual numbers).
+pub fn render_jacobian(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    st: &RenderSettings,
+    progress: Progress,
+) -> Result<JacobianImage, String> {
+    let px = render_rows::<Dual32<LOCAL_COUNT>, _>(params, scene, st, progress, |p| {
+        (
+            p.value.map(|v| v as f32),
+            p.coverage as f32,
+            p.d.map(|row| row.map(|x| x as f32)),
+        )
+    })?;
+    Ok(split_jacobian(st.width, st.height, px))
+}
+
+/// Values and Jacobian in f64 (for derivative checks against finite differences).
+pub fn render_jacobian_f64(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    st: &RenderSettings,
+) -> Result<Vec<([f64; 3], [[f64; CONTINUOUS_COUNT]; 3])>, String> {
+    render_rows::<Dual64<LOCAL_COUNT>, _>(params, scene, st, None, |p| (p.value, p.d))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::CONTINUOUS_NAMES;
+    use crate::scene::Scene;
+
+    fn small(scene: &PreparedScene, w: u32, spp: u32) -> RenderSettings {
+        RenderSettings {
+            width: w,
+            height: w,
+            ..RenderSettings::full(scene, spp, 7)
+        }
+    }
+
+    #[test]
+    fn renders_are_deterministic_and_thread_independent() {
+        let p = FabricParams::example_twill();
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        let st = small(&sc, 48, 4);
+        let a = render(&p, &sc, &st, None).unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let b = pool.install(|| render(&p, &sc, &st, None).unwrap());
+        assert_eq!(a, b);
+        let c = render(&p, &sc, &RenderSettings { seed: 8, ..st }, None).unwrap();
+        assert_ne!(a.rgb, c.rgb);
+    }
+
+    #[test]
+    fn background_is_not_shaded() {
+        let p = FabricParams::example_twill();
+        let mut scene = Scene::default_cylinder();
+        scene.image.background = [0.25, 0.5, 0.75];
+        let sc = scene.prepare().unwrap();
+        let img = render(&p, &sc, &small(&sc, 64, 4), None).unwrap();
+        let mut bg = 0;
+        let mut fab = 0;
+        for (v, c) in img.rgb.iter().zip(&img.coverage) {
+            if *c == 0.0 {
+                bg += 1;
+                assert_eq!(*v, [0.25, 0.5, 0.75]);
+            } else if *c == 1.0 {
+                fab += 1;
+            }
+        }
+        assert!(bg > 100 && fab > 1000, "bg {bg} fab {fab}");
+        // The left and right image borders look past the cylinder.
+        assert_eq!(img.coverage[32 * 64], 0.0);
+        assert_eq!(img.coverage[32 * 64 + 32], 1.0);
+    }
+
+    #[test]
+    fn window_crop_matches_full_render() {
+        let p = FabricParams::example_twill();
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        let full = RenderSettings {
+            width: 64,
+            height: 64,
+            ..RenderSettings::full(&sc, 1, 3)
+        };
+        let a = render(&p, &sc, &full, None).unwrap();
+        // A window of 16x16 output pixels starting at output pixel (24, 20), same scale.
+        let scale = sc.width() as f64 / 64.0;
+        let crop = RenderSettings {
+            window: Window {
+                x0: 24.0 * scale,
+                y0: 20.0 * scale,
+                x1: 40.0 * scale,
+                y1: 36.0 * scale,
+            },
+            width: 16,
+            height: 16,
+            ..full
+        };
+        let b = render(&p, &sc, &crop, None).unwrap();
+        // Sample positions inside a pixel are seeded by output indices; with 1 spp the
+        // pattern differs, so compare a smooth quantity: mean over the crop.
+        let mean = |img: &Image, x0: usize, y0: usize, w: usize| -> f64 {
+            let mut s = 0.0;
+            for y in y0..y0 + 16 {
+                for x in x0..x0 + 16 {
+                    s += img.rgb[y * w + x][0] as f64;
+                }
+            }
+            s / 256.0
+        };
+        let ma = mean(&a, 24, 20, 64);
+        let mb = mean(&b, 0, 0, 16);
+        assert!((ma - mb).abs() < 0.05 * ma.max(0.01), "{ma} {mb}");
+    }
+
+    #[test]
+    fn f32_render_is_close_to_f64() {
+        let mut p = FabricParams::example_twill();
+        p.noise_level = 4;
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        let st = small(&sc, 40, 2);
+        let a = render(&p, &sc, &st, None).unwrap();
+        let b = render_f64(&p, &sc, &st).unwrap();
+        let mut worst: f64 = 0.0;
+        for (x, y) in a.rgb.iter().zip(&b) {
+            for c in 0..3 {
+                worst = worst.max((x[c] as f64 - y[c]).abs());
+            }
+        }
+        assert!(worst < 2e-4, "{worst}");
+    }
+
+    /// Parameter values where the Jacobian check is run: a plane seen head-on, so every
+    /// pixel has a smooth neighbourhood; noise on so k varies per segment.
+    fn check_jacobian(p: &FabricParams, scene: &Scene) {
+        let sc = scene.prepare().unwrap();
+        let st = RenderSettings {
+            window: Window {
+                x0: 200.0,
+                y0: 200.0,
+                x1: 232.0,
+                y1: 232.0,
+            },
+            width: 8,
+            height: 8,
+            spp: 1,
+            seed: 11,
+        };
+        let jac = render_jacobian_f64(p, &sc, &st).unwrap();
+        let base = p.continuous();
+        for (i, name) in CONTINUOUS_NAMES.iter().enumerate() {
+            let h = 1e-6 * base[i].abs().max(1.0);
+            let eval = |x: f64| {
+                let mut q = p.clone();
+                let mut v = base;
+                v[i] = x;
+                q.set_continuous(&v);
+                render_f64(&q, &sc, &st).unwrap()
+            };
+            let up = eval(base[i] + h);
+            let dn = eval(base[i] - h);
+            let mid = render_f64(p, &sc, &st).unwrap();
+            let mut checked = 0;
+            let mut nonzero = 0;
+            for (px, (_, d)) in jac.iter().enumerate() {
+                for c in 0..3 {
+                    let fd = (up[px][c] - dn[px][c]) / (2.0 * h);
+                    let an = d[c][i];
+                    let scale = an.abs().max(fd.abs()).max(1e-3);
+                    // A sample crossing a yarn boundary (density steps) makes one side jump:
+                    // the one-sided differences then disagree, and the point is skipped.
+                    let right = (up[px][c] - mid[px][c]) / h;
+                    let left = (mid[px][c] - dn[px][c]) / h;
+                    if (right - left).abs() > 1e-3 * scale {
+                        continue;
+                    }
+                    assert!(
+                        (fd - an).abs() <= 1e-5 * scale,
+                        "{name} px {px} c {c}: dual {an} vs fd {fd}"
+                    );
+                    checked += 1;
+                    if an.abs() > 1e-6 {
+                        nonzero += 1;
+                    }
+                }
+            }
+            assert!(
+                nonzero >= 10,
+                "{name}: only {nonzero} non-zero derivatives checked"
+            );
+            assert!(checked >= 150, "{name}: only {checked} of 192 comparable");
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences_on_cylinder() {
+        let mut p = FabricParams::example_twill();
+        p.noise_level = 3;
+        p.warp.roughness = 0.08;
+        check_jacobian(&p, &Scene::default_cylinder());
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences_with_flat_and_inverted_yarns() {
+        let mut p = FabricParams::example_twill();
+        p.pattern = crate::params::PatternSpec::Builtin(crate::pattern::BuiltinPattern::Satin90);
+        p.noise_level = 10;
+        p.warp.heightfield_scale = 0.3; // k = β − 1 + 1.5R: can be ≤ 0
+        p.weft.heightfield_scale = 0.2;
+        p.optical_thickness = 0.05;
+        let mut scene = Scene::default_cylinder();
+        scene.image.clamp = None;
+        scene.image.vignette_sigma_px = Some(300.0);
+        check_jacobian(&p, &scene);
+    }
+
+    #[test]
+    fn f32_jacobian_agrees_with_f64() {
+        let p = FabricParams::example_twill();
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        let st = small(&sc, 24, 2);
+        let a = render_jacobian(&p, &sc, &st, None).unwrap();
+        let b = render_jacobian_f64(&p, &sc, &st).unwrap();
+        for (x, (_, y)) in a.jacobian.iter().zip(&b) {
+            for c in 0..3 {
+                for i in 0..CONTINUOUS_COUNT {
+                    let (u, v) = (x[c][i] as f64, y[c][i]);
+                    assert!(
+                        (u - v).abs() <= 1e-3 * v.abs().max(1e-2),
+                        "{} {u} {v}",
+                        CONTINUOUS_NAMES[i]
+                    );
+                }
+            }
+        }
+    }
+}

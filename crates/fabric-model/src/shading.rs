@@ -1,0 +1,179 @@
+//! Shading one fabric point: locate the top yarn, build its frame, evaluate the BRDF times
+//! the cosine and the light's irradiance. Generic over [`Partials`] so that one code path
+//! gives values (f32) and forward-mode derivatives (duals).
+//!
+//! Derivatives are taken with respect to a *local* set of 13 variables: both densities, the
+//! eight parameters of the yarn on top, w and Tρ. Only the top yarn's parameters affect a
+//! point, so this halves the dual width; [`local_to_global`] scatters into the 22 columns of
+//! [`crate::params::CONTINUOUS_NAMES`].
+
+use crate::brdf::{diffuse_cosine, specular_lobe, Microflake};
+use crate::noise::SegmentNoise;
+use crate::params::{FabricParams, YARN_PARAM_COUNT};
+use crate::pattern::{CellInfo, WeavePattern, YarnKind};
+use crate::real::{Partials, V3};
+use crate::yarn::{locate, shading_frame};
+
+/// Number of local derivative variables.
+pub const LOCAL_COUNT: usize = 13;
+
+/// The local variable `l` as a column of the global parameter vector, for each top yarn.
+pub fn local_to_global(kind: YarnKind) -> [usize; LOCAL_COUNT] {
+    let y = kind.index() * YARN_PARAM_COUNT;
+    [
+        0,
+        10,
+        y + 1,
+        y + 2,
+        y + 3,
+        y + 4,
+        y + 5,
+        y + 6,
+        y + 7,
+        y + 8,
+        y + 9,
+        20,
+        21,
+    ]
+}
+
+/// The material as seen by a point whose top yarn is `kind`, lifted into `R`.
+#[derive(Clone, Copy, Debug)]
+pub struct ShadingMaterial<R> {
+    pub warp_density: R,
+    pub weft_density: R,
+    pub roughness: R,
+    pub diffuse: [R; 3],
+    pub specular: [R; 3],
+    pub heightfield_scale: R,
+    pub max_inclination: R,
+    pub diffuse_blend: R,
+    pub optical_thickness: R,
+}
+
+impl<R: Partials> ShadingMaterial<R> {
+    /// Lift the parameters with derivative seeds for a point whose top yarn is `kind`.
+    pub fn lift(p: &FabricParams, kind: YarnKind) -> Self {
+        let y = p.yarn(kind);
+        let v = R::variable;
+        Self {
+            warp_density: v(p.warp.density, 0),
+            weft_density: v(p.weft.density, 1),
+            roughness: v(y.roughness, 2),
+            diffuse: [v(y.diffuse[0], 3), v(y.diffuse[1], 4), v(y.diffuse[2], 5)],
+            specular: [
+                v(y.specular[0], 6),
+                v(y.specular[1], 7),
+                v(y.specular[2], 8),
+            ],
+            heightfield_scale: v(y.heightfield_scale, 9),
+            max_inclination: v(y.max_inclination, 10),
+            diffuse_blend: v(p.diffuse_blend, 11),
+            optical_thickness: v(p.optical_thickness, 12),
+        }
+    }
+}
+
+/// Everything shading needs that does not change per sample.
+pub struct Shader<R> {
+    pub pattern: WeavePattern,
+    pub noise_level: u32,
+    /// Indexed by [`YarnKind::index`].
+    pub materials: [ShadingMaterial<R>; 2],
+}
+
+impl<R: Partials> Shader<R> {
+    pub fn new(p: &FabricParams) -> Result<Self, String> {
+        Ok(Self {
+            pattern: p.pattern.compile()?,
+            noise_level: p.noise_level(),
+            materials: [
+                ShadingMaterial::lift(p, YarnKind::Warp),
+                ShadingMaterial::lift(p, YarnKind::Weft),
+            ],
+        })
+    }
+}
+
+/// Geometry of one shading point, in the fabric's local frame (s, t, macro normal = z).
+#[derive(Clone, Copy, Debug)]
+pub struct ShadingPoint {
+    pub s_mm: f64,
+    pub t_mm: f64,
+    /// Unit direction toward the light.
+    pub wi: [f64; 3],
+    /// Unit direction toward the camera.
+    pub wo: [f64; 3],
+    /// Irradiance factor: intensity / d² times exposure and vignetting.
+    pub irradiance: f64,
+}
+
+/// Caches the last segment's noise: neighbouring samples mostly share a float.
+#[derive(Default)]
+pub struct NoiseCache {
+    last: Option<(u64, SegmentNoise)>,
+}
+
+impl NoiseCache {
+    fn get(&mut self, cell: &CellInfo, q: u32) -> SegmentNoise {
+        if q == 0 {
+            return SegmentNoise::NONE;
+        }
+        let key = cell.segment_key();
+        match self.last {
+            Some((k, n)) if k == key => n,
+            _ => {
+                let n = SegmentNoise::of(cell, q);
+                self.last = Some((key, n));
+                n
+            }
+        }
+    }
+}
+
+/// Outgoing radiance (linear RGB, before clamping) at one point, and the top yarn's kind
+/// (which says how the local derivatives map to parameters).
+pub fn shade<R: Partials>(
+    sh: &Shader<R>,
+    pt: &ShadingPoint,
+    cache: &mut NoiseCache,
+) -> (YarnKind, [R; 3]) {
+    let m0 = &sh.materials[0];
+    let yp = locate(
+        &sh.pattern,
+        pt.s_mm,
+        pt.t_mm,
+        m0.warp_density,
+        m0.weft_density,
+    );
+    let kind = yp.cell.top;
+    let m = &sh.materials[kind.index()];
+    let noise = cache.get(&yp.cell, sh.noise_level);
+    let frame = shading_frame(
+        &yp,
+        m.heightfield_scale,
+        m.max_inclination,
+        &noise,
+        sh.noise_level,
+    );
+    let wi = V3::<R>::from_f64(pt.wi);
+    let wo = V3::<R>::from_f64(pt.wo);
+    let z = V3::<R>::from_f64([0.0, 0.0, 1.0]);
+    let ci = pt.wi[2];
+    let spec = specular_lobe(
+        wi,
+        wo,
+        z,
+        frame.tangent,
+        Microflake {
+            alpha: m.roughness,
+            optical_thickness: m.optical_thickness,
+        },
+    )
+    .scale(noise.specular_scale * ci * pt.irradiance);
+    let diff = diffuse_cosine(wi, z, frame.normal, m.diffuse_blend).scale(pt.irradiance);
+    (
+        kind,
+        [0, 1, 2].map(|c| m.specular[c] * spec + m.diffuse[c] * diff),
+    )
+}

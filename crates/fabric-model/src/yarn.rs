@@ -1,0 +1,238 @@
+//! Yarn geometry: which float is on top at a fabric point and its shading frame
+//! (DESIGN.md 3.2–3.3).
+//!
+//! Fabric coordinates (s, t) are in millimetres; warps run along t, wefts along s. A float is
+//! a bent half-round yarn (Irawan and Marschner): tilt θ = (2b/L)·u_max along the yarn,
+//! azimuth φ = π·a/w across it.
+
+use crate::noise::SegmentNoise;
+use crate::pattern::{CellInfo, WeavePattern, YarnKind};
+use crate::real::{Real, V3};
+
+/// Millimetres per inch: pitch = 25.4 / density.
+pub const MM_PER_INCH: f64 = 25.4;
+
+/// The yarn normal and tangent in the fabric's local frame (s, t, macro normal).
+#[derive(Clone, Copy, Debug)]
+pub struct YarnFrame<R> {
+    pub normal: V3<R>,
+    pub tangent: V3<R>,
+}
+
+/// Position of a fabric point in cell units, split into the integer cell and the fraction.
+/// The fraction's value comes from f64 (exact to the last bit of the cell), its derivative
+/// with respect to the density is s/25.4 (from x = s·y/25.4).
+#[inline]
+fn cell_coordinate<R: Real>(pos_mm: f64, density: R) -> (i64, R) {
+    let x = pos_mm * density.value() / MM_PER_INCH;
+    let cell = x.floor();
+    let frac = R::cst(x - cell) + (density - R::cst(density.value())).scale(pos_mm / MM_PER_INCH);
+    (cell as i64, frac)
+}
+
+/// The float on top at (s, t), and the point's position along and across it.
+#[derive(Clone, Copy, Debug)]
+pub struct YarnPoint<R> {
+    pub cell: CellInfo,
+    /// Across the yarn, in yarn widths, in [−1/2, 1/2).
+    pub across: R,
+    /// Along the float, in float lengths, in [−1/2, 1/2).
+    pub along: R,
+}
+
+/// Locate the top yarn at (s, t) mm for the given warp and weft densities (yarns/inch).
+pub fn locate<R: Real>(
+    pattern: &WeavePattern,
+    s_mm: f64,
+    t_mm: f64,
+    warp_density: R,
+    weft_density: R,
+) -> YarnPoint<R> {
+    let (j, fs) = cell_coordinate(s_mm, warp_density);
+    let (k, ft) = cell_coordinate(t_mm, weft_density);
+    let cell = pattern.cell(j, k);
+    let half = R::cst(0.5);
+    let inv_len = 1.0 / cell.float_len as f64;
+    match cell.top {
+        // Warp j runs along t: across = s offset from the warp's centre line.
+        YarnKind::Warp => YarnPoint {
+            cell,
+            across: fs - half,
+            along: (ft + R::cst((k - cell.float_start) as f64)).scale(inv_len) - half,
+        },
+        // Weft k runs along s; its local +x is the fabric's −t.
+        YarnKind::Weft => YarnPoint {
+            cell,
+            across: half - ft,
+            along: (fs + R::cst((j - cell.float_start) as f64)).scale(inv_len) - half,
+        },
+    }
+}
+
+/// The unscaled bent-yarn frame at a point: with θ = 2·along·u_max and φ = π·across,
+/// n = (sin φ, sin θ cos φ, cos θ cos φ), t = (0, cos θ, −sin θ) along the yarn's local +y,
+/// turned by 90° about the macro normal for wefts.
+pub fn bent_yarn_frame<R: Real>(p: &YarnPoint<R>, max_inclination_deg: R) -> YarnFrame<R> {
+    let theta = (p.along * max_inclination_deg).scale(2.0 * std::f64::consts::PI / 180.0);
+    let phi = p.across.scale(std::f64::consts::PI);
+    let (st, ct) = (theta.sin(), theta.cos());
+    let (sp, cp) = (phi.sin(), phi.cos());
+    let n = V3::new(sp, st * cp, ct * cp);
+    let t = V3::new(R::zero(), ct, -st);
+    match p.cell.top {
+        YarnKind::Warp => YarnFrame {
+            normal: n,
+            tangent: t,
+        },
+        // Local (x, y, z) → fabric (y, −x, z): local +y (along the yarn) becomes +s.
+        YarnKind::Weft => YarnFrame {
+            normal: V3::new(n.y, -n.x, n.z),
+            tangent: V3::new(t.y, -t.x, t.z),
+        },
+    }
+}
+
+/// Heightfield scaling with normal noise (Eqs. 6–8): k = β·U_n, n' ∝ (k n_x, k n_y, n_z),
+/// t' ∝ (t_x, t_y, k t_z). The division-free tangent stays perpendicular (n'·t' = k n·t = 0)
+/// where Eq. 8's ratio is 0/0, and k ≤ 0 is allowed (it flips or flattens the slope).
+pub fn scale_heightfield<R: Real>(f: &YarnFrame<R>, k: R) -> YarnFrame<R> {
+    let up = V3::new(R::zero(), R::zero(), R::one());
+    let n = V3::new(k * f.normal.x, k * f.normal.y, f.normal.z).normalize_or(up);
+    let t = V3::new(f.tangent.x, f.tangent.y, k * f.tangent.z).normalize_or(f.tangent);
+    YarnFrame {
+        normal: n,
+        tangent: t,
+    }
+}
+
+/// Frame of the top yarn at (s, t), with heightfield scaling β and the segment's noise.
+pub fn shading_frame<R: Real>(
+    p: &YarnPoint<R>,
+    beta: R,
+    max_inclination_deg: R,
+    noise: &SegmentNoise,
+    q: u32,
+) -> YarnFrame<R> {
+    let f = bent_yarn_frame(p, max_inclination_deg);
+    scale_heightfield(&f, noise.heightfield_factor(beta, q))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pattern::BuiltinPattern;
+    use crate::real::Dual64;
+
+    #[test]
+    fn plain_weave_cells_and_offsets() {
+        let p = WeavePattern::builtin(BuiltinPattern::Plain);
+        // 25.4 yarns/inch = 1 mm pitch.
+        let y = locate::<f64>(&p, 0.25, 0.5, 25.4, 25.4);
+        assert_eq!(y.cell.top, YarnKind::Warp);
+        assert!((y.across - (-0.25)).abs() < 1e-12);
+        assert!(y.along.abs() < 1e-12);
+        let y = locate::<f64>(&p, 1.5, 0.75, 25.4, 25.4);
+        assert_eq!(y.cell.top, YarnKind::Weft);
+        assert!((y.across - (-0.25)).abs() < 1e-12);
+        assert!(y.along.abs() < 1e-12);
+        // Negative coordinates fall in cell −1.
+        let y = locate::<f64>(&p, -0.5, -0.5, 25.4, 25.4);
+        assert_eq!(y.cell.top, YarnKind::Warp);
+    }
+
+    #[test]
+    fn twill_float_position() {
+        let p = WeavePattern::builtin(BuiltinPattern::Twill);
+        // Warp 1 floats over rows 2, 3, 4; at t = 4.5 mm (pitch 1 mm) we are at 2.5/3 of it.
+        let y = locate::<f64>(&p, 1.5, 4.5, 25.4, 25.4);
+        assert_eq!(y.cell.top, YarnKind::Warp);
+        assert_eq!(y.cell.float_len, 3);
+        assert!((y.along - (2.5 / 3.0 - 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn frame_is_orthonormal_and_crest_points_up() {
+        let p = WeavePattern::builtin(BuiltinPattern::Satin);
+        for i in 0..400 {
+            let s = i as f64 * 0.0137 - 2.0;
+            let t = i as f64 * 0.0291 - 3.0;
+            let y = locate::<f64>(&p, s, t, 80.0, 60.0);
+            let f = bent_yarn_frame(&y, 40.0);
+            assert!((f.normal.length_squared() - 1.0).abs() < 1e-12);
+            assert!((f.tangent.length_squared() - 1.0).abs() < 1e-12);
+            assert!(f.normal.dot(f.tangent).abs() < 1e-12);
+            for k in [-1.0, 0.0, 0.3, 1.0, 5.0] {
+                let g = scale_heightfield(&f, k);
+                assert!(g.normal.dot(g.tangent).abs() < 1e-12, "k={k}");
+                assert!((g.normal.length_squared() - 1.0).abs() < 1e-12);
+            }
+        }
+        // Centre of a float: normal = macro normal; tangent along the yarn.
+        let y = YarnPoint::<f64> {
+            cell: p.cell(0, 1),
+            across: 0.0,
+            along: 0.0,
+        };
+        let f = bent_yarn_frame(&y, 30.0);
+        assert!((f.normal.z - 1.0).abs() < 1e-15);
+        assert!(f.tangent.z.abs() < 1e-15);
+    }
+
+    #[test]
+    fn inclination_and_azimuth_follow_the_formulas() {
+        let p = WeavePattern::builtin(BuiltinPattern::Plain);
+        let cell = p.cell(0, 0);
+        assert_eq!(cell.top, YarnKind::Warp);
+        let y = YarnPoint::<f64> {
+            cell,
+            across: 0.25,
+            along: 0.5,
+        };
+        let f = bent_yarn_frame(&y, 30.0);
+        let (th, ph) = (30f64.to_radians(), std::f64::consts::FRAC_PI_4);
+        assert!((f.normal.x - ph.sin()).abs() < 1e-15);
+        assert!((f.normal.y - th.sin() * ph.cos()).abs() < 1e-15);
+        assert!((f.tangent.z + th.sin()).abs() < 1e-15);
+        // A weft is the same yarn turned 90°: its tangent lies along +s.
+        let wc = p.cell(1, 0);
+        let yw = YarnPoint::<f64> {
+            cell: wc,
+            across: 0.0,
+            along: 0.0,
+        };
+        let fw = bent_yarn_frame(&yw, 30.0);
+        assert!((fw.tangent.x - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn zero_heightfield_flattens_and_edges_stay_finite() {
+        type D = Dual64<2>;
+        let p = WeavePattern::builtin(BuiltinPattern::Plain);
+        let y = YarnPoint::<D> {
+            cell: p.cell(0, 0),
+            across: D::cst(-0.5), // the yarn's edge: n_z = 0
+            along: D::cst(0.3),
+        };
+        for k in [0.0, -0.4, 1e-9, 3.0] {
+            let f = scale_heightfield(&bent_yarn_frame(&y, D::var(30.0, 1)), D::var(k, 0));
+            assert!(f.normal.x.is_finite() && f.normal.z.is_finite() && f.tangent.z.is_finite());
+        }
+        let f = scale_heightfield(&bent_yarn_frame(&y, D::cst(30.0)), D::cst(0.0));
+        // n = (0, 0, 0) here: falls back to the macro normal.
+        assert!((f.normal.z.v - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn density_derivative_of_the_offset() {
+        let p = WeavePattern::builtin(BuiltinPattern::Plain);
+        type D = Dual64<2>;
+        let y = locate::<D>(&p, 3.3, 1.7, D::var(50.0, 0), D::var(40.0, 1));
+        let h = 1e-6;
+        let a = locate::<f64>(&p, 3.3, 1.7, 50.0 + h, 40.0);
+        let b = locate::<f64>(&p, 3.3, 1.7, 50.0 - h, 40.0);
+        assert!((y.across.d[0] - (a.across - b.across) / (2.0 * h)).abs() < 1e-6);
+        let a = locate::<f64>(&p, 3.3, 1.7, 50.0, 40.0 + h);
+        let b = locate::<f64>(&p, 3.3, 1.7, 50.0, 40.0 - h);
+        assert!((y.along.d[1] - (a.along - b.along) / (2.0 * h)).abs() < 1e-6);
+    }
+}
