@@ -1,1 +1,25 @@
-fn main() {}
+//! fabricfit: a thin command line over the fabric-* library crates.
+
+mod cli;
+mod commands;
+mod io;
+mod ui;
+
+use clap::Parser;
+use cli::{Cli, Command};
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Render(a) => commands::render::run(a),
+        Command::Brdf(a) => commands::brdf::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            ui::print_error(&e);
+            ExitCode::FAILURE
+        }
+    }
+}

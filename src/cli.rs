@@ -1,0 +1,125 @@
+//! Every flag of the `fabricfit` command line, parsed in one place.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "fabricfit",
+    version,
+    about = "Capture woven-fabric appearance from a single flash photo"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Render a parameter set under a scene to PNG (display-encoded) or EXR (linear).
+    Render(RenderArgs),
+    /// Evaluate the BRDF for one yarn frame and one pair of directions; prints JSON.
+    Brdf(BrdfArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// Parameter file (params.json).
+    pub params: PathBuf,
+    /// Scene file; default: the bundled cylinder capture scene.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Output image: .png (display-encoded) or .exr (linear, alpha = fabric coverage).
+    #[arg(short = 'o', long = "output")]
+    pub output: PathBuf,
+    /// Image size WxH (default: the scene camera's).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+    /// Samples per pixel.
+    #[arg(long, default_value_t = 4)]
+    pub spp: u32,
+    /// Seed of the per-pixel sample pattern.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// PNG bit depth.
+    #[arg(long, value_enum, default_value_t = BitDepth::Eight)]
+    pub bit_depth: BitDepth,
+    /// No progress output.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BitDepth {
+    #[value(name = "8")]
+    Eight,
+    #[value(name = "16")]
+    Sixteen,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum YarnArg {
+    Warp,
+    Weft,
+}
+
+#[derive(Args, Debug)]
+pub struct BrdfArgs {
+    /// Parameter file (params.json): supplies α, k_d, k_s of the yarn, w and Tρ.
+    pub params: PathBuf,
+    /// Which yarn's parameters to use.
+    #[arg(long, value_enum)]
+    pub yarn: YarnArg,
+    /// Yarn normal ω_n, used as given.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub normal: [f64; 3],
+    /// Yarn tangent ω_t, used as given.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub tangent: [f64; 3],
+    /// Direction toward the light.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub wi: [f64; 3],
+    /// Direction toward the camera.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub wo: [f64; 3],
+    /// Macroscopic surface normal ω_m.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, default_value = "0,0,1")]
+    pub macro_normal: [f64; 3],
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("\"{s}\" is not WxH (e.g. 512x512)"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|&n| (1..=16384).contains(&n))
+    };
+    match (parse(w), parse(h)) {
+        (Some(w), Some(h)) => Ok((w, h)),
+        _ => Err(format!("\"{s}\" is not WxH with sides in 1..=16384")),
+    }
+}
+
+fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let bad = || format!("\"{s}\" is not a vector X,Y,Z of three finite numbers");
+    if parts.len() != 3 {
+        return Err(bad());
+    }
+    let mut v = [0.0; 3];
+    for (i, p) in parts.iter().enumerate() {
+        v[i] = p
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(bad)?;
+    }
+    if v.iter().all(|x| *x == 0.0) {
+        return Err(format!("\"{s}\" has zero length"));
+    }
+    Ok(v)
+}

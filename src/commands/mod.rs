@@ -1,0 +1,2 @@
+pub mod brdf;
+pub mod render;

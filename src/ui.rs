@@ -1,0 +1,27 @@
+//! What the user sees besides results: errors and progress, in one place.
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// Print a one-line error for `e` and its causes.
+pub fn print_error(e: &anyhow::Error) {
+    let mut line = format!("{e:#}");
+    line.retain(|c| c != '\n');
+    eprintln!("fabricfit: error: {line}");
+}
+
+/// A progress bar on stderr (hidden when `quiet` or when stderr is not a terminal).
+pub fn progress(len: u64, what: &str, quiet: bool) -> ProgressBar {
+    let target = if quiet {
+        ProgressDrawTarget::hidden()
+    } else {
+        ProgressDrawTarget::stderr()
+    };
+    let bar = ProgressBar::with_draw_target(Some(len), target);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>8} [{bar:30}] {pos}/{len} {per_sec} eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(what.to_string());
+    bar
+}
