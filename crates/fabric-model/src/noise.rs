@@ -7,8 +7,9 @@
 use crate::pattern::CellInfo;
 
 /// TEA rounds. Zafar et al. (2010, "GPU random numbers via the tiny encryption algorithm")
-/// found 8 rounds enough for image synthesis; 16 leaves margin at negligible cost.
-const TEA_ROUNDS: u32 = 16;
+/// found 8 rounds enough for image synthesis; more cost render time where yarns are finer
+/// than a pixel (every sample is a new segment).
+const TEA_ROUNDS: u32 = 8;
 
 /// Tiny Encryption Algorithm on a 64-bit block with a fixed key: a fast, well-mixed hash.
 #[inline]
@@ -32,6 +33,15 @@ pub fn tea(mut v0: u32, mut v1: u32) -> (u32, u32) {
 pub fn unit_random(seed: u64) -> f64 {
     let (a, _) = tea(seed as u32, (seed >> 32) as u32);
     (a as f64 + 1.0) / 4_294_967_296.0
+}
+
+/// SplitMix64 finaliser (Steele et al. 2014): a cheap 64-bit mixing hash.
+#[inline]
+pub fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }
 
 /// Quintic fade of improved Perlin noise: C2 between lattice cells.
@@ -134,7 +144,7 @@ mod tests {
         let (mut v0, mut v1) = (1u32, 2u32);
         let k = [0xa341_316cu32, 0xc801_3ea4, 0xad90_777d, 0x7e95_761e];
         let mut sum = 0u32;
-        for _ in 0..16 {
+        for _ in 0..8 {
             sum = sum.wrapping_add(0x9e3779b9);
             v0 = v0.wrapping_add(
                 ((v1 << 4).wrapping_add(k[0]))

@@ -36,6 +36,10 @@ pub trait Real:
     fn ln(self) -> Self;
     fn sin(self) -> Self;
     fn cos(self) -> Self;
+    /// `(sin, cos)` together (one evaluation for floats).
+    fn sin_cos(self) -> (Self, Self) {
+        (self.sin(), self.cos())
+    }
     /// `self * c` for a plain constant: cheaper than `self * cst(c)` for duals.
     fn scale(self, c: f64) -> Self;
 
@@ -97,6 +101,10 @@ macro_rules! impl_real_float {
             #[inline(always)]
             fn cos(self) -> Self {
                 <$t>::cos(self)
+            }
+            #[inline(always)]
+            fn sin_cos(self) -> (Self, Self) {
+                <$t>::sin_cos(self)
             }
             #[inline(always)]
             fn scale(self, c: f64) -> Self {
@@ -251,6 +259,11 @@ macro_rules! define_dual {
             #[inline(always)]
             fn cos(self) -> Self {
                 self.chain(self.v.cos(), -self.v.sin())
+            }
+            #[inline(always)]
+            fn sin_cos(self) -> (Self, Self) {
+                let (s, c) = self.v.sin_cos();
+                (self.chain(s, c), self.chain(c, -s))
             }
             #[inline(always)]
             fn scale(self, c: f64) -> Self {

@@ -6,7 +6,7 @@
 //! deterministic for a seed). Pixels are independent, so rows run in parallel with rayon and
 //! the result does not depend on the thread count.
 
-use crate::noise::tea;
+use crate::noise::splitmix64;
 use crate::params::{FabricParams, CONTINUOUS_COUNT};
 use crate::real::{Dual32, Dual64, Partials};
 use crate::scene::PreparedScene;
@@ -127,11 +127,9 @@ fn render_pixel<R: Partials>(
     let (cx, cy) = (scene.width() as f64 * 0.5, scene.height() as f64 * 0.5);
     let vignette = im.vignette_sigma_px.map(|s| -0.5 / (s * s));
     let gain = im.exposure * scene.scene.light.intensity;
-    let (h0, h1) = tea(
-        ix ^ (st.seed as u32).wrapping_mul(0x9e37_79b9),
-        iy ^ ((st.seed >> 32) as u32),
-    );
-    let (r0, r1) = (unit_from(h0), unit_from(h1));
+    let h =
+        splitmix64(st.seed ^ (((iy as u64) << 32) | ix as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    let (r0, r1) = (unit_from(h as u32), unit_from((h >> 32) as u32));
     let n = st.spp;
     let mut out = PixelOut {
         value: [0.0; 3],
@@ -183,12 +181,16 @@ fn render_pixel<R: Partials>(
             if out.value[c] > cl {
                 // A saturated sensor pixel does not respond to the parameters.
                 out.value[c] = cl;
-                out.d[c] = [0.0; CONTINUOUS_COUNT];
+                if R::COUNT > 0 {
+                    out.d[c] = [0.0; CONTINUOUS_COUNT];
+                }
                 continue;
             }
         }
-        for g in 0..CONTINUOUS_COUNT {
-            out.d[c][g] *= inv;
+        if R::COUNT > 0 {
+            for g in 0..CONTINUOUS_COUNT {
+                out.d[c][g] *= inv;
+            }
         }
     }
     out
@@ -197,39 +199,60 @@ fn render_pixel<R: Partials>(
 /// Progress callback: called with the number of rows just finished.
 pub type Progress<'a> = Option<&'a (dyn Fn(u64) + Sync)>;
 
-fn render_rows<R: Partials, T: Send>(
-    params: &FabricParams,
+fn prepare<R: Partials>(params: &FabricParams, st: &RenderSettings) -> Result<Shader<R>, String> {
+    st.validate()?;
+    params.validate().map_err(|e| e[0].to_string())?;
+    Shader::<R>::new(params)
+}
+
+/// Render into preallocated row-major buffers, one rayon task per row. `jacobian`, when
+/// given, receives ∂pixel/∂θ (R must then carry partials).
+fn render_into<R: Partials>(
+    sh: &Shader<R>,
     scene: &PreparedScene,
     st: &RenderSettings,
     progress: Progress,
-    convert: impl Fn(PixelOut) -> T + Sync,
-) -> Result<Vec<T>, String> {
-    st.validate()?;
-    params.validate().map_err(|e| e[0].to_string())?;
-    let sh = Shader::<R>::new(params)?;
-    let rows: Vec<Vec<T>> = (0..st.height)
-        .into_par_iter()
-        .map(|iy| {
-            let mut cache = NoiseCache::default();
-            let row = (0..st.width)
-                .map(|ix| convert(render_pixel(&sh, scene, st, ix, iy, &mut cache)))
-                .collect();
-            if let Some(p) = progress {
-                p(1);
+    rgb: &mut [[f32; 3]],
+    coverage: &mut [f32],
+    jacobian: Option<&mut [[[f32; CONTINUOUS_COUNT]; 3]]>,
+) {
+    let w = st.width as usize;
+    let row = |iy: usize,
+               rgb: &mut [[f32; 3]],
+               cov: &mut [f32],
+               mut jac: Option<&mut [[[f32; CONTINUOUS_COUNT]; 3]]>| {
+        let mut cache = NoiseCache::default();
+        for ix in 0..w {
+            let p = render_pixel(sh, scene, st, ix as u32, iy as u32, &mut cache);
+            rgb[ix] = p.value.map(|v| v as f32);
+            cov[ix] = p.coverage as f32;
+            if let Some(j) = jac.as_deref_mut() {
+                j[ix] = p.d.map(|r| r.map(|x| x as f32));
             }
-            row
-        })
-        .collect();
-    Ok(rows.into_iter().flatten().collect())
+        }
+        if let Some(p) = progress {
+            p(1);
+        }
+    };
+    let rows = rgb
+        .par_chunks_mut(w)
+        .zip(coverage.par_chunks_mut(w))
+        .enumerate();
+    match jacobian {
+        None => rows.for_each(|(iy, (r, c))| row(iy, r, c, None)),
+        Some(jac) => rows
+            .zip(jac.par_chunks_mut(w))
+            .for_each(|((iy, (r, c)), j)| row(iy, r, c, Some(j))),
+    }
 }
 
-fn split_image(width: u32, height: u32, px: Vec<([f32; 3], f32)>) -> Image {
-    let (rgb, coverage) = px.into_iter().unzip();
+fn blank_image(st: &RenderSettings) -> Image {
+    let n = st.width as usize * st.height as usize;
     Image {
-        width,
-        height,
-        rgb,
-        coverage,
+        width: st.width,
+        height: st.height,
+        rgb: vec![[0.0; 3]; n],
+        coverage: vec![0.0; n],
     }
 }
 
@@ -240,43 +263,18 @@ pub fn render(
     st: &RenderSettings,
     progress: Progress,
 ) -> Result<Image, String> {
-    let px = render_rows::<f32, _>(params, scene, st, progress, |p| {
-        (p.value.map(|v| v as f32), p.coverage as f32)
-    })?;
-    Ok(split_image(st.width, st.height, px))
-}
-
-/// Render values only, with f64 shading (the reference for f32 accuracy and for tests).
-pub fn render_f64(
-    params: &FabricParams,
-    scene: &PreparedScene,
-    st: &RenderSettings,
-) -> Result<Vec<[f64; 3]>, String> {
-    render_rows::<f64, _>(params, scene, st, None, |p| p.value)
-}
-
-fn split_jacobian(
-    width: u32,
-    height: u32,
-    px: Vec<([f32; 3], f32, [[f32; CONTINUOUS_COUNT]; 3])>,
-) -> JacobianImage {
-    let mut rgb = Vec::with_capacity(px.len());
-    let mut coverage = Vec::with_capacity(px.len());
-    let mut jacobian = Vec::with_capacity(px.len());
-    for (v, c, d) in px {
-        rgb.push(v);
-        coverage.push(c);
-        jacobian.push(d);
-    }
-    JacobianImage {
-        image: Image {
-            width,
-            height,
-            rgb,
-            coverage,
-        },
-        jacobian,
-    }
+    let sh = prepare::<f32>(params, st)?;
+    let mut img = blank_image(st);
+    render_into(
+        &sh,
+        scene,
+        st,
+        progress,
+        &mut img.rgb,
+        &mut img.coverage,
+        None,
+    );
+    Ok(img)
 }
 
 /// Render values and ∂pixel/∂θ for every continuous parameter (f32 dual numbers).
@@ -286,14 +284,50 @@ pub fn render_jacobian(
     st: &RenderSettings,
     progress: Progress,
 ) -> Result<JacobianImage, String> {
-    let px = render_rows::<Dual32<LOCAL_COUNT>, _>(params, scene, st, progress, |p| {
-        (
-            p.value.map(|v| v as f32),
-            p.coverage as f32,
-            p.d.map(|row| row.map(|x| x as f32)),
-        )
-    })?;
-    Ok(split_jacobian(st.width, st.height, px))
+    let sh = prepare::<Dual32<LOCAL_COUNT>>(params, st)?;
+    let mut image = blank_image(st);
+    let mut jacobian = vec![[[0.0; CONTINUOUS_COUNT]; 3]; image.rgb.len()];
+    render_into(
+        &sh,
+        scene,
+        st,
+        progress,
+        &mut image.rgb,
+        &mut image.coverage,
+        Some(&mut jacobian),
+    );
+    Ok(JacobianImage { image, jacobian })
+}
+
+/// Full-precision pixels in f64 (the reference for f32 accuracy and for derivative checks).
+fn render_pixels_f64<R: Partials>(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    st: &RenderSettings,
+) -> Result<Vec<PixelOut>, String> {
+    let sh = prepare::<R>(params, st)?;
+    Ok((0..st.height)
+        .into_par_iter()
+        .flat_map_iter(|iy| {
+            let mut cache = NoiseCache::default();
+            let sh = &sh;
+            (0..st.width)
+                .map(move |ix| render_pixel(sh, scene, st, ix, iy, &mut cache))
+                .collect::<Vec<_>>()
+        })
+        .collect())
+}
+
+/// Values only, with f64 shading.
+pub fn render_f64(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    st: &RenderSettings,
+) -> Result<Vec<[f64; 3]>, String> {
+    Ok(render_pixels_f64::<f64>(params, scene, st)?
+        .into_iter()
+        .map(|p| p.value)
+        .collect())
 }
 
 /// Values and Jacobian in f64 (for derivative checks against finite differences).
@@ -302,7 +336,10 @@ pub fn render_jacobian_f64(
     scene: &PreparedScene,
     st: &RenderSettings,
 ) -> Result<Vec<([f64; 3], [[f64; CONTINUOUS_COUNT]; 3])>, String> {
-    render_rows::<Dual64<LOCAL_COUNT>, _>(params, scene, st, None, |p| (p.value, p.d))
+    Ok(render_pixels_f64::<Dual64<LOCAL_COUNT>>(params, scene, st)?
+        .into_iter()
+        .map(|p| (p.value, p.d))
+        .collect())
 }
 
 #[cfg(test)]

@@ -75,8 +75,8 @@ pub fn locate<R: Real>(
 pub fn bent_yarn_frame<R: Real>(p: &YarnPoint<R>, max_inclination_deg: R) -> YarnFrame<R> {
     let theta = (p.along * max_inclination_deg).scale(2.0 * std::f64::consts::PI / 180.0);
     let phi = p.across.scale(std::f64::consts::PI);
-    let (st, ct) = (theta.sin(), theta.cos());
-    let (sp, cp) = (phi.sin(), phi.cos());
+    let (st, ct) = theta.sin_cos();
+    let (sp, cp) = phi.sin_cos();
     let n = V3::new(sp, st * cp, ct * cp);
     let t = V3::new(R::zero(), ct, -st);
     match p.cell.top {
