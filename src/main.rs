@@ -10,7 +10,18 @@ use cli::{Cli, Command};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) if !e.use_stderr() => {
+            // --help and --version
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            ui::print_usage_error(&e.render().to_string());
+            return ExitCode::from(2);
+        }
+    };
     let result = match &cli.command {
         Command::Render(a) => commands::render::run(a),
         Command::Brdf(a) => commands::brdf::run(a),

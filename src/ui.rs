@@ -9,6 +9,24 @@ pub fn print_error(e: &anyhow::Error) {
     eprintln!("fabricfit: error: {line}");
 }
 
+/// Print a command-line usage error from clap as one line (without the usage block).
+pub fn print_usage_error(rendered: &str) {
+    let line: Vec<&str> = rendered
+        .lines()
+        .map(str::trim)
+        .filter(|l| {
+            !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more information")
+        })
+        .collect();
+    let line = line.join(" ");
+    eprintln!(
+        "fabricfit: {}",
+        line.strip_prefix("error: ")
+            .map(|l| format!("error: {l}"))
+            .unwrap_or(line.clone())
+    );
+}
+
 /// A progress bar on stderr (hidden when `quiet` or when stderr is not a terminal).
 pub fn progress(len: u64, what: &str, quiet: bool) -> ProgressBar {
     let target = if quiet {

@@ -168,7 +168,7 @@ pub struct ParamsError {
 
 impl fmt::Display for ParamsError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if self.field.is_empty() || self.field == "." {
+        if self.field.is_empty() || self.field == "." || self.field == "?" {
             write!(f, "{}", self.message)
         } else {
             write!(f, "{}: {}", self.field, self.message)

@@ -556,4 +556,84 @@ mod tests {
             }
         }
     }
+
+    /// Random parameter sets over the whole accepted domain, biased toward the bounds, and
+    /// the hard cases: values and derivatives must be finite, values non-negative.
+    #[test]
+    fn finite_over_the_whole_parameter_domain() {
+        use crate::params::*;
+        let mut state = 12345u64;
+        let mut rnd = || {
+            state = splitmix64(state);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        // Half the draws at a bound, half uniform inside the range.
+        let mut pick = |r: Range| {
+            let u = rnd();
+            if u < 0.25 {
+                r.min
+            } else if u < 0.5 {
+                r.max
+            } else {
+                r.min + (r.max - r.min) * rnd()
+            }
+        };
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        // A window over the cylinder's limb too: grazing view and light.
+        let st = RenderSettings {
+            window: Window {
+                x0: 0.0,
+                y0: 0.0,
+                x1: 512.0,
+                y1: 512.0,
+            },
+            width: 12,
+            height: 12,
+            spp: 2,
+            seed: 5,
+        };
+        for trial in 0..60 {
+            let mut p = FabricParams::example_twill();
+            p.pattern =
+                crate::params::PatternSpec::Builtin(crate::pattern::BuiltinPattern::ALL[trial % 5]);
+            for y in [&mut p.warp, &mut p.weft] {
+                // Density is kept moderate so the 12² image still resolves something.
+                y.density = pick(Range::new(5.0, 400.0));
+                y.roughness = pick(ROUGHNESS_RANGE);
+                y.diffuse = [pick(ALBEDO_RANGE), pick(ALBEDO_RANGE), pick(ALBEDO_RANGE)];
+                y.specular = [pick(ALBEDO_RANGE), pick(ALBEDO_RANGE), pick(ALBEDO_RANGE)];
+                y.heightfield_scale = pick(HEIGHTFIELD_RANGE);
+                y.max_inclination = pick(INCLINATION_RANGE);
+            }
+            p.diffuse_blend = pick(BLEND_RANGE);
+            p.optical_thickness = pick(OPTICAL_THICKNESS_RANGE);
+            p.noise_level = if trial % 2 == 0 {
+                10
+            } else {
+                (trial % 11) as i64
+            };
+            if trial % 3 == 0 {
+                p.warp.heightfield_scale = 0.0; // k < 0 with Q = 10
+                p.optical_thickness = 0.0;
+            }
+            let j = render_jacobian_f64(&p, &sc, &st).unwrap();
+            for (v, d) in &j {
+                for c in 0..3 {
+                    assert!(
+                        v[c].is_finite() && v[c] >= 0.0,
+                        "trial {trial}: {v:?} for {p:?}"
+                    );
+                    assert!(d[c].iter().all(|x| x.is_finite()), "trial {trial}: {d:?}");
+                }
+            }
+            let f = render_jacobian(&p, &sc, &st, None).unwrap();
+            assert!(f.jacobian.iter().flatten().flatten().all(|x| x.is_finite()));
+            assert!(f
+                .image
+                .rgb
+                .iter()
+                .flatten()
+                .all(|x| x.is_finite() && *x >= 0.0));
+        }
+    }
 }

@@ -167,6 +167,8 @@ enum PreparedSurface {
         axis: DVec3,
         /// Radial direction at arc coordinate 0 (toward the camera).
         front: DVec3,
+        /// axis × front: the direction of increasing arc at arc 0.
+        side: DVec3,
         radius: f64,
         warp: CylinderWarp,
         half: [f64; 2],
@@ -223,7 +225,7 @@ impl Scene {
         let de = &mut serde_json::Deserializer::from_str(text);
         let s: Scene = serde_path_to_error::deserialize(de).map_err(|e| {
             let p = e.path().to_string();
-            if p == "." {
+            if p == "." || p == "?" {
                 e.inner().to_string()
             } else {
                 format!("{p}: {}", e.inner())
@@ -363,6 +365,7 @@ impl Scene {
                         center,
                         axis,
                         front: front.normalize(),
+                        side: axis.cross(front.normalize()),
                         radius,
                         warp: *warp,
                         half,
@@ -444,6 +447,7 @@ impl PreparedScene {
                 center,
                 axis,
                 front,
+                side,
                 radius,
                 warp,
                 half,
@@ -467,12 +471,11 @@ impl PreparedScene {
                 let p = o + dir * t;
                 let rel = p - *center;
                 let along = rel.dot(*axis);
-                let radial = (rel - *axis * along).normalize();
-                let side = axis.cross(*front);
-                let angle = radial.dot(side).atan2(radial.dot(*front));
+                let radial = (rel - *axis * along) / *radius;
+                let angle = radial.dot(*side).atan2(radial.dot(*front));
                 let arc_mm = angle * radius * 1000.0;
                 let along_mm = along * 1000.0;
-                if arc_mm.abs() > half[0] || along_mm.abs() > half[1] {
+                if along_mm.abs() > half[1] || arc_mm.abs() > half[0] {
                     return None;
                 }
                 // e_u = axis × radial points toward increasing arc; (e_u, axis, radial) is

@@ -1,0 +1,450 @@
+//! End-to-end tests of the `fabricfit` binary: outputs, the BRDF tool, and bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fabricfit"))
+}
+
+fn repo(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Files in a folder (to check nothing, not even a temporary file, was left behind).
+fn listing(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+const TWILL: &str = r#"{"schema_version": 1, "pattern": "twill",
+ "warp": {"density": 120.0, "roughness": 0.25, "diffuse": [0.6, 0.2, 0.1], "specular": [0.8, 0.5, 0.4], "heightfield_scale": 1.0},
+ "weft": {"density": 90.0,  "roughness": 0.5,  "diffuse": [0.1, 0.1, 0.5], "specular": [0.3, 0.3, 0.7], "heightfield_scale": 0.7},
+ "diffuse_blend": 0.5, "noise_level": 0, "optical_thickness": 2.0}"#;
+
+#[test]
+fn renders_every_bundled_example_to_png() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["plain", "twill", "twill-90", "satin", "satin-90"] {
+        let out = dir.path().join(format!("{name}.png"));
+        let ex = repo(&format!("assets/examples/{name}.json"));
+        let o = run(&[
+            "render",
+            ex.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--size",
+            "96x64",
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let img = image::open(&out).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (96, 64));
+        // Fabric in the middle, background at the left and right borders.
+        let centre = img.get_pixel(48, 32).0;
+        assert!(
+            centre.iter().map(|&c| c as u32).sum::<u32>() > 30,
+            "{name}: centre {centre:?}"
+        );
+        assert_eq!(img.get_pixel(0, 32).0, [0, 0, 0]);
+        assert_eq!(img.get_pixel(95, 32).0, [0, 0, 0]);
+    }
+    assert_eq!(listing(dir.path()).len(), 5);
+}
+
+#[test]
+fn renders_linear_exr_and_sixteen_bit_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("p.json");
+    std::fs::write(&params, TWILL).unwrap();
+    let exr = dir.path().join("out.exr");
+    let o = run(&[
+        "render",
+        params.to_str().unwrap(),
+        "-o",
+        exr.to_str().unwrap(),
+        "--size",
+        "32x32",
+        "--spp",
+        "2",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(&exr).unwrap();
+    assert_eq!(&bytes[..4], &[0x76, 0x2f, 0x31, 0x01], "OpenEXR magic");
+    let png16 = dir.path().join("out16.png");
+    let o = run(&[
+        "render",
+        params.to_str().unwrap(),
+        "-o",
+        png16.to_str().unwrap(),
+        "--size",
+        "32x32",
+        "--bit-depth",
+        "16",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        image::open(&png16).unwrap().color(),
+        image::ColorType::Rgb16
+    );
+    // The plane scene renders too, and the same seed gives the same bytes.
+    let a = dir.path().join("a.png");
+    let b = dir.path().join("b.png");
+    let plane = repo("assets/scenes/plane.json");
+    for out in [&a, &b] {
+        let o = run(&[
+            "render",
+            params.to_str().unwrap(),
+            "--scene",
+            plane.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--size",
+            "40x40",
+            "--seed",
+            "3",
+            "-q",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+}
+
+fn brdf(params: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["brdf", params.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn brdf_matches_the_equations() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("p.json");
+    std::fs::write(&params, TWILL).unwrap();
+    // Warp yarn: α = 0.25, k_d = (0.6, 0.2, 0.1), k_s = (0.8, 0.5, 0.4), w = 0.5, Tρ = 2.
+    let v = brdf(
+        &params,
+        &[
+            "--yarn",
+            "warp",
+            "--normal",
+            "0,0,1",
+            "--tangent",
+            "0,1,0",
+            "--wi",
+            "0,0.6,0.8",
+            "--wo",
+            "0.6,0,0.8",
+        ],
+    );
+    // Independent evaluation of Eqs. 1–4 in f64.
+    let (a, tau, w) = (0.25f64, 2.0f64, 0.5f64);
+    let wi = [0.0, 0.6, 0.8];
+    let wo = [0.6, 0.0, 0.8];
+    let hs = [0.3, 0.3, 0.8f64];
+    let hl = (hs[0] * hs[0] + hs[1] * hs[1] + hs[2] * hs[2]).sqrt();
+    let ht = hs[1] / hl; // h · t, t = y
+    let q = 1.0 - ht * ht + ht * ht / (a * a);
+    let d = 1.0 / (std::f64::consts::PI * a * q * q);
+    let sigma = |wt: f64| (1.0 - wt * wt + a * a * wt * wt).sqrt();
+    let lam = sigma(wi[1]) / wi[2] + sigma(wo[1]) / wo[2];
+    let g = (1.0 - (-tau * lam).exp()) / lam;
+    let spec = d * g / (4.0 * wi[2] * wo[2]);
+    // Normal-mapped diffuse with ω_n = ω_m: w·⟨ωi·ωn⟩/⟨ωi·ωm⟩ + (1 − w) = 1.
+    let diff = (w * 1.0 + (1.0 - w)) / std::f64::consts::PI;
+    let ks = [0.8, 0.5, 0.4];
+    let kd = [0.6, 0.2, 0.1];
+    for c in 0..3 {
+        let s = v["specular"][c].as_f64().unwrap();
+        let df = v["diffuse"][c].as_f64().unwrap();
+        let t = v["total"][c].as_f64().unwrap();
+        assert!(
+            (s - ks[c] * spec).abs() < 1e-12 * spec.max(1.0),
+            "{s} vs {}",
+            ks[c] * spec
+        );
+        assert!((df - kd[c] * diff).abs() < 1e-12);
+        assert!((t - s - df).abs() < 1e-12);
+    }
+    // Unnormalised input gives the same answer; the weft's parameters differ.
+    let v2 = brdf(
+        &params,
+        &[
+            "--yarn",
+            "warp",
+            "--normal",
+            "0,0,2",
+            "--tangent",
+            "0,3,0",
+            "--wi",
+            "0,6,8",
+            "--wo",
+            "3,0,4",
+        ],
+    );
+    for key in ["specular", "diffuse", "total"] {
+        for c in 0..3 {
+            let (x, y) = (v[key][c].as_f64().unwrap(), v2[key][c].as_f64().unwrap());
+            assert!((x - y).abs() < 1e-14, "{key}: {x} vs {y}");
+        }
+    }
+    let vw = brdf(
+        &params,
+        &[
+            "--yarn",
+            "weft",
+            "--normal",
+            "0,0,1",
+            "--tangent",
+            "0,1,0",
+            "--wi",
+            "0,0.6,0.8",
+            "--wo",
+            "0.6,0,0.8",
+        ],
+    );
+    assert_ne!(v, vw);
+    // Below the macro surface: zero.
+    let z = brdf(
+        &params,
+        &[
+            "--yarn",
+            "warp",
+            "--normal",
+            "0,0,1",
+            "--tangent",
+            "0,1,0",
+            "--wi",
+            "0,0.6,-0.8",
+            "--wo",
+            "0,0,1",
+        ],
+    );
+    assert_eq!(z["total"], serde_json::json!([0.0, 0.0, 0.0]));
+    // A tilted macro normal: directions below it give zero even if above z = 0.
+    let t = brdf(
+        &params,
+        &[
+            "--yarn",
+            "warp",
+            "--normal",
+            "1,0,0",
+            "--tangent",
+            "0,1,0",
+            "--wi",
+            "-0.1,0,1",
+            "--wo",
+            "1,0,0.2",
+            "--macro-normal",
+            "1,0,0",
+        ],
+    );
+    assert_eq!(t["total"], serde_json::json!([0.0, 0.0, 0.0]));
+}
+
+/// A failing command: non-zero exit, one line on stderr containing `needle`, nothing written.
+fn assert_fails(args: &[&str], needle: &str, dir: &Path) {
+    let before = listing(dir);
+    let o = run(args);
+    let e = stderr(&o);
+    assert!(!o.status.success(), "{args:?} succeeded");
+    assert_eq!(
+        e.trim_end().lines().count(),
+        1,
+        "{args:?}: not one line: {e}"
+    );
+    assert!(
+        e.to_lowercase().contains(&needle.to_lowercase()),
+        "{args:?}: {e} lacks {needle}"
+    );
+    assert_eq!(listing(dir), before, "{args:?} left files behind");
+}
+
+#[test]
+fn bad_input_gives_one_line_and_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let write = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let good = write("good.json", TWILL);
+    let out = d.join("out.png");
+    let out_s = out.to_str().unwrap();
+    let with = |field: &str, value: &str| TWILL.replacen(field, value, 1);
+
+    let cases: Vec<(String, &str)> = vec![
+        (
+            d.join("missing.json").to_str().unwrap().to_string(),
+            "cannot read",
+        ),
+        (write("trunc.json", &TWILL[..80]), "EOF"),
+        (write("notjson.json", "this is not json"), "expected"),
+        (
+            write(
+                "unknown.json",
+                &with("\"noise_level\"", "\"noise_levle\": 1, \"noise_level\""),
+            ),
+            "unknown field",
+        ),
+        (
+            write(
+                "range.json",
+                &with("\"roughness\": 0.25", "\"roughness\": 0"),
+            ),
+            "warp.roughness",
+        ),
+        (
+            write(
+                "nan.json",
+                &with("\"roughness\": 0.25", "\"roughness\": NaN"),
+            ),
+            "roughness",
+        ),
+        (
+            write("neg.json", &with("[0.6, 0.2, 0.1]", "[0.6, -0.2, 0.1]")),
+            "warp.diffuse[1]",
+        ),
+        (
+            write(
+                "noise.json",
+                &with("\"noise_level\": 0", "\"noise_level\": 11"),
+            ),
+            "noise_level",
+        ),
+        (
+            write("pat.json", &with("\"twill\"", "\"herringbone\"")),
+            "herringbone",
+        ),
+        (
+            write("empty.json", &with("\"twill\"", "{\"draft\": []}")),
+            "empty",
+        ),
+        (
+            write(
+                "ragged.json",
+                &with("\"twill\"", "{\"draft\": [[1,0],[0]]}"),
+            ),
+            "ragged",
+        ),
+        (
+            write(
+                "float.json",
+                &with("\"twill\"", "{\"draft\": [[1,0],[1,1]]}"),
+            ),
+            "never interlaces",
+        ),
+        (
+            write(
+                "version.json",
+                &with("\"schema_version\": 1", "\"schema_version\": 7"),
+            ),
+            "schema_version",
+        ),
+    ];
+    for (params, needle) in &cases {
+        assert_fails(
+            &["render", params, "-o", out_s, "--size", "16x16", "-q"],
+            needle,
+            d,
+        );
+    }
+    // Output problems are caught before rendering.
+    let bad_ext = d.join("out.tiff");
+    assert_fails(
+        &["render", &good, "-o", bad_ext.to_str().unwrap(), "-q"],
+        "unsupported output",
+        d,
+    );
+    let no_dir = d.join("nope/out.png");
+    assert_fails(
+        &["render", &good, "-o", no_dir.to_str().unwrap(), "-q"],
+        "does not exist",
+        d,
+    );
+    let file_as_dir = format!("{good}/out.png");
+    assert_fails(
+        &["render", &good, "-o", &file_as_dir, "-q"],
+        "does not exist",
+        d,
+    );
+    // Bad scenes and flags.
+    let scene = write("scene.json", "{\"camera\": {}}");
+    assert_fails(
+        &["render", &good, "--scene", &scene, "-o", out_s],
+        "camera",
+        d,
+    );
+    assert_fails(&["render", &good, "--size", "0x10", "-o", out_s], "size", d);
+    assert_fails(
+        &["render", &good, "--spp", "0", "-o", out_s],
+        "samples per pixel",
+        d,
+    );
+    assert_fails(
+        &[
+            "brdf",
+            &good,
+            "--yarn",
+            "warp",
+            "--normal",
+            "0,0",
+            "--tangent",
+            "0,1,0",
+            "--wi",
+            "0,0,1",
+            "--wo",
+            "0,0,1",
+        ],
+        "X,Y,Z",
+        d,
+    );
+    assert_fails(
+        &[
+            "brdf",
+            &good,
+            "--yarn",
+            "warp",
+            "--normal",
+            "0,0,0",
+            "--tangent",
+            "0,1,0",
+            "--wi",
+            "0,0,1",
+            "--wo",
+            "0,0,1",
+        ],
+        "zero length",
+        d,
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn existing_output_survives_a_failed_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("keep.png");
+    std::fs::write(&out, b"old").unwrap();
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{").unwrap();
+    let o = run(&["render", bad.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert_eq!(std::fs::read(&out).unwrap(), b"old");
+}
