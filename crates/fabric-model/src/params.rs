@@ -291,7 +291,18 @@ impl FabricParams {
             field: e.path().to_string(),
             message: e.inner().to_string(),
         })?;
-        p.validate().map_err(|mut v| v.remove(0))?;
+        p.validate().map_err(|v| {
+            // All range problems at once, on one line: "a: ...; b: ...".
+            let message = v
+                .iter()
+                .map(|e| e.to_string())
+                .collect::<Vec<_>>()
+                .join("; ");
+            ParamsError {
+                field: String::new(),
+                message,
+            }
+        })?;
         Ok(p)
     }
 
@@ -455,6 +466,20 @@ mod tests {
         assert!(e.contains("schema_version"), "{e}");
         let e = err(&with("optical_thickness", "-1"));
         assert!(e.contains("optical_thickness"), "{e}");
+    }
+
+    #[test]
+    fn every_range_violation_is_reported() {
+        let text = BASE
+            .replace("\"roughness\": 0.25", "\"roughness\": 0")
+            .replace("[0.1, 0.1, 0.5]", "[0.1, 2.0, 0.5]");
+        let e = err(&text);
+        assert!(
+            e.contains("warp.roughness: 0 is out of range")
+                && e.contains("weft.diffuse[1]: 2 is out of range [0, 1]"),
+            "{e}"
+        );
+        assert_eq!(e.lines().count(), 1);
     }
 
     #[test]

@@ -648,5 +648,10 @@ mod tests {
         );
         assert!(edit(&|v| v["surface"]["type"] = "sphere".into()).contains("sphere"));
         assert!(edit(&|v| v["camera"]["lens"] = 1.into()).contains("unknown field"));
+        assert!(edit(&|v| v["surface"]["radius"] = 1.into()).contains("unknown field"));
+        assert!(
+            edit(&|v| v["image"]["encoding"] = serde_json::json!({"gamma": -1.0}))
+                .contains("gamma")
+        );
     }
 }
