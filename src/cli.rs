@@ -18,6 +18,8 @@ pub struct Cli {
 pub enum Command {
     /// Render a parameter set under a scene to PNG (display-encoded) or EXR (linear).
     Render(RenderArgs),
+    /// Make a synthetic dataset by sampling Table 2 and rendering each sample's views.
+    Generate(GenerateArgs),
     /// Evaluate the BRDF for one yarn frame and one pair of directions; prints JSON.
     Brdf(BrdfArgs),
 }
@@ -47,6 +49,58 @@ pub struct RenderArgs {
     /// No progress output.
     #[arg(short, long)]
     pub quiet: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct GenerateArgs {
+    /// Dataset folder (created; an existing dataset with the same settings is resumed).
+    pub out_dir: PathBuf,
+    /// Number of samples in the dataset (indices 0..count).
+    #[arg(long, required_unless_present = "merge")]
+    pub count: Option<u64>,
+    /// Dataset seed: sample i of seed S is always the same bytes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Scene file; default: the bundled cylinder capture scene.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Render only shard I of N (samples with index mod N = I), e.g. for an array job.
+    #[arg(long, value_parser = parse_shard)]
+    pub shard: Option<fabric_data::Shard>,
+    /// Sampler overrides (JSON; any field of docs/data.md's table).
+    #[arg(long)]
+    pub sampler: Option<PathBuf>,
+    /// Only these patterns (repeatable); overrides the sampler's list.
+    #[arg(long = "pattern")]
+    pub patterns: Vec<String>,
+    /// Side of the square photo the views are cut from, pixels.
+    #[arg(long)]
+    pub photo_size: Option<u32>,
+    /// Side of the whole-photo view, pixels.
+    #[arg(long)]
+    pub whole_size: Option<u32>,
+    /// Samples per pixel of the whole-photo view.
+    #[arg(long)]
+    pub whole_spp: Option<u32>,
+    /// Side of the full-resolution crop, pixels.
+    #[arg(long)]
+    pub crop_size: Option<u32>,
+    /// Samples per pixel of the crop.
+    #[arg(long)]
+    pub crop_spp: Option<u32>,
+    /// Stop after this many new samples (rerun to continue).
+    #[arg(long)]
+    pub limit: Option<u64>,
+    /// Combine the shard manifests of a finished dataset into manifest.jsonl, then exit.
+    #[arg(long, conflicts_with_all = ["count", "shard", "limit"])]
+    pub merge: bool,
+    /// No progress output.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+fn parse_shard(s: &str) -> Result<fabric_data::Shard, String> {
+    fabric_data::Shard::parse(s)
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

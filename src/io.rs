@@ -1,6 +1,7 @@
 //! Files in and out: reading inputs with clear errors, writing outputs atomically.
 
 use anyhow::{bail, Context, Result};
+use fabric_data::image_io;
 use fabric_model::scene::Encoding;
 use fabric_model::{FabricParams, Image, Scene};
 use std::path::{Path, PathBuf};
@@ -66,75 +67,20 @@ fn parent_dir(path: &Path) -> PathBuf {
     }
 }
 
-/// Write through a temporary file in the same folder, then rename: readers never see a
-/// half-written file, and a failure leaves nothing behind.
-pub fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let dir = parent_dir(path);
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    // Keep the extension last: encoders pick the format from it.
-    let tmp = dir.join(format!(".fabricfit-tmp-{}-{name}", std::process::id()));
-    let result = write(&tmp).and_then(|()| {
-        std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}
-
-/// Linear → display value in [0, 1].
-pub fn encode(v: f32, enc: Encoding) -> f32 {
-    let v = v.clamp(0.0, 1.0);
-    match enc {
-        Encoding::Linear => v,
-        Encoding::Gamma(g) => v.powf(1.0 / g as f32),
-        Encoding::Srgb => {
-            if v <= 0.003_130_8 {
-                12.92 * v
-            } else {
-                1.055 * v.powf(1.0 / 2.4) - 0.055
-            }
-        }
-    }
-}
-
 pub fn write_png(img: &Image, enc: Encoding, sixteen_bit: bool, path: &Path) -> Result<()> {
-    write_atomic(path, |tmp| {
-        let (w, h) = (img.width, img.height);
-        let res = if sixteen_bit {
-            let data: Vec<u16> = img
-                .rgb
-                .iter()
-                .flat_map(|p| p.map(|v| (encode(v, enc) * 65535.0).round() as u16))
-                .collect();
-            image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, data)
-                .expect("size matches")
-                .save(tmp)
-        } else {
-            let data: Vec<u8> = img
-                .rgb
-                .iter()
-                .flat_map(|p| p.map(|v| (encode(v, enc) * 255.0).round() as u8))
-                .collect();
-            image::RgbImage::from_raw(w, h, data)
-                .expect("size matches")
-                .save(tmp)
-        };
-        res.with_context(|| format!("cannot write {}", path.display()))
-    })
+    let bytes = image_io::png_bytes(img, enc, sixteen_bit).map_err(anyhow::Error::msg)?;
+    image_io::write_bytes_atomic(path, &bytes).map_err(anyhow::Error::msg)
 }
 
 /// Linear f32 RGBA; alpha is the fabric coverage of each pixel.
 pub fn write_exr(img: &Image, path: &Path) -> Result<()> {
-    write_atomic(path, |tmp| {
+    image_io::write_atomic(path, |tmp| {
         let w = img.width as usize;
         exr::prelude::write_rgba_file(tmp, w, img.height as usize, |x, y| {
             let p = img.rgb[y * w + x];
             (p[0], p[1], p[2], img.coverage[y * w + x])
         })
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
     })
+    .map_err(anyhow::Error::msg)
 }

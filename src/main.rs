@@ -25,6 +25,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Render(a) => commands::render::run(a),
         Command::Brdf(a) => commands::brdf::run(a),
+        Command::Generate(a) => commands::generate::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

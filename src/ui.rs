@@ -27,6 +27,13 @@ pub fn print_usage_error(rendered: &str) {
     );
 }
 
+/// A one-line status message on stderr, unless quiet.
+pub fn note(quiet: bool, message: &str) {
+    if !quiet {
+        eprintln!("fabricfit: {message}");
+    }
+}
+
 /// A progress bar on stderr (hidden when `quiet` or when stderr is not a terminal).
 pub fn progress(len: u64, what: &str, quiet: bool) -> ProgressBar {
     let target = if quiet {

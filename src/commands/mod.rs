@@ -1,2 +1,3 @@
 pub mod brdf;
+pub mod generate;
 pub mod render;

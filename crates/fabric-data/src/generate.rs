@@ -1,0 +1,266 @@
+//! Generating a synthetic dataset: reproducible to the bit, restartable, shardable.
+//!
+//! Sample i of seed S depends only on (S, i, scene, views, sampler): its parameters come from
+//! a generator seeded by (S, i), its renders are deterministic for any thread count. Files
+//! are written to temporary names and renamed; the manifest record is appended last, so a
+//! record always points at complete files. A restart skips every sample with a record whose
+//! files exist.
+
+use crate::dataset::{
+    finished_records, DatasetSpec, Record, SampleFiles, Shard, View, DATASET_FILE,
+};
+use crate::image_io::{png_bytes, write_bytes_atomic, TEMP_PREFIX};
+use crate::rng::Rng;
+use fabric_model::{render, FabricParams, PreparedScene};
+use rayon::prelude::*;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// One generation run.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub dir: PathBuf,
+    pub spec: DatasetSpec,
+    pub shard: Shard,
+    /// Stop after this many new samples (a time-limited batch job); `None` = all.
+    pub limit: Option<u64>,
+}
+
+/// What a run did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Summary {
+    /// Samples of this shard that were already finished.
+    pub skipped: u64,
+    /// Samples rendered by this run.
+    pub rendered: u64,
+    /// Samples of this shard still missing after the run (non-zero only with a limit).
+    pub remaining: u64,
+}
+
+/// The samples of one shard that a run must still produce.
+pub struct Work {
+    pub todo: Vec<u64>,
+    pub skipped: u64,
+    pub remaining_after: u64,
+}
+
+/// Render the views and parameters of sample `index` (no file I/O).
+pub fn render_sample(
+    spec: &DatasetSpec,
+    scene: &PreparedScene,
+    index: u64,
+) -> Result<(FabricParams, Vec<u8>, Vec<u8>), String> {
+    let seed = spec.sample_seed(index);
+    let params = spec.sampler.sample(&mut Rng::new(seed));
+    let enc = spec.scene.image.encoding;
+    let whole = render(
+        &params,
+        scene,
+        &spec.views.settings(View::Whole, seed),
+        None,
+    )?;
+    let crop = render(&params, scene, &spec.views.settings(View::Crop, seed), None)?;
+    Ok((
+        params,
+        png_bytes(&whole, enc, false)?,
+        png_bytes(&crop, enc, false)?,
+    ))
+}
+
+impl Plan {
+    /// Check the arguments, create the folder and `dataset.json` (or check that an existing
+    /// one is the same dataset), and find the work left for this shard.
+    pub fn prepare(&self) -> Result<Work, String> {
+        let spec = &self.spec;
+        if spec.count == 0 {
+            return Err("count must be at least 1".into());
+        }
+        spec.views.validate()?;
+        spec.sampler.validate()?;
+        spec.views
+            .photo_scene(&spec.scene)
+            .map_err(|e| format!("scene: {e}"))?;
+        if self.dir.exists() && !self.dir.is_dir() {
+            return Err(format!("{} exists and is not a folder", self.dir.display()));
+        }
+        std::fs::create_dir_all(&self.dir)
+            .map_err(|e| format!("cannot create {}: {e}", self.dir.display()))?;
+        let on_disk = DatasetSpec::read(&self.dir)?;
+        let write_spec = match &on_disk {
+            None => {
+                if std::fs::read_dir(&self.dir)
+                    .map(|mut d| d.next().is_some())
+                    .unwrap_or(false)
+                {
+                    return Err(format!(
+                        "{} is not empty and holds no {DATASET_FILE}: choose a new or empty folder",
+                        self.dir.display()
+                    ));
+                }
+                Some(spec.clone())
+            }
+            Some(old) => {
+                if let Some(why) = old.conflict(spec) {
+                    return Err(format!(
+                        "{} {why}: resume with the same settings, or use another folder",
+                        self.dir.display()
+                    ));
+                }
+                // A larger count extends the dataset; a smaller one never shrinks it.
+                (spec.count > old.count).then(|| spec.clone())
+            }
+        };
+        if let Some(s) = write_spec {
+            let text = serde_json::to_string_pretty(&s).expect("spec serialises") + "\n";
+            write_bytes_atomic(&self.dir.join(DATASET_FILE), text.as_bytes())?;
+        }
+        self.remove_own_temp_files()?;
+        self.repair_own_manifest()?;
+        let done = finished_records(&self.dir)?;
+        let mine: Vec<u64> = (0..spec.count)
+            .filter(|&i| self.shard.contains(i))
+            .collect();
+        let missing: Vec<u64> = mine
+            .iter()
+            .copied()
+            .filter(|i| !done.contains_key(i))
+            .collect();
+        let skipped = (mine.len() - missing.len()) as u64;
+        let take = self
+            .limit
+            .map_or(missing.len(), |l| (l as usize).min(missing.len()));
+        Ok(Work {
+            remaining_after: (missing.len() - take) as u64,
+            todo: missing[..take].to_vec(),
+            skipped,
+        })
+    }
+
+    /// Temporary files left by an interrupted run of this shard: never complete, removed.
+    fn remove_own_temp_files(&self) -> Result<(), String> {
+        let samples = self.dir.join("samples");
+        let Ok(buckets) = std::fs::read_dir(&samples) else {
+            return Ok(());
+        };
+        for b in buckets.flatten() {
+            let Ok(files) = std::fs::read_dir(b.path()) else {
+                continue;
+            };
+            for f in files.flatten() {
+                let name = f.file_name().to_string_lossy().into_owned();
+                let Some(rest) = name.strip_prefix(TEMP_PREFIX) else {
+                    continue;
+                };
+                // ".fabricfit-tmp-PID-00000042_whole.png": the index follows the pid.
+                let index = rest
+                    .split_once('-')
+                    .and_then(|(_, n)| n.get(..8))
+                    .and_then(|n| n.parse::<u64>().ok());
+                if index.is_some_and(|i| self.shard.contains(i)) {
+                    let _ = std::fs::remove_file(f.path());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Cut an interrupted last line off this shard's manifest before appending to it.
+    fn repair_own_manifest(&self) -> Result<(), String> {
+        let path = self.dir.join(self.shard.manifest_name());
+        let Ok(bytes) = std::fs::read(&path) else {
+            return Ok(());
+        };
+        if bytes.is_empty() || bytes.ends_with(b"\n") {
+            return Ok(());
+        }
+        let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .map_err(|e| format!("cannot repair {}: {e}", path.display()))?;
+        f.set_len(keep as u64)
+            .map_err(|e| format!("cannot repair {}: {e}", path.display()))
+    }
+
+    /// Produce the samples in `work`, calling `progress` after each one.
+    pub fn run(&self, work: &Work, progress: &(dyn Fn() + Sync)) -> Result<Summary, String> {
+        let spec = &self.spec;
+        let scene = spec.views.photo_scene(&spec.scene)?;
+        let manifest_path = self.dir.join(self.shard.manifest_name());
+        let manifest = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&manifest_path)
+            .map_err(|e| format!("cannot write {}: {e}", manifest_path.display()))?;
+        let manifest = Mutex::new(manifest);
+        work.todo.par_iter().try_for_each(|&index| {
+            let record = self.produce(&scene, index)?;
+            let mut line = serde_json::to_string(&record).expect("record serialises");
+            line.push('\n');
+            // One write per record, after its files are in place.
+            manifest
+                .lock()
+                .expect("manifest lock")
+                .write_all(line.as_bytes())
+                .map_err(|e| format!("cannot write {}: {e}", manifest_path.display()))?;
+            progress();
+            Ok::<(), String>(())
+        })?;
+        Ok(Summary {
+            skipped: work.skipped,
+            rendered: work.todo.len() as u64,
+            remaining: work.remaining_after,
+        })
+    }
+
+    fn produce(&self, scene: &PreparedScene, index: u64) -> Result<Record, String> {
+        let (params, whole, crop) = render_sample(&self.spec, scene, index)?;
+        let files = SampleFiles::for_index(index);
+        let path = |f: &str| self.dir.join(f);
+        let bucket = path(&files.whole);
+        let bucket = bucket.parent().expect("sample files live in a bucket");
+        std::fs::create_dir_all(bucket)
+            .map_err(|e| format!("cannot create {}: {e}", bucket.display()))?;
+        write_bytes_atomic(&path(&files.whole), &whole)?;
+        write_bytes_atomic(&path(&files.crop), &crop)?;
+        write_bytes_atomic(
+            &path(&files.params),
+            (params.to_json_pretty() + "\n").as_bytes(),
+        )?;
+        Ok(Record {
+            index,
+            seed: self.spec.sample_seed(index),
+            files,
+            params,
+        })
+    }
+}
+
+/// Combine the shard manifests of a finished dataset into one sorted `manifest.jsonl`.
+/// Returns the number of samples; refuses while samples are missing.
+pub fn merge(dir: &Path) -> Result<u64, String> {
+    let spec = DatasetSpec::read(dir)?
+        .ok_or_else(|| format!("{} holds no {DATASET_FILE}", dir.display()))?;
+    let records = finished_records(dir)?;
+    let missing = spec.count - records.range(..spec.count).count() as u64;
+    if missing > 0 {
+        return Err(format!(
+            "{} is missing {missing} of {} samples: finish every shard before merging",
+            dir.display(),
+            spec.count
+        ));
+    }
+    let mut text = String::new();
+    for r in records.values() {
+        text.push_str(&serde_json::to_string(r).expect("record serialises"));
+        text.push('\n');
+    }
+    write_bytes_atomic(&dir.join(Shard::ALL.manifest_name()), text.as_bytes())?;
+    for p in crate::dataset::manifest_paths(dir)? {
+        if p.file_name().is_some_and(|n| n != "manifest.jsonl") {
+            std::fs::remove_file(&p).map_err(|e| format!("cannot remove {}: {e}", p.display()))?;
+        }
+    }
+    Ok(records.len() as u64)
+}

@@ -1,0 +1,406 @@
+//! The parameter sampler of the seed's Table 2, with optional overrides.
+//!
+//! Every variable consumes exactly one uniform draw, in a fixed order, whatever its
+//! distribution: changing one distribution never shifts the others. The order is pattern,
+//! then for warp and then weft: density, roughness, k_d (3), m, β, u_max; then w, Q, Tρ.
+
+use crate::rng::Rng;
+use fabric_model::params::{
+    PatternSpec, Range, YarnParams, ALBEDO_RANGE, BLEND_RANGE, DENSITY_RANGE, HEIGHTFIELD_RANGE,
+    INCLINATION_RANGE, MAX_NOISE_LEVEL, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE, SCHEMA_VERSION,
+};
+use fabric_model::{BuiltinPattern, FabricParams};
+use serde::{Deserialize, Serialize};
+
+/// A one-dimensional distribution, driven by one uniform draw u ∈ [0, 1).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Dist {
+    /// U(min, max).
+    Uniform(f64, f64),
+    /// U(min, max)²: Table 2's roughness.
+    UniformSquared(f64, f64),
+    /// Always this value.
+    Fixed(f64),
+}
+
+impl Dist {
+    pub fn map(&self, u: f64) -> f64 {
+        match *self {
+            Dist::Uniform(a, b) => a + (b - a) * u,
+            Dist::UniformSquared(a, b) => {
+                let x = a + (b - a) * u;
+                x * x
+            }
+            Dist::Fixed(v) => v,
+        }
+    }
+    /// Smallest and largest value the distribution produces.
+    pub fn support(&self) -> (f64, f64) {
+        match *self {
+            Dist::Uniform(a, b) => (a.min(b), a.max(b)),
+            Dist::UniformSquared(a, b) => {
+                let (lo, hi) = (a.min(b), a.max(b));
+                let sq = [lo * lo, hi * hi];
+                let min = if lo <= 0.0 && hi >= 0.0 {
+                    0.0
+                } else {
+                    sq[0].min(sq[1])
+                };
+                (min, sq[0].max(sq[1]))
+            }
+            Dist::Fixed(v) => (v, v),
+        }
+    }
+    /// The CDF, for the distribution tests (continuous distributions only).
+    pub fn cdf(&self, x: f64) -> f64 {
+        match *self {
+            Dist::Uniform(a, b) => ((x - a) / (b - a)).clamp(0.0, 1.0),
+            Dist::UniformSquared(a, b) => {
+                if x <= 0.0 {
+                    0.0
+                } else {
+                    ((x.sqrt() - a) / (b - a)).clamp(0.0, 1.0)
+                }
+            }
+            Dist::Fixed(v) => f64::from(x >= v),
+        }
+    }
+}
+
+/// The distributions to sample. Defaults are Table 2 of the seed (and documented fixed
+/// values for what Table 2 leaves out); any field may be overridden in a JSON file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SamplerConfig {
+    /// Pattern drawn uniformly from this list (Table 2: all five).
+    pub patterns: Vec<String>,
+    /// Yarn density, yarns/inch: U(45, 335).
+    pub density: Dist,
+    /// Roughness α: U(0.1, 1)².
+    pub roughness: Dist,
+    /// Diffuse albedo k_d per channel: U(0, 1).
+    pub diffuse: Dist,
+    /// Exponent m of k_s = k_d^m (one m per yarn system): U(0, 1).
+    pub specular_exponent: Dist,
+    /// Heightfield scale β: U(0.1, 2).
+    pub heightfield_scale: Dist,
+    /// Largest yarn inclination u_max, degrees: not in Table 2; fixed at the model default.
+    pub max_inclination: Dist,
+    /// Blend weight w: U(0, 1).
+    pub diffuse_blend: Dist,
+    /// Noise level Q drawn uniformly from this list (Table 2: 0..=10).
+    pub noise_levels: Vec<u32>,
+    /// Optical thickness Tρ: not in Table 2; fixed at the model default.
+    pub optical_thickness: Dist,
+}
+
+impl Default for SamplerConfig {
+    fn default() -> Self {
+        Self {
+            patterns: BuiltinPattern::ALL
+                .iter()
+                .map(|p| p.name().to_string())
+                .collect(),
+            density: Dist::Uniform(45.0, 335.0),
+            roughness: Dist::UniformSquared(0.1, 1.0),
+            diffuse: Dist::Uniform(0.0, 1.0),
+            specular_exponent: Dist::Uniform(0.0, 1.0),
+            heightfield_scale: Dist::Uniform(0.1, 2.0),
+            max_inclination: Dist::Fixed(fabric_model::params::DEFAULT_MAX_INCLINATION_DEG),
+            diffuse_blend: Dist::Uniform(0.0, 1.0),
+            noise_levels: (0..=MAX_NOISE_LEVEL).collect(),
+            optical_thickness: Dist::Fixed(fabric_model::params::DEFAULT_OPTICAL_THICKNESS),
+        }
+    }
+}
+
+fn check_dist(name: &str, d: &Dist, r: Range) -> Result<(), String> {
+    let (lo, hi) = d.support();
+    if !(lo.is_finite() && hi.is_finite()) || lo < r.min || hi > r.max {
+        return Err(format!(
+            "sampler.{name}: {d:?} produces values outside the accepted range [{}, {}]",
+            r.min, r.max
+        ));
+    }
+    Ok(())
+}
+
+impl SamplerConfig {
+    pub fn from_json_str(text: &str) -> Result<Self, String> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let c: SamplerConfig = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            format!(
+                "sampler.{}: {}",
+                if path == "." || path == "?" {
+                    ""
+                } else {
+                    &path
+                },
+                e.inner()
+            )
+        })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if self.patterns.is_empty() {
+            return Err("sampler.patterns: the list is empty".into());
+        }
+        for p in &self.patterns {
+            if BuiltinPattern::from_name(p).is_none() {
+                return Err(format!("sampler.patterns: unknown pattern \"{p}\""));
+            }
+        }
+        if self.noise_levels.is_empty() || self.noise_levels.iter().any(|&q| q > MAX_NOISE_LEVEL) {
+            return Err(format!("sampler.noise_levels: {:?} must be a non-empty list of integers 0..={MAX_NOISE_LEVEL}", self.noise_levels));
+        }
+        check_dist("density", &self.density, DENSITY_RANGE)?;
+        check_dist("roughness", &self.roughness, ROUGHNESS_RANGE)?;
+        check_dist("diffuse", &self.diffuse, ALBEDO_RANGE)?;
+        check_dist(
+            "specular_exponent",
+            &self.specular_exponent,
+            Range::new(0.0, 100.0),
+        )?;
+        check_dist(
+            "heightfield_scale",
+            &self.heightfield_scale,
+            HEIGHTFIELD_RANGE,
+        )?;
+        check_dist("max_inclination", &self.max_inclination, INCLINATION_RANGE)?;
+        check_dist("diffuse_blend", &self.diffuse_blend, BLEND_RANGE)?;
+        check_dist(
+            "optical_thickness",
+            &self.optical_thickness,
+            OPTICAL_THICKNESS_RANGE,
+        )?;
+        Ok(())
+    }
+
+    fn yarn(&self, rng: &mut Rng) -> YarnParams {
+        let density = self.density.map(rng.uniform());
+        let roughness = self.roughness.map(rng.uniform());
+        let diffuse = [0; 3].map(|_| self.diffuse.map(rng.uniform()));
+        let m = self.specular_exponent.map(rng.uniform());
+        let heightfield_scale = self.heightfield_scale.map(rng.uniform());
+        let max_inclination = self.max_inclination.map(rng.uniform());
+        // k_s = k_d^m per channel (Table 2); 0^0 is taken as 1.
+        let specular = diffuse.map(|kd| if m == 0.0 { 1.0 } else { kd.powf(m) });
+        YarnParams {
+            density,
+            roughness,
+            diffuse,
+            specular,
+            heightfield_scale,
+            max_inclination,
+        }
+    }
+
+    /// Draw one parameter set.
+    pub fn sample(&self, rng: &mut Rng) -> FabricParams {
+        let name = &self.patterns[rng.below(self.patterns.len())];
+        let pattern = PatternSpec::Builtin(BuiltinPattern::from_name(name).expect("validated"));
+        let warp = self.yarn(rng);
+        let weft = self.yarn(rng);
+        let diffuse_blend = self.diffuse_blend.map(rng.uniform());
+        let noise_level = self.noise_levels[rng.below(self.noise_levels.len())] as i64;
+        let optical_thickness = self.optical_thickness.map(rng.uniform());
+        FabricParams {
+            schema_version: SCHEMA_VERSION,
+            pattern,
+            warp,
+            weft,
+            diffuse_blend,
+            noise_level,
+            optical_thickness,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const N: usize = 20_000;
+
+    fn samples() -> Vec<FabricParams> {
+        let c = SamplerConfig::default();
+        (0..N as u64)
+            .map(|i| c.sample(&mut Rng::for_sample(2024, i)))
+            .collect()
+    }
+
+    /// Kolmogorov–Smirnov statistic of `xs` against `cdf`.
+    fn ks(mut xs: Vec<f64>, cdf: impl Fn(f64) -> f64) -> f64 {
+        xs.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let n = xs.len() as f64;
+        xs.iter()
+            .enumerate()
+            .map(|(i, &x)| {
+                let f = cdf(x);
+                (f - i as f64 / n).abs().max(((i + 1) as f64 / n - f).abs())
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// KS critical value at significance 0.001.
+    fn ks_crit(n: usize) -> f64 {
+        1.95 / (n as f64).sqrt()
+    }
+
+    /// Chi-square statistic of counts against uniform expectation.
+    fn chi2_uniform(counts: &[usize]) -> f64 {
+        let n: usize = counts.iter().sum();
+        let e = n as f64 / counts.len() as f64;
+        counts.iter().map(|&c| (c as f64 - e).powi(2) / e).sum()
+    }
+
+    /// CDF of k_d^m with k_d, m ~ U(0, 1): P(k_d ≤ x^(1/m)) = ∫₀¹ x^(1/m) dm.
+    fn cdf_kd_pow_m(x: f64) -> f64 {
+        if x <= 0.0 {
+            return 0.0;
+        }
+        if x >= 1.0 {
+            return 1.0;
+        }
+        let n = 256;
+        (0..n)
+            .map(|i| x.powf(1.0 / ((i as f64 + 0.5) / n as f64)))
+            .sum::<f64>()
+            / n as f64
+    }
+
+    #[test]
+    fn continuous_marginals_match_table_2() {
+        let s = samples();
+        type Get = fn(&FabricParams) -> Vec<f64>;
+        let u = |a: f64, b: f64| move |x: f64| ((x - a) / (b - a)).clamp(0.0, 1.0);
+        let checks: Vec<(&str, Get, Box<dyn Fn(f64) -> f64>)> = vec![
+            (
+                "density",
+                |p| vec![p.warp.density, p.weft.density],
+                Box::new(u(45.0, 335.0)),
+            ),
+            (
+                "roughness",
+                |p| vec![p.warp.roughness, p.weft.roughness],
+                Box::new(|x: f64| ((x.sqrt() - 0.1) / 0.9).clamp(0.0, 1.0)),
+            ),
+            (
+                "diffuse",
+                |p| [p.warp.diffuse, p.weft.diffuse].concat(),
+                Box::new(u(0.0, 1.0)),
+            ),
+            (
+                "specular",
+                |p| [p.warp.specular, p.weft.specular].concat(),
+                Box::new(cdf_kd_pow_m),
+            ),
+            (
+                "heightfield_scale",
+                |p| vec![p.warp.heightfield_scale, p.weft.heightfield_scale],
+                Box::new(u(0.1, 2.0)),
+            ),
+            (
+                "diffuse_blend",
+                |p| vec![p.diffuse_blend],
+                Box::new(u(0.0, 1.0)),
+            ),
+        ];
+        for (name, get, cdf) in checks {
+            // Warp and weft (and channels) separately: each must follow the marginal.
+            let width = get(&s[0]).len();
+            for k in 0..width {
+                let xs: Vec<f64> = s.iter().map(|p| get(p)[k]).collect();
+                let d = ks(xs, &cdf);
+                assert!(d < ks_crit(N), "{name}[{k}]: KS {d} ≥ {}", ks_crit(N));
+            }
+        }
+    }
+
+    #[test]
+    fn discrete_marginals_match_table_2() {
+        let s = samples();
+        let mut pat = [0usize; 5];
+        let mut q = [0usize; 11];
+        for p in &s {
+            if let PatternSpec::Builtin(b) = p.pattern {
+                pat[BuiltinPattern::ALL.iter().position(|x| *x == b).unwrap()] += 1;
+            }
+            q[p.noise_level as usize] += 1;
+        }
+        // Chi-square critical values at 0.001: 4 dof 18.47, 10 dof 29.59.
+        assert!(chi2_uniform(&pat) < 18.47, "{pat:?}");
+        assert!(chi2_uniform(&q) < 29.59, "{q:?}");
+        assert!(pat.iter().all(|&c| c > 0) && q.iter().all(|&c| c > 0));
+    }
+
+    #[test]
+    fn specular_is_a_power_of_diffuse_with_one_exponent_per_yarn() {
+        for p in samples().iter().take(500) {
+            for y in [&p.warp, &p.weft] {
+                let ms: Vec<f64> = (0..3)
+                    .filter(|&c| y.diffuse[c] > 0.05 && y.diffuse[c] < 0.95)
+                    .map(|c| y.specular[c].ln() / y.diffuse[c].ln())
+                    .collect();
+                for m in &ms {
+                    assert!((m - ms[0]).abs() < 1e-9 && (0.0..=1.0).contains(m));
+                }
+            }
+            assert_eq!(p.optical_thickness, 2.0);
+            assert_eq!(p.warp.max_inclination, 30.0);
+            assert!(p.validate().is_ok());
+        }
+    }
+
+    #[test]
+    fn warp_and_weft_are_independent() {
+        let s = samples();
+        let a: Vec<f64> = s.iter().map(|p| p.warp.density).collect();
+        let b: Vec<f64> = s.iter().map(|p| p.weft.density).collect();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let (ma, mb) = (mean(&a), mean(&b));
+        let cov: f64 = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - ma) * (y - mb))
+            .sum::<f64>()
+            / a.len() as f64;
+        let sd = |v: &[f64], m: f64| {
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+        };
+        let r = cov / (sd(&a, ma) * sd(&b, mb));
+        assert!(r.abs() < 0.03, "correlation {r}");
+    }
+
+    #[test]
+    fn overrides_apply_and_bad_configs_are_refused() {
+        let c = SamplerConfig::from_json_str(r#"{"patterns": ["satin"], "noise_levels": [10], "optical_thickness": {"uniform": [0.5, 4.0]}}"#).unwrap();
+        for i in 0..50 {
+            let p = c.sample(&mut Rng::for_sample(1, i));
+            assert_eq!(p.pattern, PatternSpec::Builtin(BuiltinPattern::Satin));
+            assert_eq!(p.noise_level, 10);
+            assert!((0.5..=4.0).contains(&p.optical_thickness));
+        }
+        // Overriding one distribution leaves the draws of the others unchanged.
+        let d = SamplerConfig::default();
+        let a = d.sample(&mut Rng::for_sample(1, 3));
+        let b = c.sample(&mut Rng::for_sample(1, 3));
+        assert_eq!(a.warp, b.warp);
+        assert!(
+            SamplerConfig::from_json_str(r#"{"density": {"uniform": [1, 400]}}"#)
+                .unwrap_err()
+                .contains("density")
+        );
+        assert!(SamplerConfig::from_json_str(r#"{"patterns": ["tartan"]}"#)
+            .unwrap_err()
+            .contains("tartan"));
+        assert!(SamplerConfig::from_json_str(r#"{"noise_levels": [11]}"#).is_err());
+        assert!(SamplerConfig::from_json_str(r#"{"colour": 1}"#)
+            .unwrap_err()
+            .contains("unknown field"));
+    }
+}

@@ -1,0 +1,68 @@
+//! `fabricfit generate`: a synthetic dataset from the Table 2 distributions.
+
+use crate::cli::GenerateArgs;
+use crate::io;
+use crate::ui;
+use anyhow::{anyhow, Result};
+use fabric_data::{merge, DatasetSpec, Plan, SamplerConfig, Shard, ViewSpec};
+use std::time::Instant;
+
+pub fn run(args: &GenerateArgs) -> Result<()> {
+    if args.merge {
+        let n = merge(&args.out_dir).map_err(|e| anyhow!(e))?;
+        ui::note(
+            args.quiet,
+            &format!(
+                "merged {n} samples into {}",
+                args.out_dir.join("manifest.jsonl").display()
+            ),
+        );
+        return Ok(());
+    }
+    let count = args.count.expect("clap requires --count without --merge");
+    let scene = io::read_scene(args.scene.as_deref())?;
+    let mut sampler = match &args.sampler {
+        None => SamplerConfig::default(),
+        Some(p) => SamplerConfig::from_json_str(&io::read_text(p, "sampler file")?)
+            .map_err(|e| anyhow!("{}: {e}", p.display()))?,
+    };
+    if !args.patterns.is_empty() {
+        sampler.patterns = args.patterns.clone();
+    }
+    let d = ViewSpec::default();
+    let views = ViewSpec {
+        photo_size: args.photo_size.unwrap_or(d.photo_size),
+        whole: fabric_data::dataset::ViewSize {
+            size: args.whole_size.unwrap_or(d.whole.size),
+            spp: args.whole_spp.unwrap_or(d.whole.spp),
+        },
+        crop: fabric_data::dataset::ViewSize {
+            size: args.crop_size.unwrap_or(d.crop.size),
+            spp: args.crop_spp.unwrap_or(d.crop.spp),
+        },
+    };
+    let plan = Plan {
+        dir: args.out_dir.clone(),
+        spec: DatasetSpec::new(args.seed, count, scene, views, sampler),
+        shard: args.shard.unwrap_or(Shard::ALL),
+        limit: args.limit,
+    };
+    let work = plan.prepare().map_err(|e| anyhow!(e))?;
+    let bar = ui::progress(work.todo.len() as u64, "generate", args.quiet);
+    let start = Instant::now();
+    let summary = plan.run(&work, &|| bar.inc(1)).map_err(|e| anyhow!(e))?;
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    let mut msg = format!(
+        "{} new samples in {secs:.1} s ({:.1} samples/s), {} already finished, in {}",
+        summary.rendered,
+        summary.rendered as f64 / secs.max(1e-9),
+        summary.skipped,
+        args.out_dir.display()
+    );
+    if summary.remaining > 0 {
+        msg.push_str(&format!("; {} left (rerun to continue)", summary.remaining));
+    }
+    ui::note(args.quiet, &msg);
+    Ok(())
+}
