@@ -74,8 +74,11 @@ pub fn specular_lobe<R: Real>(
     let depth_value = lobe.optical_thickness.value() * denom.value() / cico.value();
     let absorbed = if depth_value > SATURATED_DEPTH || !depth_value.is_finite() {
         R::one()
-    } else {
+    } else if depth_value < 0.25 {
         -(-(lobe.optical_thickness * denom / cico)).expm1()
+    } else {
+        // No cancellation once the depth is not small; exp is cheaper than expm1.
+        R::one() - (-(lobe.optical_thickness * denom / cico)).exp()
     };
     d * absorbed / denom.scale(4.0)
 }

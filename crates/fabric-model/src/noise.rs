@@ -102,13 +102,9 @@ impl SegmentNoise {
         let p = perlin_1d(x, cell.top.index() as u32 + 1);
         let normal_seed = (PERLIN_SCALE * p).floor() as i64 as u64 ^ (cell.segment_key() << 1);
         let normal_random = unit_random(normal_seed ^ 0x5eed_0000_0000_0001);
-        // Seed of Eq. 5: segment index combined with Q (hashed as a pair, not multiplied, so
-        // that (segment 2, Q 3) and (segment 3, Q 2) stay independent).
-        let (a, b) = tea(
-            cell.segment_key() as u32,
-            (cell.segment_key() >> 32) as u32 ^ q,
-        );
-        let spec_seed = ((a as u64) << 32) | b as u64;
+        // Seed of Eq. 5: segment key combined with Q (mixed as a pair, not multiplied, so
+        // that (segment 2, Q 3) and (segment 3, Q 2) stay independent); TEA then hashes it.
+        let spec_seed = cell.segment_key() ^ splitmix64(q as u64);
         let specular_scale = -unit_random(spec_seed).ln();
         Self {
             normal_random,
