@@ -19,18 +19,30 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let settings = RenderSettings::full(&prepared, args.spp, args.seed);
     settings.validate().map_err(|e| anyhow!(e))?;
 
+    let start = std::time::Instant::now();
     let bar = ui::progress(settings.height as u64, "render", args.quiet);
     let tick = |n: u64| bar.inc(n);
     let image = render(&params, &prepared, &settings, Some(&tick)).map_err(|e| anyhow!(e))?;
     bar.finish_and_clear();
 
+    let sixteen = args.bit_depth == BitDepth::Sixteen;
     match format {
-        ImageFormat::Png => io::write_png(
-            &image,
-            scene.image.encoding,
-            args.bit_depth == BitDepth::Sixteen,
-            &args.output,
-        ),
-        ImageFormat::Exr => io::write_exr(&image, &args.output),
+        ImageFormat::Png => io::write_png(&image, scene.image.encoding, sixteen, &args.output)?,
+        ImageFormat::Exr => io::write_exr(&image, &args.output)?,
     }
+    let coverage =
+        image.coverage.iter().map(|&c| c as f64).sum::<f64>() / image.coverage.len() as f64;
+    ui::note(
+        args.quiet,
+        &format!(
+            "wrote {} ({}x{}, {} spp, {:.0}% fabric) in {:.2} s",
+            args.output.display(),
+            settings.width,
+            settings.height,
+            settings.spp,
+            coverage * 100.0,
+            start.elapsed().as_secs_f64()
+        ),
+    );
+    Ok(())
 }

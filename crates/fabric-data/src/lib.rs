@@ -5,6 +5,9 @@
 //! with a deterministic split ([`reader`]), normalised network targets ([`targets`]) and
 //! image encoding and decoding ([`image_io`]).
 
+// Per-channel loops index several arrays at once; iterators would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod dataset;
 pub mod generate;
 pub mod image_io;

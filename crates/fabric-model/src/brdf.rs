@@ -63,7 +63,7 @@ pub fn specular_lobe<R: Real>(
     if ci.value() <= 0.0 || co.value() <= 0.0 {
         return R::zero();
     }
-    let h = wi.add(wo).normalize_or(macro_n);
+    let h = wi.plus(wo).normalize_or(macro_n);
     let alpha = lobe.alpha;
     let d = flake_distribution(h, yarn_t, alpha);
     let si = projected_area(wi, yarn_t, alpha);

@@ -5,6 +5,9 @@
 //! ([`scene`]) and a parallel renderer with forward-mode derivatives ([`render`]). This crate
 //! knows nothing of files, images, candle or argmin.
 
+// Per-channel loops index several arrays at once; iterators would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod brdf;
 pub mod noise;
 pub mod params;

@@ -361,7 +361,7 @@ impl<R: Real> V3<R> {
         Self::new(self.x * s, self.y * s, self.z * s)
     }
     #[inline(always)]
-    pub fn add(self, o: Self) -> Self {
+    pub fn plus(self, o: Self) -> Self {
         Self::new(self.x + o.x, self.y + o.y, self.z + o.z)
     }
     /// Unit vector, or `fallback` where the length is (numerically) zero.
@@ -399,10 +399,10 @@ mod tests {
     #[test]
     fn dual_rules_match_finite_differences() {
         check::<1>(|x| x * x * x, |x| x * x * x, 0.7);
-        check::<1>(|x| Real::sqrt(x), f64::sqrt, 0.3);
-        check::<1>(|x| Real::exp(x), f64::exp, -1.3);
-        check::<1>(|x| Real::expm1(x), f64::exp_m1, 1e-3);
-        check::<1>(|x| Real::ln(x), f64::ln, 2.5);
+        check::<1>(Real::sqrt, f64::sqrt, 0.3);
+        check::<1>(Real::exp, f64::exp, -1.3);
+        check::<1>(Real::expm1, f64::exp_m1, 1e-3);
+        check::<1>(Real::ln, f64::ln, 2.5);
         check::<1>(|x| Real::sin(x) / Real::cos(x), f64::tan, 0.4);
         check::<1>(
             |x| Dual64::cst(1.0) / (x - Dual64::cst(3.0)),

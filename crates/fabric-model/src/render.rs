@@ -330,12 +330,15 @@ pub fn render_f64(
         .collect())
 }
 
+/// One pixel's value and Jacobian rows, in f64.
+pub type PixelJacobian64 = ([f64; 3], [[f64; CONTINUOUS_COUNT]; 3]);
+
 /// Values and Jacobian in f64 (for derivative checks against finite differences).
 pub fn render_jacobian_f64(
     params: &FabricParams,
     scene: &PreparedScene,
     st: &RenderSettings,
-) -> Result<Vec<([f64; 3], [[f64; CONTINUOUS_COUNT]; 3])>, String> {
+) -> Result<Vec<PixelJacobian64>, String> {
     Ok(render_pixels_f64::<Dual64<LOCAL_COUNT>>(params, scene, st)?
         .into_iter()
         .map(|p| (p.value, p.d))
