@@ -290,75 +290,42 @@ fn bad_input_gives_one_line_and_no_output() {
     let out_s = out.to_str().unwrap();
     let with = |field: &str, value: &str| TWILL.replacen(field, value, 1);
 
-    let cases: Vec<(String, &str)> = vec![
+    // (what to replace in the good file, with what, what the error must mention)
+    let edits = [
+        (
+            "\"noise_level\"",
+            "\"noise_levle\": 1, \"noise_level\"",
+            "unknown field",
+        ),
+        ("\"roughness\": 0.25", "\"roughness\": 0", "warp.roughness"),
+        ("\"roughness\": 0.25", "\"roughness\": NaN", "roughness"),
+        ("[0.6, 0.2, 0.1]", "[0.6, -0.2, 0.1]", "warp.diffuse[1]"),
+        ("\"noise_level\": 0", "\"noise_level\": 11", "noise_level"),
+        ("\"twill\"", "\"herringbone\"", "herringbone"),
+        ("\"twill\"", "{\"draft\": []}", "empty"),
+        ("\"twill\"", "{\"draft\": [[1,0],[0]]}", "ragged"),
+        (
+            "\"twill\"",
+            "{\"draft\": [[1,0],[1,1]]}",
+            "never interlaces",
+        ),
+        (
+            "\"schema_version\": 1",
+            "\"schema_version\": 7",
+            "schema_version",
+        ),
+    ];
+    let mut cases: Vec<(String, &str)> = vec![
         (
             d.join("missing.json").to_str().unwrap().to_string(),
             "cannot read",
         ),
         (write("trunc.json", &TWILL[..80]), "EOF"),
         (write("notjson.json", "this is not json"), "expected"),
-        (
-            write(
-                "unknown.json",
-                &with("\"noise_level\"", "\"noise_levle\": 1, \"noise_level\""),
-            ),
-            "unknown field",
-        ),
-        (
-            write(
-                "range.json",
-                &with("\"roughness\": 0.25", "\"roughness\": 0"),
-            ),
-            "warp.roughness",
-        ),
-        (
-            write(
-                "nan.json",
-                &with("\"roughness\": 0.25", "\"roughness\": NaN"),
-            ),
-            "roughness",
-        ),
-        (
-            write("neg.json", &with("[0.6, 0.2, 0.1]", "[0.6, -0.2, 0.1]")),
-            "warp.diffuse[1]",
-        ),
-        (
-            write(
-                "noise.json",
-                &with("\"noise_level\": 0", "\"noise_level\": 11"),
-            ),
-            "noise_level",
-        ),
-        (
-            write("pat.json", &with("\"twill\"", "\"herringbone\"")),
-            "herringbone",
-        ),
-        (
-            write("empty.json", &with("\"twill\"", "{\"draft\": []}")),
-            "empty",
-        ),
-        (
-            write(
-                "ragged.json",
-                &with("\"twill\"", "{\"draft\": [[1,0],[0]]}"),
-            ),
-            "ragged",
-        ),
-        (
-            write(
-                "float.json",
-                &with("\"twill\"", "{\"draft\": [[1,0],[1,1]]}"),
-            ),
-            "never interlaces",
-        ),
-        (
-            write(
-                "version.json",
-                &with("\"schema_version\": 1", "\"schema_version\": 7"),
-            ),
-            "schema_version",
-        ),
     ];
+    for (n, (find, replace, needle)) in edits.iter().enumerate() {
+        cases.push((write(&format!("bad{n}.json"), &with(find, replace)), needle));
+    }
     for (params, needle) in &cases {
         assert_fails(
             &["render", params, "-o", out_s, "--size", "16x16", "-q"],
