@@ -84,6 +84,25 @@ fn renders_linear_exr_and_sixteen_bit_png() {
     assert!(o.status.success(), "{}", stderr(&o));
     let bytes = std::fs::read(&exr).unwrap();
     assert_eq!(&bytes[..4], &[0x76, 0x2f, 0x31, 0x01], "OpenEXR magic");
+    // Read it back: linear RGB, alpha = coverage (0 at the silhouette's outside, 1 inside).
+    use exr::prelude::*;
+    let img = read_first_rgba_layer_from_file(
+        &exr,
+        |res, _| vec![[0f32; 4]; res.width() * res.height()],
+        |px: &mut Vec<[f32; 4]>, pos, (r, g, b, a): (f32, f32, f32, f32)| {
+            px[pos.y() * 32 + pos.x()] = [r, g, b, a]
+        },
+    )
+    .unwrap();
+    let px = &img.layer_data.channel_data.pixels;
+    assert_eq!(px.len(), 32 * 32);
+    assert_eq!(px[16 * 32], [0.0, 0.0, 0.0, 0.0]);
+    let centre = px[16 * 32 + 16];
+    assert_eq!(centre[3], 1.0);
+    assert!(
+        centre[..3].iter().all(|&v| v > 0.0 && v <= 1.0),
+        "{centre:?}"
+    );
     let png16 = dir.path().join("out16.png");
     let o = run(&[
         "render",
