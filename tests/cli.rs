@@ -19,6 +19,20 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// `fabricfit render PARAMS -o OUT EXTRA... -q`, which must succeed.
+fn render_ok(params: &Path, out: &Path, extra: &[&str]) {
+    let mut args = vec![
+        "render",
+        params.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "-q",
+    ];
+    args.extend_from_slice(extra);
+    let o = run(&args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+}
+
 /// Files in a folder (to check nothing, not even a temporary file, was left behind).
 fn listing(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
@@ -40,16 +54,7 @@ fn renders_every_bundled_example_to_png() {
     for name in ["plain", "twill", "twill-90", "satin", "satin-90"] {
         let out = dir.path().join(format!("{name}.png"));
         let ex = repo(&format!("assets/examples/{name}.json"));
-        let o = run(&[
-            "render",
-            ex.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-            "--size",
-            "96x64",
-            "--quiet",
-        ]);
-        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        render_ok(&ex, &out, &["--size", "96x64"]);
         let img = image::open(&out).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), (96, 64));
         // Fabric in the middle, background at the left and right borders.
@@ -70,18 +75,7 @@ fn renders_linear_exr_and_sixteen_bit_png() {
     let params = dir.path().join("p.json");
     std::fs::write(&params, TWILL).unwrap();
     let exr = dir.path().join("out.exr");
-    let o = run(&[
-        "render",
-        params.to_str().unwrap(),
-        "-o",
-        exr.to_str().unwrap(),
-        "--size",
-        "32x32",
-        "--spp",
-        "2",
-        "-q",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    render_ok(&params, &exr, &["--size", "32x32", "--spp", "2"]);
     let bytes = std::fs::read(&exr).unwrap();
     assert_eq!(&bytes[..4], &[0x76, 0x2f, 0x31, 0x01], "OpenEXR magic");
     // Read it back: linear RGB, alpha = coverage (0 at the silhouette's outside, 1 inside).
@@ -104,18 +98,7 @@ fn renders_linear_exr_and_sixteen_bit_png() {
         "{centre:?}"
     );
     let png16 = dir.path().join("out16.png");
-    let o = run(&[
-        "render",
-        params.to_str().unwrap(),
-        "-o",
-        png16.to_str().unwrap(),
-        "--size",
-        "32x32",
-        "--bit-depth",
-        "16",
-        "-q",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    render_ok(&params, &png16, &["--size", "32x32", "--bit-depth", "16"]);
     assert_eq!(
         image::open(&png16).unwrap().color(),
         image::ColorType::Rgb16
@@ -125,20 +108,12 @@ fn renders_linear_exr_and_sixteen_bit_png() {
     let b = dir.path().join("b.png");
     let plane = repo("assets/scenes/plane.json");
     for out in [&a, &b] {
-        let o = run(&[
-            "render",
-            params.to_str().unwrap(),
-            "--scene",
-            plane.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-            "--size",
-            "40x40",
-            "--seed",
-            "3",
-            "-q",
-        ]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        let plane = plane.to_str().unwrap();
+        render_ok(
+            &params,
+            out,
+            &["--scene", plane, "--size", "40x40", "--seed", "3"],
+        );
     }
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
 }

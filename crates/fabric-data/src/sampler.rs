@@ -52,20 +52,6 @@ impl Dist {
             Dist::Fixed(v) => (v, v),
         }
     }
-    /// The CDF, for the distribution tests (continuous distributions only).
-    pub fn cdf(&self, x: f64) -> f64 {
-        match *self {
-            Dist::Uniform(a, b) => ((x - a) / (b - a)).clamp(0.0, 1.0),
-            Dist::UniformSquared(a, b) => {
-                if x <= 0.0 {
-                    0.0
-                } else {
-                    ((x.sqrt() - a) / (b - a)).clamp(0.0, 1.0)
-                }
-            }
-            Dist::Fixed(v) => f64::from(x >= v),
-        }
-    }
 }
 
 /// The distributions to sample. Defaults are Table 2 of the seed (and documented fixed
