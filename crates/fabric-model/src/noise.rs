@@ -71,11 +71,30 @@ pub fn perlin_1d(x: f64, salt: u32) -> f64 {
 
 /// Scale C of Eq. 7.
 pub const PERLIN_SCALE: f64 = 100.0;
-/// Non-integer step along a yarn between the Perlin arguments of consecutive floats (the
-/// golden ratio conjugate: never an integer multiple, so P is never sampled at a zero).
-const FLOAT_STEP: f64 = 0.618_033_988_749_895;
+/// Step along a yarn between the Perlin arguments of consecutive floats: the golden ratio
+/// conjugate / 100, irrational so that P is never sampled at its zeros. Small, because R is
+/// seeded by ⌊C·P⌋ with C = 100: C·P then moves by well under one integer per float, so runs
+/// of neighbouring floats share R (measured neighbour correlation 0.70, against 0.011 for the
+/// earlier per-segment seeding) while floats a few lattice cells apart are independent.
+const FLOAT_STEP: f64 = 0.618_033_988_749_895 / 100.0;
+/// The step the per-segment seeding used (kept for the before/after measurement).
+#[cfg(test)]
+const OLD_FLOAT_STEP: f64 = 0.618_033_988_749_895;
 /// Offset between the Perlin arguments of neighbouring yarns (decorrelates them).
 const YARN_STEP: f64 = 37.414_213_562_373_1;
+
+/// `R(⌊C·P(x)⌋)` of Eq. 7 for the float at Perlin argument `x` of yarn system `kind`.
+///
+/// As in the paper, R is seeded by the integer part of `C·P` alone (with the yarn system as
+/// salt, since P runs on warp and weft separately): floats whose `C·P` fall in the same integer
+/// share their value, which makes the heightfield variation coherent along a yarn. Mixing the
+/// segment key in (as an earlier version did) made U_n independent per float.
+fn normal_random(x: f64, kind: crate::pattern::YarnKind) -> f64 {
+    let salt = kind.index() as u32 + 1;
+    let p = perlin_1d(x, salt);
+    let level = (PERLIN_SCALE * p).floor() as i64 as u64;
+    unit_random(level ^ ((salt as u64) << 40) ^ 0x5eed_0000_0000_0001)
+}
 
 /// The per-segment noise of one yarn float.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -99,9 +118,7 @@ impl SegmentNoise {
         }
         // P runs along each yarn, separately for warp and weft (the kind salts the lattice).
         let x = 0.5 + cell.float_start as f64 * FLOAT_STEP + cell.yarn as f64 * YARN_STEP;
-        let p = perlin_1d(x, cell.top.index() as u32 + 1);
-        let normal_seed = (PERLIN_SCALE * p).floor() as i64 as u64 ^ (cell.segment_key() << 1);
-        let normal_random = unit_random(normal_seed ^ 0x5eed_0000_0000_0001);
+        let normal_random = normal_random(x, cell.top);
         // Seed of Eq. 5: segment key combined with Q (mixed as a pair, not multiplied, so
         // that (segment 2, Q 3) and (segment 3, Q 2) stay independent); TEA then hashes it.
         let spec_seed = cell.segment_key() ^ splitmix64(q as u64);
@@ -229,5 +246,43 @@ mod tests {
             .sum::<f64>()
             / n as f64;
         assert!((m - 1.0).abs() < 0.03, "{m}");
+    }
+
+    fn correlation(pairs: &[(f64, f64)]) -> f64 {
+        let n = pairs.len() as f64;
+        let ma = pairs.iter().map(|p| p.0).sum::<f64>() / n;
+        let mb = pairs.iter().map(|p| p.1).sum::<f64>() / n;
+        let cov = pairs.iter().map(|p| (p.0 - ma) * (p.1 - mb)).sum::<f64>() / n;
+        let va = pairs.iter().map(|p| (p.0 - ma).powi(2)).sum::<f64>() / n;
+        let vb = pairs.iter().map(|p| (p.1 - mb).powi(2)).sum::<f64>() / n;
+        cov / (va * vb).sqrt()
+    }
+
+    /// The seeding before it followed the paper: ⌊C·P⌋ mixed with the unique segment key.
+    fn per_segment_normal_random(c: &CellInfo) -> f64 {
+        let x = 0.5 + c.float_start as f64 * OLD_FLOAT_STEP + c.yarn as f64 * YARN_STEP;
+        let p = perlin_1d(x, c.top.index() as u32 + 1);
+        let seed = (PERLIN_SCALE * p).floor() as i64 as u64 ^ (c.segment_key() << 1);
+        unit_random(seed ^ 0x5eed_0000_0000_0001)
+    }
+
+    #[test]
+    fn normal_noise_is_coherent_along_a_yarn() {
+        let pairs = |f: &dyn Fn(&CellInfo) -> f64, dy: i64, df: i64| -> Vec<(f64, f64)> {
+            (0..40_000)
+                .map(|i| (cell(i % 200, i / 200), cell(i % 200 + dy, i / 200 + df)))
+                .map(|(a, b)| (f(&a), f(&b)))
+                .collect()
+        };
+        let now = |c: &CellInfo| SegmentNoise::of(c, 5).normal_random;
+        // Consecutive floats of one yarn (Eq. 7 seeds R with ⌊C·P⌋ alone).
+        let along = correlation(&pairs(&now, 0, 1));
+        let before = correlation(&pairs(&per_segment_normal_random, 0, 1));
+        assert!(along > 0.5, "neighbour correlation {along}");
+        assert!(before.abs() < 0.05, "per-segment seeding {before}");
+        // Neighbouring yarns and far floats stay uncorrelated.
+        assert!(correlation(&pairs(&now, 1, 0)).abs() < 0.05);
+        assert!(correlation(&pairs(&now, 0, 40)).abs() < 0.05);
+        println!("U_n neighbour correlation: before {before:.3}, now {along:.3}");
     }
 }
