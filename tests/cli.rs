@@ -409,3 +409,57 @@ fn existing_output_survives_a_failed_render() {
     assert!(!o.status.success());
     assert_eq!(std::fs::read(&out).unwrap(), b"old");
 }
+
+#[test]
+fn brdf_hard_cases_are_finite_and_scale_free() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("p.json");
+    std::fs::write(
+        &params,
+        TWILL.replace("\"optical_thickness\": 2.0", "\"optical_thickness\": 0"),
+    )
+    .unwrap();
+    // Both directions 1e-170 above the horizon with Tρ = 0: no specular (it was 1.3e169).
+    let v = brdf(
+        &params,
+        &[
+            "--yarn",
+            "warp",
+            "--normal",
+            "0,0,1",
+            "--tangent",
+            "1,0,0",
+            "--wi",
+            "1,0,1e-170",
+            "--wo",
+            "-1,0,1e-170",
+        ],
+    );
+    assert_eq!(v["specular"], serde_json::json!([0.0, 0.0, 0.0]));
+    for x in v["total"].as_array().unwrap() {
+        assert!(x.as_f64().unwrap().is_finite());
+    }
+    // A direction is normalised by scaling, whatever its length.
+    std::fs::write(&params, TWILL).unwrap();
+    let with_tangent = |t: &str| {
+        brdf(
+            &params,
+            &[
+                "--yarn",
+                "warp",
+                "--normal",
+                "0,0,1",
+                "--tangent",
+                t,
+                "--wi",
+                "0.3,0.1,1",
+                "--wo",
+                "-0.2,0.3,1",
+            ],
+        )
+    };
+    let reference = with_tangent("1,0,0");
+    for t in ["1e-13,0,0", "1e-11,0,0", "1e-300,0,0", "1e300,0,0"] {
+        assert_eq!(with_tangent(t), reference, "tangent {t}");
+    }
+}

@@ -11,6 +11,11 @@ use std::f64::consts::PI;
 /// keeps the derivative finite when X blows up at grazing angles (∞·0 would be NaN).
 const SATURATED_DEPTH: f64 = 40.0;
 
+/// Directions closer to the macro surface than this cosine (an angle of 1e-9 rad) see no
+/// specular: there c_i·c_o would underflow, and a thin layer's f_r ∝ Tρ/(c_i c_o) reaches
+/// absurd values that no pixel (weighted by c_i) can show.
+pub const MIN_COSINE: f64 = 1e-9;
+
 /// Microflake lobe parameters.
 #[derive(Clone, Copy, Debug)]
 pub struct Microflake<R> {
@@ -60,7 +65,7 @@ pub fn specular_lobe<R: Real>(
 ) -> R {
     let ci = wi.dot(macro_n);
     let co = wo.dot(macro_n);
-    if ci.value() <= 0.0 || co.value() <= 0.0 {
+    if ci.value() < MIN_COSINE || co.value() < MIN_COSINE {
         return R::zero();
     }
     let h = wi.plus(wo).normalize_or(macro_n);
@@ -108,8 +113,22 @@ impl BrdfValue {
     }
 }
 
+/// `v / |v|`, exact for any finite non-zero vector: scaled by its largest component first, so
+/// that neither tiny (1e-200) nor huge (1e200) lengths underflow or overflow. `None` for an
+/// exact zero or a non-finite component.
+pub fn unit_direction(v: [f64; 3]) -> Option<[f64; 3]> {
+    let m = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if m == 0.0 || !m.is_finite() || v.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    let s = v.map(|x| x / m);
+    let l = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
+    Some(s.map(|x| x / l))
+}
+
 /// Evaluate f_r (per steradian, no cosine) for one yarn frame used as given: no heightfield
-/// scaling and no noise (U_s = 1). Inputs need not be normalised.
+/// scaling and no noise (U_s = 1). Inputs need not be normalised (see [`unit_direction`]);
+/// a zero or non-finite vector gives f_r = 0.
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate_brdf(
     wi: [f64; 3],
@@ -123,7 +142,7 @@ pub fn evaluate_brdf(
     optical_thickness: f64,
     blend: f64,
 ) -> BrdfValue {
-    let unit = |v: [f64; 3]| V3::<f64>::from_f64(v).normalize_or(V3::from_f64([0.0, 0.0, 0.0]));
+    let unit = |v: [f64; 3]| V3::<f64>::from_f64(unit_direction(v).unwrap_or([0.0; 3]));
     let (wi, wo, m, n, t) = (
         unit(wi),
         unit(wo),
@@ -159,7 +178,7 @@ pub fn evaluate_brdf(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::real::Dual64;
+    use crate::real::{Dual64, Real};
 
     fn v(x: f64, y: f64, z: f64) -> V3<f64> {
         V3::new(x, y, z).normalize_or(V3::new(0.0, 0.0, 1.0))
@@ -379,5 +398,70 @@ mod tests {
         assert_eq!(r.specular[1], 0.0);
         assert!(r.specular[0] > 0.0);
         assert!((r.total()[0] - r.specular[0] - r.diffuse[0]).abs() < 1e-15);
+    }
+
+    #[test]
+    fn near_horizon_and_zero_thickness_give_zero_not_overflow() {
+        // c_i·c_o = 1e-340 underflows: the earlier code took the NaN depth as opaque and
+        // returned 1.3e169 for Tρ = 0.
+        for tau in [0.0, 1e-9, 2.0] {
+            let v = evaluate_brdf(
+                [1.0, 0.0, 1e-170],
+                [-1.0, 0.0, 1e-170],
+                [0.0, 0.0, 1.0],
+                [0.0, 0.0, 1.0],
+                [1.0, 0.0, 0.0],
+                [0.5; 3],
+                [0.5; 3],
+                0.3,
+                tau,
+                0.5,
+            );
+            assert_eq!(v.specular, [0.0; 3], "tau {tau}");
+            assert!(v.total().iter().all(|x| x.is_finite()));
+        }
+        // Tρ = 0 is zero everywhere above the horizon, with a finite ∂/∂Tρ.
+        let tau = Dual64::<1>::var(0.0, 0);
+        let wi = V3::from_f64([1.0, 0.0, 1e-6]).normalize_or(V3::from_f64([0.0, 0.0, 1.0]));
+        let wo = V3::from_f64([-1.0, 0.2, 1e-6]).normalize_or(V3::from_f64([0.0, 0.0, 1.0]));
+        let s = specular_lobe(
+            wi,
+            wo,
+            V3::from_f64([0.0, 0.0, 1.0]),
+            V3::from_f64([1.0, 0.0, 0.0]),
+            Microflake {
+                alpha: Dual64::cst(0.3),
+                optical_thickness: tau,
+            },
+        );
+        assert_eq!(s.v, 0.0);
+        assert!(s.d[0].is_finite() && s.d[0] > 0.0);
+    }
+
+    #[test]
+    fn tiny_and_huge_vectors_normalise_exactly() {
+        let eval = |t: [f64; 3]| {
+            evaluate_brdf(
+                [0.3, 0.1, 1.0],
+                [-0.2, 0.3, 1.0],
+                [0.0, 0.0, 1.0],
+                [0.0, 0.0, 1.0],
+                t,
+                [0.5; 3],
+                [0.5; 3],
+                0.3,
+                2.0,
+                0.5,
+            )
+        };
+        let reference = eval([1.0, 0.0, 0.0]);
+        for scale in [1e-300, 1e-13, 1e-11, 1e300] {
+            assert_eq!(eval([scale, 0.0, 0.0]), reference, "scale {scale}");
+        }
+        assert_eq!(unit_direction([0.0; 3]), None);
+        assert_eq!(unit_direction([f64::NAN, 1.0, 0.0]), None);
+        assert_eq!(unit_direction([f64::INFINITY, 1.0, 0.0]), None);
+        let u = unit_direction([3e-320, 4e-320, 0.0]).unwrap();
+        assert!((u[0] - 0.6).abs() < 1e-3 && (u[1] - 0.8).abs() < 1e-3);
     }
 }
