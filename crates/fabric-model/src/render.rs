@@ -639,4 +639,48 @@ mod tests {
                 .all(|x| x.is_finite() && *x >= 0.0));
         }
     }
+
+    /// FNV-1a over the bits of a render's values, coverage and Jacobian.
+    fn render_hash(img: &JacobianImage) -> u64 {
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let mut eat = |bits: u32| {
+            for b in bits.to_le_bytes() {
+                h = (h ^ b as u64).wrapping_mul(0x100_0000_01b3);
+            }
+        };
+        for (p, rgb) in img.image.rgb.iter().enumerate() {
+            rgb.iter().for_each(|v| eat(v.to_bits()));
+            eat(img.image.coverage[p].to_bits());
+            img.jacobian[p].iter().flatten().for_each(|v| eat(v.to_bits()));
+        }
+        h
+    }
+
+    /// Pins the exact bytes of renders on both surfaces (noise, vignette, rotation on), so
+    /// that refactors of the scene and sampler code are proven behaviour-preserving.
+    #[test]
+    fn render_bytes_are_pinned() {
+        let mut p = FabricParams::example_twill();
+        p.noise_level = 7;
+        let cyl = Scene::default_cylinder();
+        let mut plane =
+            Scene::from_json_str(include_str!("../../../assets/scenes/plane.json")).unwrap();
+        plane.image.vignette_sigma_px = Some(300.0);
+        if let crate::scene::Surface::Plane { rotation_deg, .. } = &mut plane.surface {
+            *rotation_deg = 17.0;
+        }
+        let hashes: Vec<u64> = [cyl, plane]
+            .iter()
+            .map(|sc| {
+                let ps = sc.prepare().unwrap();
+                let st = small(&ps, 40, 3);
+                let value = JacobianImage {
+                    jacobian: vec![[[0.0; CONTINUOUS_COUNT]; 3]; 40 * 40],
+                    image: render(&p, &ps, &st, None).unwrap(),
+                };
+                render_hash(&render_jacobian(&p, &ps, &st, None).unwrap()) ^ render_hash(&value)
+            })
+            .collect();
+        assert_eq!(hashes, [0xb3c0_c6f5_a409_eb42, 0x8241_d110_b8ea_b936], "{hashes:x?}");
+    }
 }
