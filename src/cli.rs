@@ -1,6 +1,7 @@
 //! Every flag of the `fabricfit` command line, parsed in one place.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use fabric_model::limits::MAX_IMAGE_SIDE;
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
@@ -149,11 +150,13 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
         v.trim()
             .parse::<u32>()
             .ok()
-            .filter(|&n| (1..=16384).contains(&n))
+            .filter(|&n| (1..=MAX_IMAGE_SIDE).contains(&n))
     };
     match (parse(w), parse(h)) {
         (Some(w), Some(h)) => Ok((w, h)),
-        _ => Err(format!("\"{s}\" is not WxH with sides in 1..=16384")),
+        _ => Err(format!(
+            "\"{s}\" is not WxH with sides in 1..={MAX_IMAGE_SIDE}"
+        )),
     }
 }
 

@@ -11,6 +11,7 @@
 //! ```
 
 use crate::sampler::SamplerConfig;
+use fabric_model::limits::MAX_IMAGE_SIDE;
 use fabric_model::{FabricParams, PreparedScene, RenderSettings, Scene, Window};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -61,9 +62,9 @@ pub enum View {
 
 impl ViewSpec {
     pub fn validate(&self) -> Result<(), String> {
-        if !(16..=16384).contains(&self.photo_size) {
+        if !(16..=MAX_IMAGE_SIDE).contains(&self.photo_size) {
             return Err(format!(
-                "views.photo_size: {} is out of range [16, 16384]",
+                "views.photo_size: {} is out of range [16, {MAX_IMAGE_SIDE}]",
                 self.photo_size
             ));
         }

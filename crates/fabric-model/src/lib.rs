@@ -9,11 +9,13 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod brdf;
+pub mod limits;
 pub mod noise;
 pub mod params;
 pub mod pattern;
 pub mod real;
 pub mod render;
+pub mod sampler;
 pub mod scene;
 pub mod shading;
 pub mod yarn;

@@ -6,9 +6,10 @@
 //! deterministic for a seed). Pixels are independent, so rows run in parallel with rayon and
 //! the result does not depend on the thread count.
 
-use crate::noise::splitmix64;
+use crate::limits::{MAX_IMAGE_SIDE, MAX_SPP};
 use crate::params::{FabricParams, CONTINUOUS_COUNT};
 use crate::real::{Dual32, Dual64, Partials};
+use crate::sampler::PixelSampler;
 use crate::scene::PreparedScene;
 use crate::shading::{local_to_global, shade, NoiseCache, Shader, ShadingPoint, LOCAL_COUNT};
 use rayon::prelude::*;
@@ -59,15 +60,16 @@ impl RenderSettings {
         if !(w.x0.is_finite() && w.y0.is_finite() && w.x1 > w.x0 && w.y1 > w.y0) {
             return Err(format!("render window {w:?} is empty or not finite"));
         }
-        if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
+        let side = 1..=MAX_IMAGE_SIDE;
+        if !side.contains(&self.width) || !side.contains(&self.height) {
             return Err(format!(
-                "output size {}x{} is out of range [1, 16384]",
+                "output size {}x{} is out of range [1, {MAX_IMAGE_SIDE}]",
                 self.width, self.height
             ));
         }
-        if self.spp == 0 || self.spp > 65536 {
+        if !(1..=MAX_SPP).contains(&self.spp) {
             return Err(format!(
-                "samples per pixel {} is out of range [1, 65536]",
+                "samples per pixel {} is out of range [1, {MAX_SPP}]",
                 self.spp
             ));
         }
@@ -100,17 +102,6 @@ struct PixelOut {
     d: [[f64; CONTINUOUS_COUNT]; 3],
 }
 
-/// Base-2 radical inverse (van der Corput).
-#[inline]
-fn radical_inverse(i: u32) -> f64 {
-    i.reverse_bits() as f64 / 4_294_967_296.0
-}
-
-#[inline]
-fn unit_from(x: u32) -> f64 {
-    x as f64 / 4_294_967_296.0
-}
-
 /// Render one pixel at output position (ix, iy).
 fn render_pixel<R: Partials>(
     sh: &Shader<R>,
@@ -127,9 +118,7 @@ fn render_pixel<R: Partials>(
     let (cx, cy) = (scene.width() as f64 * 0.5, scene.height() as f64 * 0.5);
     let vignette = im.vignette_sigma_px.map(|s| -0.5 / (s * s));
     let gain = im.exposure * scene.scene.light.intensity;
-    let h =
-        splitmix64(st.seed ^ (((iy as u64) << 32) | ix as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    let (r0, r1) = (unit_from(h as u32), unit_from((h >> 32) as u32));
+    let sampler = PixelSampler::new(st.seed, ix, iy, st.spp);
     let n = st.spp;
     let mut out = PixelOut {
         value: [0.0; 3],
@@ -138,8 +127,7 @@ fn render_pixel<R: Partials>(
     };
     let mut hits = 0u32;
     for i in 0..n {
-        let u = ((i as f64 + 0.5) / n as f64 + r0).fract();
-        let v = (radical_inverse(i) + r1).fract();
+        let (u, v) = sampler.sample(i);
         let px = w.x0 + (ix as f64 + u) * sx;
         let py = w.y0 + (iy as f64 + v) * sy;
         let Some(hit) = scene.hit(scene.ray(px, py)) else {
@@ -567,7 +555,7 @@ mod tests {
         use crate::params::*;
         let mut state = 12345u64;
         let mut rnd = || {
-            state = splitmix64(state);
+            state = crate::noise::splitmix64(state);
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
         // Half the draws at a bound, half uniform inside the range.
@@ -651,7 +639,10 @@ mod tests {
         for (p, rgb) in img.image.rgb.iter().enumerate() {
             rgb.iter().for_each(|v| eat(v.to_bits()));
             eat(img.image.coverage[p].to_bits());
-            img.jacobian[p].iter().flatten().for_each(|v| eat(v.to_bits()));
+            img.jacobian[p]
+                .iter()
+                .flatten()
+                .for_each(|v| eat(v.to_bits()));
         }
         h
     }
@@ -681,6 +672,10 @@ mod tests {
                 render_hash(&render_jacobian(&p, &ps, &st, None).unwrap()) ^ render_hash(&value)
             })
             .collect();
-        assert_eq!(hashes, [0xb3c0_c6f5_a409_eb42, 0x8241_d110_b8ea_b936], "{hashes:x?}");
+        assert_eq!(
+            hashes,
+            [0xb3c0_c6f5_a409_eb42, 0x8241_d110_b8ea_b936],
+            "{hashes:x?}"
+        );
     }
 }
