@@ -209,6 +209,12 @@ impl DatasetSpec {
     pub fn sample_seed(&self, index: u64) -> u64 {
         fabric_model::noise::splitmix64(self.seed ^ fabric_model::noise::splitmix64(index))
     }
+
+    /// The parameters of sample `index`: the one path generation and its tests share.
+    pub fn sample_params(&self, index: u64) -> FabricParams {
+        self.sampler
+            .sample(&mut crate::rng::Rng::new(self.sample_seed(index)))
+    }
 }
 
 /// File names of one sample, relative to the dataset folder.

@@ -10,7 +10,6 @@ use crate::dataset::{
     finished_records, DatasetSpec, Record, SampleFiles, Shard, View, DATASET_FILE,
 };
 use crate::image_io::{png_bytes, write_bytes_atomic, TEMP_PREFIX};
-use crate::rng::Rng;
 use fabric_model::{render, FabricParams, PreparedScene};
 use rayon::prelude::*;
 use std::io::Write;
@@ -52,7 +51,7 @@ pub fn render_sample(
     index: u64,
 ) -> Result<(FabricParams, Vec<u8>, Vec<u8>), String> {
     let seed = spec.sample_seed(index);
-    let params = spec.sampler.sample(&mut Rng::new(seed));
+    let params = spec.sample_params(index);
     let enc = spec.scene.image.encoding;
     let whole = render(
         &params,

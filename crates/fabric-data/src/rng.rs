@@ -9,11 +9,6 @@ pub struct Rng {
 }
 
 impl Rng {
-    /// The generator of sample `index` of a dataset with seed `seed`.
-    pub fn for_sample(seed: u64, index: u64) -> Self {
-        Self::new(splitmix64(seed) ^ splitmix64(index.wrapping_add(0x632b_e59b_d9b4_e019)))
-    }
-
     pub fn new(seed: u64) -> Self {
         let mut z = seed;
         let mut s = [0u64; 4];
@@ -52,17 +47,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn deterministic_and_distinct_per_sample() {
-        let a: Vec<u64> = (0..4).map(|_| Rng::for_sample(1, 2).next_u64()).collect();
+    fn deterministic_and_pinned() {
+        let a: Vec<u64> = (0..4).map(|_| Rng::new(2).next_u64()).collect();
         assert!(a.windows(2).all(|w| w[0] == w[1]));
-        assert_ne!(
-            Rng::for_sample(1, 2).next_u64(),
-            Rng::for_sample(1, 3).next_u64()
-        );
-        assert_ne!(
-            Rng::for_sample(1, 2).next_u64(),
-            Rng::for_sample(2, 2).next_u64()
-        );
+        assert_ne!(Rng::new(2).next_u64(), Rng::new(3).next_u64());
         // Pinned against an independent implementation (Python, same seeding): changing
         // the generator silently would change every dataset.
         assert_eq!(Rng::new(0).next_u64(), 0x422e_a740_d097_7210);

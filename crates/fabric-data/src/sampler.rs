@@ -5,6 +5,7 @@
 //! then for warp and then weft: density, roughness, k_d (3), m, β, u_max; then w, Q, Tρ.
 
 use crate::rng::Rng;
+use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS};
 use fabric_model::params::{
     PatternSpec, Range, YarnParams, ALBEDO_RANGE, BLEND_RANGE, DENSITY_RANGE, HEIGHTFIELD_RANGE,
     INCLINATION_RANGE, MAX_NOISE_LEVEL, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE, SCHEMA_VERSION,
@@ -81,6 +82,17 @@ pub struct SamplerConfig {
     pub optical_thickness: Dist,
 }
 
+/// Table 2's distribution of a parameter, from the parameter table; parameters Table 2 leaves
+/// out are fixed at their documented default.
+fn table2(system: System, quantity: Quantity) -> Dist {
+    let spec = &CONTINUOUS[index_of(system, quantity)];
+    match spec.table2 {
+        Some(Sampling::Uniform(a, b)) => Dist::Uniform(a, b),
+        Some(Sampling::UniformSquared(a, b)) => Dist::UniformSquared(a, b),
+        None => Dist::Fixed(spec.default),
+    }
+}
+
 impl Default for SamplerConfig {
     fn default() -> Self {
         Self {
@@ -88,15 +100,16 @@ impl Default for SamplerConfig {
                 .iter()
                 .map(|p| p.name().to_string())
                 .collect(),
-            density: Dist::Uniform(45.0, 335.0),
-            roughness: Dist::UniformSquared(0.1, 1.0),
-            diffuse: Dist::Uniform(0.0, 1.0),
+            density: table2(System::Warp, Quantity::Density),
+            roughness: table2(System::Warp, Quantity::Roughness),
+            diffuse: table2(System::Warp, Quantity::Diffuse(0)),
+            // k_s = k_d^m: m is Table 2's own variable, not a model parameter.
             specular_exponent: Dist::Uniform(0.0, 1.0),
-            heightfield_scale: Dist::Uniform(0.1, 2.0),
-            max_inclination: Dist::Fixed(fabric_model::params::DEFAULT_MAX_INCLINATION_DEG),
-            diffuse_blend: Dist::Uniform(0.0, 1.0),
+            heightfield_scale: table2(System::Warp, Quantity::HeightfieldScale),
+            max_inclination: table2(System::Warp, Quantity::MaxInclination),
+            diffuse_blend: table2(System::Fabric, Quantity::DiffuseBlend),
             noise_levels: (0..=MAX_NOISE_LEVEL).collect(),
-            optical_thickness: Dist::Fixed(fabric_model::params::DEFAULT_OPTICAL_THICKNESS),
+            optical_thickness: table2(System::Fabric, Quantity::OpticalThickness),
         }
     }
 }
@@ -207,16 +220,26 @@ impl SamplerConfig {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     const N: usize = 20_000;
 
+    /// Sample `i` of a dataset with seed `seed` and sampler `c`, through the generator's path.
+    pub(crate) fn sample_of(c: &SamplerConfig, seed: u64, i: u64) -> FabricParams {
+        let spec = crate::DatasetSpec::new(
+            seed,
+            i + 1,
+            fabric_model::Scene::default_cylinder(),
+            crate::ViewSpec::default(),
+            c.clone(),
+        );
+        spec.sample_params(i)
+    }
+
     fn samples() -> Vec<FabricParams> {
         let c = SamplerConfig::default();
-        (0..N as u64)
-            .map(|i| c.sample(&mut Rng::for_sample(2024, i)))
-            .collect()
+        (0..N as u64).map(|i| sample_of(&c, 2024, i)).collect()
     }
 
     /// Kolmogorov–Smirnov statistic of `xs` against `cdf`.
@@ -366,15 +389,15 @@ mod tests {
     fn overrides_apply_and_bad_configs_are_refused() {
         let c = SamplerConfig::from_json_str(r#"{"patterns": ["satin"], "noise_levels": [10], "optical_thickness": {"uniform": [0.5, 4.0]}}"#).unwrap();
         for i in 0..50 {
-            let p = c.sample(&mut Rng::for_sample(1, i));
+            let p = sample_of(&c, 1, i);
             assert_eq!(p.pattern, PatternSpec::Builtin(BuiltinPattern::Satin));
             assert_eq!(p.noise_level, 10);
             assert!((0.5..=4.0).contains(&p.optical_thickness));
         }
         // Overriding one distribution leaves the draws of the others unchanged.
         let d = SamplerConfig::default();
-        let a = d.sample(&mut Rng::for_sample(1, 3));
-        let b = c.sample(&mut Rng::for_sample(1, 3));
+        let a = sample_of(&d, 1, 3);
+        let b = sample_of(&c, 1, 3);
         assert_eq!(a.warp, b.warp);
         assert!(
             SamplerConfig::from_json_str(r#"{"density": {"uniform": [1, 400]}}"#)

@@ -11,6 +11,7 @@
 pub mod brdf;
 pub mod limits;
 pub mod noise;
+pub mod param_table;
 pub mod params;
 pub mod pattern;
 pub mod real;

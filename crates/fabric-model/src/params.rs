@@ -186,102 +186,8 @@ fn check(errors: &mut Vec<ParamsError>, field: String, v: f64, r: Range) {
     }
 }
 
-/// Names of the continuous parameters, in the order of [`FabricParams::continuous`] and of
-/// the Jacobian's columns.
-pub const CONTINUOUS_NAMES: [&str; CONTINUOUS_COUNT] = [
-    "warp.density",
-    "warp.roughness",
-    "warp.diffuse[0]",
-    "warp.diffuse[1]",
-    "warp.diffuse[2]",
-    "warp.specular[0]",
-    "warp.specular[1]",
-    "warp.specular[2]",
-    "warp.heightfield_scale",
-    "warp.max_inclination",
-    "weft.density",
-    "weft.roughness",
-    "weft.diffuse[0]",
-    "weft.diffuse[1]",
-    "weft.diffuse[2]",
-    "weft.specular[0]",
-    "weft.specular[1]",
-    "weft.specular[2]",
-    "weft.heightfield_scale",
-    "weft.max_inclination",
-    "diffuse_blend",
-    "optical_thickness",
-];
-pub const CONTINUOUS_COUNT: usize = 22;
-/// Continuous parameters per yarn system (the first ten of each block above).
-pub const YARN_PARAM_COUNT: usize = 10;
-
-impl YarnParams {
-    fn to_vec(&self) -> [f64; YARN_PARAM_COUNT] {
-        let [d0, d1, d2] = self.diffuse;
-        let [s0, s1, s2] = self.specular;
-        [
-            self.density,
-            self.roughness,
-            d0,
-            d1,
-            d2,
-            s0,
-            s1,
-            s2,
-            self.heightfield_scale,
-            self.max_inclination,
-        ]
-    }
-    fn set_from(&mut self, v: &[f64]) {
-        self.density = v[0];
-        self.roughness = v[1];
-        self.diffuse = [v[2], v[3], v[4]];
-        self.specular = [v[5], v[6], v[7]];
-        self.heightfield_scale = v[8];
-        self.max_inclination = v[9];
-    }
-    fn validate(&self, prefix: &str, errors: &mut Vec<ParamsError>) {
-        check(
-            errors,
-            format!("{prefix}.density"),
-            self.density,
-            DENSITY_RANGE,
-        );
-        check(
-            errors,
-            format!("{prefix}.roughness"),
-            self.roughness,
-            ROUGHNESS_RANGE,
-        );
-        for c in 0..3 {
-            check(
-                errors,
-                format!("{prefix}.diffuse[{c}]"),
-                self.diffuse[c],
-                ALBEDO_RANGE,
-            );
-            check(
-                errors,
-                format!("{prefix}.specular[{c}]"),
-                self.specular[c],
-                ALBEDO_RANGE,
-            );
-        }
-        check(
-            errors,
-            format!("{prefix}.heightfield_scale"),
-            self.heightfield_scale,
-            HEIGHTFIELD_RANGE,
-        );
-        check(
-            errors,
-            format!("{prefix}.max_inclination"),
-            self.max_inclination,
-            INCLINATION_RANGE,
-        );
-    }
-}
+use crate::param_table::CONTINUOUS;
+pub use crate::param_table::{CONTINUOUS_COUNT, CONTINUOUS_NAMES, YARN_PARAM_COUNT};
 
 impl FabricParams {
     /// Parse and validate a `params.json` document.
@@ -328,20 +234,9 @@ impl FabricParams {
                 message: e,
             });
         }
-        self.warp.validate("warp", &mut errors);
-        self.weft.validate("weft", &mut errors);
-        check(
-            &mut errors,
-            "diffuse_blend".into(),
-            self.diffuse_blend,
-            BLEND_RANGE,
-        );
-        check(
-            &mut errors,
-            "optical_thickness".into(),
-            self.optical_thickness,
-            OPTICAL_THICKNESS_RANGE,
-        );
+        for spec in &CONTINUOUS {
+            check(&mut errors, spec.name.into(), spec.get(self), spec.valid);
+        }
         if !(0..=MAX_NOISE_LEVEL as i64).contains(&self.noise_level) {
             errors.push(ParamsError {
                 field: "noise_level".into(),
@@ -371,20 +266,38 @@ impl FabricParams {
 
     /// The continuous parameters as a flat vector, ordered as [`CONTINUOUS_NAMES`].
     pub fn continuous(&self) -> [f64; CONTINUOUS_COUNT] {
-        let mut v = [0.0; CONTINUOUS_COUNT];
-        v[..10].copy_from_slice(&self.warp.to_vec());
-        v[10..20].copy_from_slice(&self.weft.to_vec());
-        v[20] = self.diffuse_blend;
-        v[21] = self.optical_thickness;
-        v
+        CONTINUOUS.map(|spec| spec.get(self))
     }
 
     /// Replace the continuous parameters (the inverse of [`Self::continuous`]).
     pub fn set_continuous(&mut self, v: &[f64; CONTINUOUS_COUNT]) {
-        self.warp.set_from(&v[..10]);
-        self.weft.set_from(&v[10..20]);
-        self.diffuse_blend = v[20];
-        self.optical_thickness = v[21];
+        for (spec, &x) in CONTINUOUS.iter().zip(v) {
+            spec.set(self, x);
+        }
+    }
+
+    /// A parameter set with every continuous parameter at its documented default
+    /// (`param_table::CONTINUOUS`), no noise, and the given pattern.
+    pub fn defaults(pattern: PatternSpec) -> Self {
+        let yarn = YarnParams {
+            density: 0.0,
+            roughness: 0.0,
+            diffuse: [0.0; 3],
+            specular: [0.0; 3],
+            heightfield_scale: 0.0,
+            max_inclination: 0.0,
+        };
+        let mut p = Self {
+            schema_version: SCHEMA_VERSION,
+            pattern,
+            warp: yarn.clone(),
+            weft: yarn,
+            diffuse_blend: 0.0,
+            noise_level: DEFAULT_NOISE_LEVEL as i64,
+            optical_thickness: 0.0,
+        };
+        p.set_continuous(&CONTINUOUS.map(|spec| spec.default));
+        p
     }
 
     /// The reference parameter set (a twill), handy for tests and docs.

@@ -9,32 +9,58 @@
 
 use crate::brdf::{diffuse_cosine, specular_lobe, Microflake};
 use crate::noise::SegmentNoise;
-use crate::params::{FabricParams, YARN_PARAM_COUNT};
+use crate::param_table::{index_of, Quantity, System};
+use crate::params::FabricParams;
 use crate::pattern::{CellInfo, WeavePattern, YarnKind};
 use crate::real::{Partials, V3};
 use crate::yarn::{locate, shading_frame};
+
+/// Which yarn a local variable reads: a fixed system, or the yarn on top at the point.
+#[derive(Clone, Copy)]
+enum LocalSystem {
+    Fixed(System),
+    Top,
+}
+
+/// The local derivative variables, in order: both densities (they place every yarn), the
+/// top yarn's own parameters, then the fabric-wide ones. Columns come from the parameter
+/// table, so this list is the only place the local layout is written.
+const LOCAL_VARIABLES: [(LocalSystem, Quantity); LOCAL_COUNT] = [
+    (LocalSystem::Fixed(System::Warp), Quantity::Density),
+    (LocalSystem::Fixed(System::Weft), Quantity::Density),
+    (LocalSystem::Top, Quantity::Roughness),
+    (LocalSystem::Top, Quantity::Diffuse(0)),
+    (LocalSystem::Top, Quantity::Diffuse(1)),
+    (LocalSystem::Top, Quantity::Diffuse(2)),
+    (LocalSystem::Top, Quantity::Specular(0)),
+    (LocalSystem::Top, Quantity::Specular(1)),
+    (LocalSystem::Top, Quantity::Specular(2)),
+    (LocalSystem::Top, Quantity::HeightfieldScale),
+    (LocalSystem::Top, Quantity::MaxInclination),
+    (LocalSystem::Fixed(System::Fabric), Quantity::DiffuseBlend),
+    (
+        LocalSystem::Fixed(System::Fabric),
+        Quantity::OpticalThickness,
+    ),
+];
 
 /// Number of local derivative variables.
 pub const LOCAL_COUNT: usize = 13;
 
 /// The local variable `l` as a column of the global parameter vector, for each top yarn.
-pub fn local_to_global(kind: YarnKind) -> [usize; LOCAL_COUNT] {
-    let y = kind.index() * YARN_PARAM_COUNT;
-    [
-        0,
-        10,
-        y + 1,
-        y + 2,
-        y + 3,
-        y + 4,
-        y + 5,
-        y + 6,
-        y + 7,
-        y + 8,
-        y + 9,
-        20,
-        21,
-    ]
+pub const fn local_to_global(kind: YarnKind) -> [usize; LOCAL_COUNT] {
+    let mut g = [0; LOCAL_COUNT];
+    let mut l = 0;
+    while l < LOCAL_COUNT {
+        let (sys, q) = LOCAL_VARIABLES[l];
+        let sys = match sys {
+            LocalSystem::Fixed(s) => s,
+            LocalSystem::Top => System::of(kind),
+        };
+        g[l] = index_of(sys, q);
+        l += 1;
+    }
+    g
 }
 
 /// The material as seen by a point whose top yarn is `kind`, lifted into `R`.
@@ -54,22 +80,21 @@ pub struct ShadingMaterial<R> {
 impl<R: Partials> ShadingMaterial<R> {
     /// Lift the parameters with derivative seeds for a point whose top yarn is `kind`.
     pub fn lift(p: &FabricParams, kind: YarnKind) -> Self {
-        let y = p.yarn(kind);
-        let v = R::variable;
+        let all = p.continuous();
+        let columns = local_to_global(kind);
+        let v: [R; LOCAL_COUNT] = std::array::from_fn(|l| R::variable(all[columns[l]], l));
+        let [warp_density, weft_density, roughness, d0, d1, d2, s0, s1, s2, heightfield_scale, max_inclination, diffuse_blend, optical_thickness] =
+            v;
         Self {
-            warp_density: v(p.warp.density, 0),
-            weft_density: v(p.weft.density, 1),
-            roughness: v(y.roughness, 2),
-            diffuse: [v(y.diffuse[0], 3), v(y.diffuse[1], 4), v(y.diffuse[2], 5)],
-            specular: [
-                v(y.specular[0], 6),
-                v(y.specular[1], 7),
-                v(y.specular[2], 8),
-            ],
-            heightfield_scale: v(y.heightfield_scale, 9),
-            max_inclination: v(y.max_inclination, 10),
-            diffuse_blend: v(p.diffuse_blend, 11),
-            optical_thickness: v(p.optical_thickness, 12),
+            warp_density,
+            weft_density,
+            roughness,
+            diffuse: [d0, d1, d2],
+            specular: [s0, s1, s2],
+            heightfield_scale,
+            max_inclination,
+            diffuse_blend,
+            optical_thickness,
         }
     }
 }
