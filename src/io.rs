@@ -12,7 +12,7 @@ pub fn read_text(path: &Path, what: &str) -> Result<String> {
 
 pub fn read_params(path: &Path) -> Result<FabricParams> {
     let text = read_text(path, "parameter file")?;
-    FabricParams::from_json_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    FabricParams::from_json_str(&text).with_context(|| path.display().to_string())
 }
 
 pub fn read_scene(path: Option<&Path>) -> Result<Scene> {
@@ -20,7 +20,7 @@ pub fn read_scene(path: Option<&Path>) -> Result<Scene> {
         None => Ok(Scene::default_cylinder()),
         Some(p) => {
             let text = read_text(p, "scene file")?;
-            Scene::from_json_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
+            Scene::from_json_str(&text).with_context(|| p.display().to_string())
         }
     }
 }
@@ -68,19 +68,26 @@ fn parent_dir(path: &Path) -> PathBuf {
 }
 
 pub fn write_png(img: &Image, enc: Encoding, sixteen_bit: bool, path: &Path) -> Result<()> {
-    let bytes = image_io::png_bytes(img, enc, sixteen_bit).map_err(anyhow::Error::msg)?;
-    image_io::write_bytes_atomic(path, &bytes).map_err(anyhow::Error::msg)
+    let bytes = image_io::png_bytes(img, enc, sixteen_bit)?;
+    Ok(image_io::write_bytes_atomic(path, &bytes)?)
 }
 
-/// Linear f32 RGBA; alpha is the fabric coverage of each pixel.
+/// Linear f32 RGBA; alpha is the fabric coverage of each pixel. Blocks are compressed and
+/// written in increasing order on one thread, so the same render gives the same bytes.
 pub fn write_exr(img: &Image, path: &Path) -> Result<()> {
-    image_io::write_atomic(path, |tmp| {
-        let w = img.width as usize;
-        exr::prelude::write_rgba_file(tmp, w, img.height as usize, |x, y| {
-            let p = img.rgb[y * w + x];
-            (p[0], p[1], p[2], img.coverage[y * w + x])
-        })
-        .map_err(|e| format!("cannot write {}: {e}", path.display()))
-    })
-    .map_err(anyhow::Error::msg)
+    use exr::prelude::{Image as ExrImage, LineOrder, SpecificChannels, Vec2, WritableImage};
+    let w = img.width as usize;
+    let channels = SpecificChannels::rgba(|Vec2(x, y): Vec2<usize>| {
+        let p = img.rgb[y * w + x];
+        (p[0], p[1], p[2], img.coverage[y * w + x])
+    });
+    let mut exr_image = ExrImage::from_channels((w, img.height as usize), channels);
+    exr_image.layer_data.encoding.line_order = LineOrder::Increasing;
+    Ok(image_io::write_atomic(path, |tmp| {
+        exr_image
+            .write()
+            .non_parallel()
+            .to_file(tmp)
+            .map_err(|e| fabric_data::DataError::file(path, format!("cannot write EXR: {e}")))
+    })?)
 }

@@ -2,11 +2,34 @@
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-/// Print a one-line error for `e` and its causes.
+/// Print a one-line error for `e` and its causes, worded for the command line.
 pub fn print_error(e: &anyhow::Error) {
-    let mut line = format!("{e:#}");
+    let mut line = describe(e);
     line.retain(|c| c != '\n');
     eprintln!("fabricfit: error: {line}");
+}
+
+/// The one place where library errors become user messages: the context chain joined by
+/// ": ", with options named by their flags rather than their dataset.json paths.
+fn describe(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        if let Some(fabric_data::DataError::View { option, message }) =
+            cause.downcast_ref::<fabric_data::DataError>()
+        {
+            parts.push(format!("{}: {message}", option.flag()));
+            break;
+        }
+        let text = cause.to_string();
+        // anyhow's chain repeats a source's text inside its parent's for transparent errors.
+        if parts.last().is_none_or(|last| !last.ends_with(&text)) {
+            parts.push(text);
+        }
+        if cause.downcast_ref::<fabric_data::DataError>().is_some() {
+            break; // its Display already includes its io::Error source
+        }
+    }
+    parts.join(": ")
 }
 
 /// Print a command-line usage error from clap as one line (without the usage block).

@@ -463,3 +463,50 @@ fn brdf_hard_cases_are_finite_and_scale_free() {
         assert_eq!(with_tangent(t), reference, "tangent {t}");
     }
 }
+
+#[test]
+fn errors_speak_json_and_flags_not_rust() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let scene = repo("assets/scenes/cylinder.json");
+    let twill = repo("assets/examples/twill.json");
+    let out = d.join("out.png");
+    let out_s = out.to_str().unwrap();
+    assert_fails(
+        &["render", scene.to_str().unwrap(), "-o", out_s],
+        "this is a scene file, not a parameter file",
+        d,
+    );
+    let args = ["render", twill.to_str().unwrap(), "--scene"];
+    let mut swapped = args.to_vec();
+    swapped.extend([twill.to_str().unwrap(), "-o", out_s]);
+    assert_fails(&swapped, "this is a parameter file, not a scene file", d);
+    let sampler = d.join("sampler.json");
+    std::fs::write(&sampler, r#"{"density": {"uniform": [1]}}"#).unwrap();
+    let ds = d.join("ds");
+    let o = run(&[
+        "generate",
+        ds.to_str().unwrap(),
+        "--count",
+        "1",
+        "--sampler",
+        sampler.to_str().unwrap(),
+    ]);
+    let e = stderr(&o);
+    assert!(e.contains("a list of two numbers"), "{e}");
+    let o = run(&[
+        "generate",
+        ds.to_str().unwrap(),
+        "--count",
+        "1",
+        "--photo-size",
+        "5",
+    ]);
+    let e = stderr(&o);
+    assert!(e.contains("--photo-size: 5"), "{e}");
+    for e in [e] {
+        for rust in ["struct", "variant", "Dist::", "views."] {
+            assert!(!e.contains(rust), "{e}");
+        }
+    }
+}

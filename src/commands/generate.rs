@@ -3,13 +3,13 @@
 use crate::cli::GenerateArgs;
 use crate::io;
 use crate::ui;
-use anyhow::{anyhow, Result};
+use anyhow::{Context, Result};
 use fabric_data::{merge, DatasetSpec, Plan, SamplerConfig, Shard, ViewSpec};
 use std::time::Instant;
 
 pub fn run(args: &GenerateArgs) -> Result<()> {
     if args.merge {
-        let n = merge(&args.out_dir).map_err(|e| anyhow!(e))?;
+        let n = merge(&args.out_dir)?;
         ui::note(
             args.quiet,
             &format!(
@@ -24,7 +24,7 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
     let mut sampler = match &args.sampler {
         None => SamplerConfig::default(),
         Some(p) => SamplerConfig::from_json_str(&io::read_text(p, "sampler file")?)
-            .map_err(|e| anyhow!("{}: {e}", p.display()))?,
+            .with_context(|| p.display().to_string())?,
     };
     if !args.patterns.is_empty() {
         sampler.patterns = args.patterns.clone();
@@ -47,10 +47,10 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
         shard: args.shard.unwrap_or(Shard::ALL),
         limit: args.limit,
     };
-    let work = plan.prepare().map_err(|e| anyhow!(e))?;
+    let work = plan.prepare()?;
     let bar = ui::progress(work.todo.len() as u64, "generate", args.quiet);
     let start = Instant::now();
-    let summary = plan.run(&work, &|| bar.inc(1)).map_err(|e| anyhow!(e))?;
+    let summary = plan.run(&work, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     let mut msg = format!(

@@ -3,7 +3,7 @@
 use crate::cli::{BitDepth, RenderArgs};
 use crate::io::{self, ImageFormat};
 use crate::ui;
-use anyhow::{anyhow, Result};
+use anyhow::{Context, Result};
 use fabric_model::{render, RenderSettings};
 
 pub fn run(args: &RenderArgs) -> Result<()> {
@@ -15,14 +15,14 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         scene.camera.width = w;
         scene.camera.height = h;
     }
-    let prepared = scene.prepare().map_err(|e| anyhow!("scene: {e}"))?;
+    let prepared = scene.prepare().context("scene")?;
     let settings = RenderSettings::full(&prepared, args.spp, args.seed);
-    settings.validate().map_err(|e| anyhow!(e))?;
+    settings.validate()?;
 
     let start = std::time::Instant::now();
     let bar = ui::progress(settings.height as u64, "render", args.quiet);
     let tick = |n: u64| bar.inc(n);
-    let image = render(&params, &prepared, &settings, Some(&tick)).map_err(|e| anyhow!(e))?;
+    let image = render(&params, &prepared, &settings, Some(&tick))?;
     bar.finish_and_clear();
 
     let sixteen = args.bit_depth == BitDepth::Sixteen;

@@ -10,8 +10,13 @@
 //! OUT_DIR/samples/00000/00000042.json       the sample's params.json
 //! ```
 
+use crate::error::DataError;
+use crate::error::ViewOption;
 use crate::sampler::SamplerConfig;
 use fabric_model::limits::MAX_IMAGE_SIDE;
+
+/// Largest samples per pixel of a view.
+pub const MAX_VIEW_SPP: u32 = 4096;
 use fabric_model::{FabricParams, PreparedScene, RenderSettings, Scene, Window};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -61,36 +66,43 @@ pub enum View {
 }
 
 impl ViewSpec {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), DataError> {
         if !(16..=MAX_IMAGE_SIDE).contains(&self.photo_size) {
-            return Err(format!(
-                "views.photo_size: {} is out of range [16, {MAX_IMAGE_SIDE}]",
-                self.photo_size
-            ));
+            return Err(DataError::View {
+                option: ViewOption::PhotoSize,
+                message: format!("{} is out of range [16, {MAX_IMAGE_SIDE}]", self.photo_size),
+            });
         }
-        for (name, v) in [("whole", self.whole), ("crop", self.crop)] {
+        let views = [
+            (self.whole, ViewOption::WholeSize, ViewOption::WholeSpp),
+            (self.crop, ViewOption::CropSize, ViewOption::CropSpp),
+        ];
+        for (v, size, spp) in views {
             if v.size == 0 || v.size > self.photo_size {
-                return Err(format!(
-                    "views.{name}.size: {} is out of range [1, photo_size = {}]",
-                    v.size, self.photo_size
-                ));
+                return Err(DataError::View {
+                    option: size,
+                    message: format!(
+                        "{} is out of range [1, photo size = {}]",
+                        v.size, self.photo_size
+                    ),
+                });
             }
-            if v.spp == 0 || v.spp > 4096 {
-                return Err(format!(
-                    "views.{name}.spp: {} is out of range [1, 4096]",
-                    v.spp
-                ));
+            if v.spp == 0 || v.spp > MAX_VIEW_SPP {
+                return Err(DataError::View {
+                    option: spp,
+                    message: format!("{} is out of range [1, {MAX_VIEW_SPP}]", v.spp),
+                });
             }
         }
         Ok(())
     }
 
     /// The scene with its camera set to the photo resolution (square).
-    pub fn photo_scene(&self, scene: &Scene) -> Result<PreparedScene, String> {
+    pub fn photo_scene(&self, scene: &Scene) -> Result<PreparedScene, DataError> {
         let mut s = scene.clone();
         s.camera.width = self.photo_size;
         s.camera.height = self.photo_size;
-        s.prepare()
+        Ok(s.prepare()?)
     }
 
     /// Render settings of a view, for a per-sample render seed.
@@ -161,25 +173,24 @@ impl DatasetSpec {
         }
     }
 
-    pub fn read(dir: &Path) -> Result<Option<Self>, String> {
+    pub fn read(dir: &Path) -> Result<Option<Self>, DataError> {
         let path = dir.join(DATASET_FILE);
         let text = match std::fs::read_to_string(&path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
+            Err(e) => return Err(DataError::io("read", &path, e)),
         };
-        let spec: DatasetSpec = serde_json::from_str(&text).map_err(|e| {
-            format!(
-                "{}: not a fabricfit dataset description: {e}",
-                path.display()
-            )
-        })?;
+        let spec: DatasetSpec = fabric_model::json::parse(&text, "a dataset description", &[])
+            .map_err(|e| {
+                DataError::file(&path, format!("not a fabricfit dataset description: {e}"))
+            })?;
         if spec.format != DATASET_FORMAT || spec.version != DATASET_VERSION {
-            return Err(format!(
-                "{}: format {} version {} is not supported",
-                path.display(),
-                spec.format,
-                spec.version
+            return Err(DataError::file(
+                &path,
+                format!(
+                    "format {} version {} is not supported",
+                    spec.format, spec.version
+                ),
             ));
         }
         Ok(Some(spec))
@@ -286,9 +297,9 @@ impl Shard {
 }
 
 /// All manifest files in a dataset folder.
-pub fn manifest_paths(dir: &Path) -> Result<Vec<PathBuf>, String> {
+pub fn manifest_paths(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| format!("cannot read {}: {e}", dir.display()))?
+        .map_err(|e| DataError::io("read", &dir, e))?
         .filter_map(|e| e.ok())
         .map(|e| e.path())
         .filter(|p| {
@@ -302,9 +313,8 @@ pub fn manifest_paths(dir: &Path) -> Result<Vec<PathBuf>, String> {
 
 /// The records of one manifest. A last line without its newline is an interrupted write and
 /// is ignored (its sample is redone); any other bad line is an error.
-pub fn read_manifest(path: &Path) -> Result<Vec<Record>, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+pub fn read_manifest(path: &Path) -> Result<Vec<Record>, DataError> {
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io("read", &path, e))?;
     let complete = match text.rfind('\n') {
         Some(i) => &text[..=i],
         None => "",
@@ -314,14 +324,16 @@ pub fn read_manifest(path: &Path) -> Result<Vec<Record>, String> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(n, l)| {
-            serde_json::from_str(l).map_err(|e| format!("{} line {}: {e}", path.display(), n + 1))
+            serde_json::from_str(l).map_err(|e| {
+                DataError::file(path, format!("line {}: not a manifest record: {e}", n + 1))
+            })
         })
         .collect()
 }
 
 /// Every finished sample of a dataset folder, one record per index (the last one written
 /// wins), sorted by index; a record counts only if its files exist.
-pub fn finished_records(dir: &Path) -> Result<BTreeMap<u64, Record>, String> {
+pub fn finished_records(dir: &Path) -> Result<BTreeMap<u64, Record>, DataError> {
     let mut out = BTreeMap::new();
     for p in manifest_paths(dir)? {
         for r in read_manifest(&p)? {
@@ -373,6 +385,9 @@ mod tests {
         std::fs::write(&p, format!("{line}\n{}", &line[..40])).unwrap();
         assert_eq!(read_manifest(&p).unwrap(), vec![r]);
         std::fs::write(&p, format!("{{broken}}\n{line}\n")).unwrap();
-        assert!(read_manifest(&p).unwrap_err().contains("line 1"));
+        assert!(read_manifest(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("line 1"));
     }
 }

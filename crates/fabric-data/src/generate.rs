@@ -9,6 +9,7 @@
 use crate::dataset::{
     finished_records, DatasetSpec, Record, SampleFiles, Shard, View, DATASET_FILE,
 };
+use crate::error::DataError;
 use crate::image_io::{png_bytes, write_bytes_atomic, TEMP_PREFIX};
 use fabric_model::{render, FabricParams, PreparedScene};
 use rayon::prelude::*;
@@ -49,7 +50,7 @@ pub fn render_sample(
     spec: &DatasetSpec,
     scene: &PreparedScene,
     index: u64,
-) -> Result<(FabricParams, Vec<u8>, Vec<u8>), String> {
+) -> Result<(FabricParams, Vec<u8>, Vec<u8>), DataError> {
     let seed = spec.sample_seed(index);
     let params = spec.sample_params(index);
     let enc = spec.scene.image.encoding;
@@ -70,21 +71,18 @@ pub fn render_sample(
 impl Plan {
     /// Check the arguments, create the folder and `dataset.json` (or check that an existing
     /// one is the same dataset), and find the work left for this shard.
-    pub fn prepare(&self) -> Result<Work, String> {
+    pub fn prepare(&self) -> Result<Work, DataError> {
         let spec = &self.spec;
         if spec.count == 0 {
-            return Err("count must be at least 1".into());
+            return Err(DataError::Refused("count must be at least 1".into()));
         }
         spec.views.validate()?;
         spec.sampler.validate()?;
-        spec.views
-            .photo_scene(&spec.scene)
-            .map_err(|e| format!("scene: {e}"))?;
+        spec.views.photo_scene(&spec.scene)?;
         if self.dir.exists() && !self.dir.is_dir() {
-            return Err(format!("{} exists and is not a folder", self.dir.display()));
+            return Err(DataError::file(&self.dir, "exists and is not a folder"));
         }
-        std::fs::create_dir_all(&self.dir)
-            .map_err(|e| format!("cannot create {}: {e}", self.dir.display()))?;
+        std::fs::create_dir_all(&self.dir).map_err(|e| DataError::io("create", &self.dir, e))?;
         let on_disk = DatasetSpec::read(&self.dir)?;
         let write_spec = match &on_disk {
             None => {
@@ -92,18 +90,18 @@ impl Plan {
                     .map(|mut d| d.next().is_some())
                     .unwrap_or(false)
                 {
-                    return Err(format!(
-                        "{} is not empty and holds no {DATASET_FILE}: choose a new or empty folder",
-                        self.dir.display()
+                    return Err(DataError::file(
+                        &self.dir,
+                        format!("is not empty and holds no {DATASET_FILE}: choose a new or empty folder"),
                     ));
                 }
                 Some(spec.clone())
             }
             Some(old) => {
                 if let Some(why) = old.conflict(spec) {
-                    return Err(format!(
-                        "{} {why}: resume with the same settings, or use another folder",
-                        self.dir.display()
+                    return Err(DataError::file(
+                        &self.dir,
+                        format!("{why}: resume with the same settings, or use another folder"),
                     ));
                 }
                 // A larger count extends the dataset; a smaller one never shrinks it.
@@ -137,7 +135,7 @@ impl Plan {
     }
 
     /// Temporary files left by an interrupted run of this shard: never complete, removed.
-    fn remove_own_temp_files(&self) -> Result<(), String> {
+    fn remove_own_temp_files(&self) -> Result<(), DataError> {
         let samples = self.dir.join("samples");
         let Ok(buckets) = std::fs::read_dir(&samples) else {
             return Ok(());
@@ -165,7 +163,7 @@ impl Plan {
     }
 
     /// Cut an interrupted last line off this shard's manifest before appending to it.
-    fn repair_own_manifest(&self) -> Result<(), String> {
+    fn repair_own_manifest(&self) -> Result<(), DataError> {
         let path = self.dir.join(self.shard.manifest_name());
         let Ok(bytes) = std::fs::read(&path) else {
             return Ok(());
@@ -177,13 +175,13 @@ impl Plan {
         let f = std::fs::OpenOptions::new()
             .write(true)
             .open(&path)
-            .map_err(|e| format!("cannot repair {}: {e}", path.display()))?;
+            .map_err(|e| DataError::io("repair", &path, e))?;
         f.set_len(keep as u64)
-            .map_err(|e| format!("cannot repair {}: {e}", path.display()))
+            .map_err(|e| DataError::io("repair", &path, e))
     }
 
     /// Produce the samples in `work`, calling `progress` after each one.
-    pub fn run(&self, work: &Work, progress: &(dyn Fn() + Sync)) -> Result<Summary, String> {
+    pub fn run(&self, work: &Work, progress: &(dyn Fn() + Sync)) -> Result<Summary, DataError> {
         let spec = &self.spec;
         let scene = spec.views.photo_scene(&spec.scene)?;
         let manifest_path = self.dir.join(self.shard.manifest_name());
@@ -191,7 +189,7 @@ impl Plan {
             .create(true)
             .append(true)
             .open(&manifest_path)
-            .map_err(|e| format!("cannot write {}: {e}", manifest_path.display()))?;
+            .map_err(|e| DataError::io("write", &manifest_path, e))?;
         let manifest = Mutex::new(manifest);
         work.todo.par_iter().try_for_each(|&index| {
             let record = self.produce(&scene, index)?;
@@ -202,9 +200,9 @@ impl Plan {
                 .lock()
                 .expect("manifest lock")
                 .write_all(line.as_bytes())
-                .map_err(|e| format!("cannot write {}: {e}", manifest_path.display()))?;
+                .map_err(|e| DataError::io("write", &manifest_path, e))?;
             progress();
-            Ok::<(), String>(())
+            Ok::<(), DataError>(())
         })?;
         Ok(Summary {
             skipped: work.skipped,
@@ -213,14 +211,13 @@ impl Plan {
         })
     }
 
-    fn produce(&self, scene: &PreparedScene, index: u64) -> Result<Record, String> {
+    fn produce(&self, scene: &PreparedScene, index: u64) -> Result<Record, DataError> {
         let (params, whole, crop) = render_sample(&self.spec, scene, index)?;
         let files = SampleFiles::for_index(index);
         let path = |f: &str| self.dir.join(f);
         let bucket = path(&files.whole);
         let bucket = bucket.parent().expect("sample files live in a bucket");
-        std::fs::create_dir_all(bucket)
-            .map_err(|e| format!("cannot create {}: {e}", bucket.display()))?;
+        std::fs::create_dir_all(bucket).map_err(|e| DataError::io("create", &bucket, e))?;
         write_bytes_atomic(&path(&files.whole), &whole)?;
         write_bytes_atomic(&path(&files.crop), &crop)?;
         write_bytes_atomic(
@@ -238,16 +235,18 @@ impl Plan {
 
 /// Combine the shard manifests of a finished dataset into one sorted `manifest.jsonl`.
 /// Returns the number of samples; refuses while samples are missing.
-pub fn merge(dir: &Path) -> Result<u64, String> {
+pub fn merge(dir: &Path) -> Result<u64, DataError> {
     let spec = DatasetSpec::read(dir)?
-        .ok_or_else(|| format!("{} holds no {DATASET_FILE}", dir.display()))?;
+        .ok_or_else(|| DataError::file(dir, format!("holds no {DATASET_FILE}")))?;
     let records = finished_records(dir)?;
     let missing = spec.count - records.range(..spec.count).count() as u64;
     if missing > 0 {
-        return Err(format!(
-            "{} is missing {missing} of {} samples: finish every shard before merging",
-            dir.display(),
-            spec.count
+        return Err(DataError::file(
+            dir,
+            format!(
+                "is missing {missing} of {} samples: finish every shard before merging",
+                spec.count
+            ),
         ));
     }
     let mut text = String::new();
@@ -258,7 +257,7 @@ pub fn merge(dir: &Path) -> Result<u64, String> {
     write_bytes_atomic(&dir.join(Shard::ALL.manifest_name()), text.as_bytes())?;
     for p in crate::dataset::manifest_paths(dir)? {
         if p.file_name().is_some_and(|n| n != "manifest.jsonl") {
-            std::fs::remove_file(&p).map_err(|e| format!("cannot remove {}: {e}", p.display()))?;
+            std::fs::remove_file(&p).map_err(|e| DataError::io("remove", &p, e))?;
         }
     }
     Ok(records.len() as u64)

@@ -1,6 +1,7 @@
 //! Images at the edge: display encoding, PNG bytes, decoding to linear CHW tensors-to-be,
 //! and atomic file writes.
 
+use crate::error::DataError;
 use fabric_model::scene::Encoding;
 use fabric_model::Image;
 use std::io::Write;
@@ -39,7 +40,7 @@ pub fn decode(v: f32, enc: Encoding) -> f32 {
 }
 
 /// PNG bytes of a render, display-encoded, 8 or 16 bits per channel.
-pub fn png_bytes(img: &Image, enc: Encoding, sixteen_bit: bool) -> Result<Vec<u8>, String> {
+pub fn png_bytes(img: &Image, enc: Encoding, sixteen_bit: bool) -> Result<Vec<u8>, DataError> {
     use image::ImageEncoder;
     let mut out = Vec::new();
     let enc_png = image::codecs::png::PngEncoder::new(&mut out);
@@ -61,7 +62,7 @@ pub fn png_bytes(img: &Image, enc: Encoding, sixteen_bit: bool) -> Result<Vec<u8
             .collect();
         enc_png.write_image(&data, w, h, image::ExtendedColorType::Rgb8)
     };
-    res.map_err(|e| format!("cannot encode PNG: {e}"))?;
+    res.map_err(|e| DataError::Refused(format!("cannot encode PNG: {e}")))?;
     Ok(out)
 }
 
@@ -75,13 +76,13 @@ pub struct ViewTensor {
 
 /// Decode an image file (PNG, JPEG; 8 or 16 bits; grey, RGB or RGBA) into linear RGB, CHW.
 /// `image`'s float conversion leaves display-encoded values, so linearise explicitly.
-pub fn load_linear(path: &Path, enc: Encoding) -> Result<ViewTensor, String> {
+pub fn load_linear(path: &Path, enc: Encoding) -> Result<ViewTensor, DataError> {
     let img = image::ImageReader::open(path)
-        .map_err(|e| format!("cannot read image {}: {e}", path.display()))?
+        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
         .with_guessed_format()
-        .map_err(|e| format!("cannot read image {}: {e}", path.display()))?
+        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
         .decode()
-        .map_err(|e| format!("cannot decode image {}: {e}", path.display()))?;
+        .map_err(|e| DataError::file(path, format!("cannot decode image: {e}")))?;
     let rgb = img.to_rgb32f();
     let (w, h) = rgb.dimensions();
     let plane = (w * h) as usize;
@@ -102,12 +103,11 @@ pub fn load_linear(path: &Path, enc: Encoding) -> Result<ViewTensor, String> {
 /// half-written file under the final name, and a failure leaves nothing behind.
 pub fn write_atomic(
     path: &Path,
-    write: impl FnOnce(&Path) -> Result<(), String>,
-) -> Result<(), String> {
+    write: impl FnOnce(&Path) -> Result<(), DataError>,
+) -> Result<(), DataError> {
     let tmp = temp_path(path);
-    let result = write(&tmp).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|e| format!("cannot write {}: {e}", path.display()))
-    });
+    let result = write(&tmp)
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| DataError::io("write", &path, e)));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -115,12 +115,11 @@ pub fn write_atomic(
 }
 
 /// Write `bytes` to `path` atomically.
-pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
+pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
     write_atomic(path, |tmp| {
-        let mut f = std::fs::File::create(tmp)
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        let mut f = std::fs::File::create(tmp).map_err(|e| DataError::io("write", &path, e))?;
         f.write_all(bytes)
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))
+            .map_err(|e| DataError::io("write", &path, e))
     })
 }
 
@@ -202,9 +201,11 @@ mod tests {
         std::fs::write(&p, b"\x89PNG\r\n\x1a\nnot really").unwrap();
         assert!(load_linear(&p, Encoding::Srgb)
             .unwrap_err()
+            .to_string()
             .contains("cannot decode"));
         assert!(load_linear(&dir.path().join("none.png"), Encoding::Srgb)
             .unwrap_err()
+            .to_string()
             .contains("cannot read"));
     }
 }

@@ -9,6 +9,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod dataset;
+pub mod error;
 pub mod generate;
 pub mod image_io;
 pub mod reader;
@@ -17,6 +18,7 @@ pub mod sampler;
 pub mod targets;
 
 pub use dataset::{DatasetSpec, Record, Shard, ViewSpec};
+pub use error::{DataError, ViewOption};
 pub use generate::{merge, Plan, Summary};
 pub use reader::{Batch, Dataset, Sample, Split};
 pub use sampler::SamplerConfig;

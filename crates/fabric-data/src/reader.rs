@@ -1,6 +1,7 @@
 //! Streaming a dataset for training: records in memory (small), images decoded per batch.
 
 use crate::dataset::{finished_records, DatasetSpec, Record, DATASET_FILE};
+use crate::error::DataError;
 use crate::image_io::{load_linear, ViewTensor};
 use crate::rng::Rng;
 use crate::targets::{normalise, pattern_label, TARGET_COUNT};
@@ -44,9 +45,9 @@ pub struct Split {
 }
 
 impl Dataset {
-    pub fn open(dir: &Path) -> Result<Self, String> {
+    pub fn open(dir: &Path) -> Result<Self, DataError> {
         let spec = DatasetSpec::read(dir)?
-            .ok_or_else(|| format!("{} is not a dataset (no {DATASET_FILE})", dir.display()))?;
+            .ok_or_else(|| DataError::file(dir, format!("is not a dataset (no {DATASET_FILE})")))?;
         let records: Vec<Record> = finished_records(dir)?
             .into_values()
             .filter(|r| r.index < spec.count)
@@ -85,7 +86,7 @@ impl Dataset {
     }
 
     /// Decode sample at position `k`.
-    pub fn load(&self, k: usize) -> Result<Sample, String> {
+    pub fn load(&self, k: usize) -> Result<Sample, DataError> {
         let r = &self.records[k];
         let enc = self.spec.scene.image.encoding;
         Ok(Sample {
@@ -93,8 +94,12 @@ impl Dataset {
             whole: load_linear(&self.dir.join(&r.files.whole), enc)?,
             crop: load_linear(&self.dir.join(&r.files.crop), enc)?,
             target: normalise(&r.params),
-            pattern: pattern_label(&r.params)
-                .ok_or_else(|| format!("sample {} has a custom draft, not a class", r.index))?,
+            pattern: pattern_label(&r.params).ok_or_else(|| {
+                DataError::Refused(format!(
+                    "sample {} has a custom draft, not a class",
+                    r.index
+                ))
+            })?,
         })
     }
 
@@ -105,7 +110,7 @@ impl Dataset {
         positions: &[usize],
         batch_size: usize,
         shuffle_seed: Option<u64>,
-    ) -> impl Iterator<Item = Result<Batch, String>> + 'a {
+    ) -> impl Iterator<Item = Result<Batch, DataError>> + 'a {
         let mut order = positions.to_vec();
         if let Some(seed) = shuffle_seed {
             let mut rng = Rng::new(seed);

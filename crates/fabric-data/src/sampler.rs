@@ -4,12 +4,14 @@
 //! distribution: changing one distribution never shifts the others. The order is pattern,
 //! then for warp and then weft: density, roughness, k_d (3), m, β, u_max; then w, Q, Tρ.
 
+use crate::error::DataError;
 use crate::rng::Rng;
 use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS};
 use fabric_model::params::{
     PatternSpec, Range, YarnParams, ALBEDO_RANGE, BLEND_RANGE, DENSITY_RANGE, HEIGHTFIELD_RANGE,
     INCLINATION_RANGE, MAX_NOISE_LEVEL, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE, SCHEMA_VERSION,
 };
+use fabric_model::FieldError;
 use fabric_model::{BuiltinPattern, FabricParams};
 use serde::{Deserialize, Serialize};
 
@@ -114,47 +116,65 @@ impl Default for SamplerConfig {
     }
 }
 
-fn check_dist(name: &str, d: &Dist, r: Range) -> Result<(), String> {
+fn check_dist(name: &str, d: &Dist, r: Range) -> Result<(), DataError> {
     let (lo, hi) = d.support();
     if !(lo.is_finite() && hi.is_finite()) || lo < r.min || hi > r.max {
-        return Err(format!(
-            "sampler.{name}: {d:?} produces values outside the accepted range [{}, {}]",
-            r.min, r.max
-        ));
+        let json = serde_json::to_string(d).expect("distributions serialise");
+        return Err(DataError::Sampler(FieldError::new(
+            format!("sampler.{name}"),
+            format!(
+                "{json} produces values outside the accepted range [{}, {}]",
+                r.min, r.max
+            ),
+        )));
     }
     Ok(())
 }
 
 impl SamplerConfig {
-    pub fn from_json_str(text: &str) -> Result<Self, String> {
-        let de = &mut serde_json::Deserializer::from_str(text);
-        let c: SamplerConfig = serde_path_to_error::deserialize(de).map_err(|e| {
-            let path = e.path().to_string();
-            format!(
-                "sampler.{}: {}",
-                if path == "." || path == "?" {
-                    ""
-                } else {
-                    &path
-                },
-                e.inner()
-            )
+    pub fn from_json_str(text: &str) -> Result<Self, DataError> {
+        let c: SamplerConfig = fabric_model::json::parse(
+            text,
+            "a sampler configuration",
+            &[
+                ("camera", "a scene file"),
+                ("schema_version", "a parameter file"),
+            ],
+        )
+        .map_err(|e| {
+            let field = match e.field.as_str() {
+                "" | "." | "?" => "sampler".to_string(),
+                f => format!("sampler.{f}"),
+            };
+            DataError::Sampler(FieldError::new(field, e.message))
         })?;
         c.validate()?;
         Ok(c)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), DataError> {
         if self.patterns.is_empty() {
-            return Err("sampler.patterns: the list is empty".into());
+            return Err(DataError::Sampler(FieldError::new(
+                "sampler.patterns",
+                "the list is empty",
+            )));
         }
         for p in &self.patterns {
             if BuiltinPattern::from_name(p).is_none() {
-                return Err(format!("sampler.patterns: unknown pattern \"{p}\""));
+                return Err(DataError::Sampler(FieldError::new(
+                    "sampler.patterns",
+                    format!("unknown pattern \"{p}\""),
+                )));
             }
         }
         if self.noise_levels.is_empty() || self.noise_levels.iter().any(|&q| q > MAX_NOISE_LEVEL) {
-            return Err(format!("sampler.noise_levels: {:?} must be a non-empty list of integers 0..={MAX_NOISE_LEVEL}", self.noise_levels));
+            return Err(DataError::Sampler(FieldError::new(
+                "sampler.noise_levels",
+                format!(
+                    "{:?} must be a non-empty list of integers 0..={MAX_NOISE_LEVEL}",
+                    self.noise_levels
+                ),
+            )));
         }
         check_dist("density", &self.density, DENSITY_RANGE)?;
         check_dist("roughness", &self.roughness, ROUGHNESS_RANGE)?;
@@ -402,14 +422,17 @@ pub(crate) mod tests {
         assert!(
             SamplerConfig::from_json_str(r#"{"density": {"uniform": [1, 400]}}"#)
                 .unwrap_err()
+                .to_string()
                 .contains("density")
         );
         assert!(SamplerConfig::from_json_str(r#"{"patterns": ["tartan"]}"#)
             .unwrap_err()
+            .to_string()
             .contains("tartan"));
         assert!(SamplerConfig::from_json_str(r#"{"noise_levels": [11]}"#).is_err());
         assert!(SamplerConfig::from_json_str(r#"{"colour": 1}"#)
             .unwrap_err()
+            .to_string()
             .contains("unknown field"));
     }
 }

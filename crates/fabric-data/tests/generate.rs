@@ -169,14 +169,22 @@ fn manifest_and_files_agree() {
 fn bad_plans_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path().join("ds");
-    let e = plan(&d, 1, 0, Shard::ALL).prepare().err().unwrap();
+    let e = plan(&d, 1, 0, Shard::ALL)
+        .prepare()
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("count"), "{e}");
     run(&plan(&d, 1, 2, Shard::ALL));
-    let e = plan(&d, 2, 2, Shard::ALL).prepare().err().unwrap();
+    let e = plan(&d, 2, 2, Shard::ALL)
+        .prepare()
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("seed 1") && e.contains("not 2"), "{e}");
     let mut other = plan(&d, 1, 2, Shard::ALL);
     other.spec.views.crop.spp = 2;
-    assert!(other.prepare().err().unwrap().contains("view"));
+    assert!(other.prepare().err().unwrap().to_string().contains("view"));
     // A file where the folder should be, a folder under a file, a foreign non-empty folder.
     let file = dir.path().join("file");
     std::fs::write(&file, b"x").unwrap();
@@ -184,11 +192,13 @@ fn bad_plans_are_refused() {
         .prepare()
         .err()
         .unwrap()
+        .to_string()
         .contains("not a folder"));
     assert!(plan(&file.join("sub"), 1, 2, Shard::ALL)
         .prepare()
         .err()
         .unwrap()
+        .to_string()
         .contains("cannot create"));
     let foreign = dir.path().join("foreign");
     std::fs::create_dir(&foreign).unwrap();
@@ -197,6 +207,7 @@ fn bad_plans_are_refused() {
         .prepare()
         .err()
         .unwrap()
+        .to_string()
         .contains("not empty"));
     assert!(!foreign.join(DATASET_FILE).exists());
 }
@@ -206,7 +217,10 @@ fn shards_merge_and_read_back() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     run(&plan(d, 8, 10, Shard { index: 0, total: 2 }));
-    assert!(merge(d).unwrap_err().contains("missing 5 of 10"));
+    assert!(merge(d)
+        .unwrap_err()
+        .to_string()
+        .contains("missing 5 of 10"));
     // The reader combines shards without a merge.
     assert_eq!(Dataset::open(d).unwrap().len(), 5);
     run(&plan(d, 8, 10, Shard { index: 1, total: 2 }));

@@ -9,6 +9,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod brdf;
+pub mod error;
+pub mod json;
 pub mod limits;
 pub mod noise;
 pub mod param_table;
@@ -21,6 +23,7 @@ pub mod scene;
 pub mod shading;
 pub mod yarn;
 
+pub use error::{FieldError, ModelError};
 pub use params::{FabricParams, CONTINUOUS_COUNT, CONTINUOUS_NAMES};
 pub use pattern::{BuiltinPattern, WeavePattern, YarnKind};
 pub use render::{render, render_jacobian, Image, JacobianImage, RenderSettings, Window};

@@ -3,10 +3,10 @@
 //! Accepted ranges are wider than the seed's Table 2 sampling ranges (they cover real
 //! fabrics), but never include values the model cannot render.
 
+use crate::error::{FieldError, ModelError};
 use crate::pattern::{BuiltinPattern, WeavePattern, YarnKind};
 use serde::de::Error as _;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
-use std::fmt;
 
 pub const SCHEMA_VERSION: u32 = 1;
 
@@ -56,7 +56,7 @@ pub enum PatternSpec {
 }
 
 impl PatternSpec {
-    pub fn compile(&self) -> Result<WeavePattern, String> {
+    pub fn compile(&self) -> Result<WeavePattern, ModelError> {
         match self {
             PatternSpec::Builtin(p) => Ok(WeavePattern::builtin(*p)),
             PatternSpec::Draft(d) => WeavePattern::from_draft(d),
@@ -160,29 +160,14 @@ pub struct FabricParams {
 }
 
 /// A parameter-file problem: where (a field path, or none) and what.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ParamsError {
-    pub field: String,
-    pub message: String,
-}
-
-impl fmt::Display for ParamsError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if self.field.is_empty() || self.field == "." || self.field == "?" {
-            write!(f, "{}", self.message)
-        } else {
-            write!(f, "{}: {}", self.field, self.message)
-        }
-    }
-}
-impl std::error::Error for ParamsError {}
+pub type ParamsError = FieldError;
 
 fn check(errors: &mut Vec<ParamsError>, field: String, v: f64, r: Range) {
     if !r.contains(v) {
-        errors.push(ParamsError {
-            message: format!("{v} is out of range [{}, {}]", r.min, r.max),
+        errors.push(FieldError::new(
             field,
-        });
+            format!("{v} is out of range [{}, {}]", r.min, r.max),
+        ));
     }
 }
 
@@ -191,24 +176,17 @@ pub use crate::param_table::{CONTINUOUS_COUNT, CONTINUOUS_NAMES, YARN_PARAM_COUN
 
 impl FabricParams {
     /// Parse and validate a `params.json` document.
-    pub fn from_json_str(text: &str) -> Result<Self, ParamsError> {
-        let de = &mut serde_json::Deserializer::from_str(text);
-        let p: FabricParams = serde_path_to_error::deserialize(de).map_err(|e| ParamsError {
-            field: e.path().to_string(),
-            message: e.inner().to_string(),
-        })?;
-        p.validate().map_err(|v| {
-            // All range problems at once, on one line: "a: ...; b: ...".
-            let message = v
-                .iter()
-                .map(|e| e.to_string())
-                .collect::<Vec<_>>()
-                .join("; ");
-            ParamsError {
-                field: String::new(),
-                message,
-            }
-        })?;
+    pub fn from_json_str(text: &str) -> Result<Self, ModelError> {
+        let p: FabricParams = crate::json::parse(
+            text,
+            "a parameter file",
+            &[
+                ("camera", "a scene file"),
+                ("count", "a dataset description"),
+            ],
+        )
+        .map_err(|e| ModelError::Params(vec![e]))?;
+        p.validate().map_err(ModelError::Params)?;
         Ok(p)
     }
 
@@ -217,10 +195,10 @@ impl FabricParams {
     }
 
     /// Every problem with the values, each naming its field, value and allowed range.
-    pub fn validate(&self) -> Result<(), Vec<ParamsError>> {
+    pub fn validate(&self) -> Result<(), Vec<FieldError>> {
         let mut errors = Vec::new();
         if self.schema_version != SCHEMA_VERSION {
-            errors.push(ParamsError {
+            errors.push(FieldError {
                 field: "schema_version".into(),
                 message: format!(
                     "{} is not supported (this build reads version {SCHEMA_VERSION})",
@@ -229,16 +207,13 @@ impl FabricParams {
             });
         }
         if let Err(e) = self.pattern.compile() {
-            errors.push(ParamsError {
-                field: "pattern.draft".into(),
-                message: e,
-            });
+            errors.push(FieldError::new("pattern.draft", e.to_string()));
         }
         for spec in &CONTINUOUS {
             check(&mut errors, spec.name.into(), spec.get(self), spec.valid);
         }
         if !(0..=MAX_NOISE_LEVEL as i64).contains(&self.noise_level) {
-            errors.push(ParamsError {
+            errors.push(FieldError {
                 field: "noise_level".into(),
                 message: format!(
                     "{} is out of range 0..={MAX_NOISE_LEVEL} (an integer)",

@@ -5,6 +5,7 @@
 //! yarn is on top and where that cell sits inside its float (the maximal run of cells where the
 //! same yarn stays on top), so that a lookup at any global cell is O(1).
 
+use crate::error::ModelError;
 use serde::{Deserialize, Serialize};
 
 /// Which yarn system a yarn belongs to. Warp yarns run along the fabric's `t` axis, weft
@@ -153,41 +154,45 @@ impl WeavePattern {
 
     /// Compile a draft; rejects empty or ragged drafts, entries other than 0/1, and yarns that
     /// never interlace (a warp over or under every weft would float forever).
-    pub fn from_draft(draft: &[Vec<u8>]) -> Result<Self, String> {
+    pub fn from_draft(draft: &[Vec<u8>]) -> Result<Self, ModelError> {
         let wefts = draft.len();
         if wefts == 0 || draft[0].is_empty() {
-            return Err("the draft is empty".into());
+            return Err(ModelError::Draft("the draft is empty".into()));
         }
         let warps = draft[0].len();
         if wefts > MAX_DRAFT_SIZE || warps > MAX_DRAFT_SIZE {
-            return Err(format!(
+            return Err(ModelError::Draft(format!(
                 "the draft is {wefts}x{warps}; at most {MAX_DRAFT_SIZE}x{MAX_DRAFT_SIZE} is supported"
-            ));
+            )));
         }
         for (k, row) in draft.iter().enumerate() {
             if row.len() != warps {
-                return Err(format!(
+                return Err(ModelError::Draft(format!(
                     "the draft is ragged: row {k} has {} entries, row 0 has {warps}",
                     row.len()
-                ));
+                )));
             }
             if let Some(v) = row.iter().find(|&&v| v > 1) {
-                return Err(format!(
+                return Err(ModelError::Draft(format!(
                     "the draft has entry {v} in row {k}; entries are 0 or 1"
-                ));
+                )));
             }
         }
         let at = |j: usize, k: usize| draft[k % wefts][j % warps];
         for j in 0..warps {
             let ones = (0..wefts).filter(|&k| at(j, k) == 1).count();
             if ones == 0 || ones == wefts {
-                return Err(format!("warp {j} of the draft never interlaces"));
+                return Err(ModelError::Draft(format!(
+                    "warp {j} of the draft never interlaces"
+                )));
             }
         }
         for (k, row) in draft.iter().enumerate() {
             let ones = row.iter().filter(|&&v| v == 1).count();
             if ones == 0 || ones == warps {
-                return Err(format!("weft {k} of the draft never interlaces"));
+                return Err(ModelError::Draft(format!(
+                    "weft {k} of the draft never interlaces"
+                )));
             }
         }
 
@@ -408,10 +413,13 @@ mod tests {
         assert!(WeavePattern::from_draft(&[vec![]]).is_err());
         assert!(WeavePattern::from_draft(&[vec![1, 0], vec![0]])
             .unwrap_err()
+            .to_string()
             .contains("ragged"));
         assert!(WeavePattern::from_draft(&[vec![1, 2], vec![0, 1]]).is_err());
         // Warp 0 is over both wefts: it never interlaces.
-        let e = WeavePattern::from_draft(&[vec![1, 0], vec![1, 1]]).unwrap_err();
+        let e = WeavePattern::from_draft(&[vec![1, 0], vec![1, 1]])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("never interlaces"), "{e}");
         assert!(WeavePattern::from_draft(&[vec![1, 1], vec![0, 0]]).is_err());
         assert!(WeavePattern::from_draft(&[vec![1, 0, 0], vec![0, 1, 1], vec![0, 1, 0]]).is_ok());

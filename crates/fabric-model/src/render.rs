@@ -6,6 +6,7 @@
 //! deterministic for a seed). Pixels are independent, so rows run in parallel with rayon and
 //! the result does not depend on the thread count.
 
+use crate::error::ModelError;
 use crate::limits::{MAX_IMAGE_SIDE, MAX_SPP};
 use crate::params::{FabricParams, CONTINUOUS_COUNT};
 use crate::real::{Dual32, Dual64, Partials};
@@ -55,23 +56,25 @@ impl RenderSettings {
             seed,
         }
     }
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ModelError> {
         let w = &self.window;
         if !(w.x0.is_finite() && w.y0.is_finite() && w.x1 > w.x0 && w.y1 > w.y0) {
-            return Err(format!("render window {w:?} is empty or not finite"));
+            return Err(ModelError::Render(format!(
+                "render window {w:?} is empty or not finite"
+            )));
         }
         let side = 1..=MAX_IMAGE_SIDE;
         if !side.contains(&self.width) || !side.contains(&self.height) {
-            return Err(format!(
+            return Err(ModelError::Render(format!(
                 "output size {}x{} is out of range [1, {MAX_IMAGE_SIDE}]",
                 self.width, self.height
-            ));
+            )));
         }
         if !(1..=MAX_SPP).contains(&self.spp) {
-            return Err(format!(
+            return Err(ModelError::Render(format!(
                 "samples per pixel {} is out of range [1, {MAX_SPP}]",
                 self.spp
-            ));
+            )));
         }
         Ok(())
     }
@@ -187,9 +190,12 @@ fn render_pixel<R: Partials>(
 /// Progress callback: called with the number of rows just finished.
 pub type Progress<'a> = Option<&'a (dyn Fn(u64) + Sync)>;
 
-fn prepare<R: Partials>(params: &FabricParams, st: &RenderSettings) -> Result<Shader<R>, String> {
+fn prepare<R: Partials>(
+    params: &FabricParams,
+    st: &RenderSettings,
+) -> Result<Shader<R>, ModelError> {
     st.validate()?;
-    params.validate().map_err(|e| e[0].to_string())?;
+    params.validate().map_err(ModelError::Params)?;
     Shader::<R>::new(params)
 }
 
@@ -250,7 +256,7 @@ pub fn render(
     scene: &PreparedScene,
     st: &RenderSettings,
     progress: Progress,
-) -> Result<Image, String> {
+) -> Result<Image, ModelError> {
     let sh = prepare::<f32>(params, st)?;
     let mut img = blank_image(st);
     render_into(
@@ -271,7 +277,7 @@ pub fn render_jacobian(
     scene: &PreparedScene,
     st: &RenderSettings,
     progress: Progress,
-) -> Result<JacobianImage, String> {
+) -> Result<JacobianImage, ModelError> {
     let sh = prepare::<Dual32<LOCAL_COUNT>>(params, st)?;
     let mut image = blank_image(st);
     let mut jacobian = vec![[[0.0; CONTINUOUS_COUNT]; 3]; image.rgb.len()];
@@ -292,7 +298,7 @@ fn render_pixels_f64<R: Partials>(
     params: &FabricParams,
     scene: &PreparedScene,
     st: &RenderSettings,
-) -> Result<Vec<PixelOut>, String> {
+) -> Result<Vec<PixelOut>, ModelError> {
     let sh = prepare::<R>(params, st)?;
     Ok((0..st.height)
         .into_par_iter()
@@ -311,7 +317,7 @@ pub fn render_f64(
     params: &FabricParams,
     scene: &PreparedScene,
     st: &RenderSettings,
-) -> Result<Vec<[f64; 3]>, String> {
+) -> Result<Vec<[f64; 3]>, ModelError> {
     Ok(render_pixels_f64::<f64>(params, scene, st)?
         .into_iter()
         .map(|p| p.value)
@@ -326,7 +332,7 @@ pub fn render_jacobian_f64(
     params: &FabricParams,
     scene: &PreparedScene,
     st: &RenderSettings,
-) -> Result<Vec<PixelJacobian64>, String> {
+) -> Result<Vec<PixelJacobian64>, ModelError> {
     Ok(render_pixels_f64::<Dual64<LOCAL_COUNT>>(params, scene, st)?
         .into_iter()
         .map(|p| (p.value, p.d))

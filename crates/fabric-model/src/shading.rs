@@ -8,6 +8,7 @@
 //! [`crate::params::CONTINUOUS_NAMES`].
 
 use crate::brdf::{diffuse_cosine, specular_lobe, Microflake};
+use crate::error::ModelError;
 use crate::noise::SegmentNoise;
 use crate::param_table::{index_of, Quantity, System};
 use crate::params::FabricParams;
@@ -108,7 +109,7 @@ pub struct Shader<R> {
 }
 
 impl<R: Partials> Shader<R> {
-    pub fn new(p: &FabricParams) -> Result<Self, String> {
+    pub fn new(p: &FabricParams) -> Result<Self, ModelError> {
         Ok(Self {
             pattern: p.pattern.compile()?,
             noise_level: p.noise_level(),

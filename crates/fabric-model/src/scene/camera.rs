@@ -1,6 +1,7 @@
 //! The pinhole camera: where it is, where it looks, its field of view and image size.
 
 use super::check::{finite3, unit};
+use crate::error::FieldError;
 use crate::limits::MAX_IMAGE_SIDE;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -35,7 +36,7 @@ pub struct PreparedCamera {
 }
 
 impl Camera {
-    pub fn prepare(&self) -> Result<PreparedCamera, String> {
+    pub fn prepare(&self) -> Result<PreparedCamera, FieldError> {
         let position = finite3("camera.position", self.position)?;
         let target = finite3("camera.target", self.target)?;
         let forward = unit(
@@ -45,19 +46,25 @@ impl Camera {
         let up_hint = unit("camera.up", self.up)?;
         let right = forward.cross(up_hint);
         if right.length() < 1e-9 {
-            return Err("camera.up: parallel to the viewing direction".into());
+            return Err(FieldError::new(
+                "camera.up",
+                "parallel to the viewing direction",
+            ));
         }
         let right = right.normalize();
         let up = right.cross(forward);
         if !(self.fov_y_deg.is_finite() && self.fov_y_deg > 0.0 && self.fov_y_deg < 179.0) {
-            return Err(format!(
-                "camera.fov_y_deg: {} is out of range (0, 179)",
-                self.fov_y_deg
+            return Err(FieldError::new(
+                "camera.fov_y_deg",
+                format!("{} is out of range (0, 179)", self.fov_y_deg),
             ));
         }
         for (n, v) in [("camera.width", self.width), ("camera.height", self.height)] {
             if v == 0 || v > MAX_IMAGE_SIDE {
-                return Err(format!("{n}: {v} is out of range [1, {MAX_IMAGE_SIDE}]"));
+                return Err(FieldError::new(
+                    n,
+                    format!("{v} is out of range [1, {MAX_IMAGE_SIDE}]"),
+                ));
             }
         }
         Ok(PreparedCamera {

@@ -1,6 +1,7 @@
 //! Image formation: exposure, sensor clamp, display encoding, vignetting and background.
 
 use super::check::positive;
+use crate::error::FieldError;
 use serde::{Deserialize, Serialize};
 
 /// Display encoding for 8/16-bit output.
@@ -54,7 +55,7 @@ impl Default for ImageFormation {
 }
 
 impl ImageFormation {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         positive("image.exposure", self.exposure)?;
         if let Some(cl) = self.clamp {
             positive("image.clamp", cl)?;
@@ -70,9 +71,9 @@ impl ImageFormation {
             .iter()
             .any(|b| !(b.is_finite() && *b >= 0.0))
         {
-            return Err(format!(
-                "image.background: {:?} must be non-negative",
-                self.background
+            return Err(FieldError::new(
+                "image.background",
+                format!("{:?} must be non-negative", self.background),
             ));
         }
         Ok(())

@@ -2,6 +2,7 @@
 
 use super::camera::PreparedCamera;
 use super::check::finite3;
+use crate::error::FieldError;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -19,19 +20,24 @@ pub struct Light {
 
 impl Light {
     /// Check the light and place it in the world, given the camera it may be attached to.
-    pub fn position_for(&self, camera: &PreparedCamera) -> Result<DVec3, String> {
+    pub fn position_for(&self, camera: &PreparedCamera) -> Result<DVec3, FieldError> {
         let pos = match (self.position, self.flash_offset) {
             (Some(p), None) => finite3("light.position", p)?,
             (None, Some(o)) => {
                 let o = finite3("light.flash_offset", o)?;
                 camera.position + camera.right * o.x + camera.up * o.y + camera.forward * o.z
             }
-            _ => return Err("light: give exactly one of \"position\" or \"flash_offset\"".into()),
+            _ => {
+                return Err(FieldError::new(
+                    "light",
+                    "give exactly one of \"position\" or \"flash_offset\"",
+                ))
+            }
         };
         if !(self.intensity.is_finite() && self.intensity >= 0.0) {
-            return Err(format!(
-                "light.intensity: {} must be a non-negative number",
-                self.intensity
+            return Err(FieldError::new(
+                "light.intensity",
+                format!("{} must be a non-negative number", self.intensity),
             ));
         }
         Ok(pos)

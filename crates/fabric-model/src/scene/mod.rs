@@ -17,6 +17,7 @@ pub use film::{Encoding, ImageFormation};
 pub use light::Light;
 pub use shape::{CylinderWarp, PreparedSurface, Surface, SurfacePoint};
 
+use crate::error::{FieldError, ModelError};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -63,16 +64,15 @@ pub struct PreparedScene {
 }
 
 impl Scene {
-    pub fn from_json_str(text: &str) -> Result<Self, String> {
-        let de = &mut serde_json::Deserializer::from_str(text);
-        let s: Scene = serde_path_to_error::deserialize(de).map_err(|e| {
-            let p = e.path().to_string();
-            if p == "." || p == "?" {
-                e.inner().to_string()
-            } else {
-                format!("{p}: {}", e.inner())
-            }
-        })?;
+    pub fn from_json_str(text: &str) -> Result<Self, ModelError> {
+        let s: Scene = crate::json::parse(
+            text,
+            "a scene file",
+            &[
+                ("schema_version", "a parameter file"),
+                ("count", "a dataset description"),
+            ],
+        )?;
         s.prepare()?;
         Ok(s)
     }
@@ -88,14 +88,14 @@ impl Scene {
     }
 
     /// Check the scene and derive the vectors the tracer needs.
-    pub fn prepare(&self) -> Result<PreparedScene, String> {
+    pub fn prepare(&self) -> Result<PreparedScene, ModelError> {
         let camera = self.camera.prepare()?;
         let light_pos = self.light.position_for(&camera)?;
         self.image.validate()?;
         let surface = self.surface.prepare(camera.position)?;
         let rot = self.surface.rotation_deg();
         if !rot.is_finite() {
-            return Err("surface.rotation_deg: must be finite".into());
+            return Err(FieldError::new("surface.rotation_deg", "must be finite").into());
         }
         let r = rot.to_radians();
         Ok(PreparedScene {
@@ -273,7 +273,9 @@ mod tests {
         let edit = |f: &dyn Fn(&mut serde_json::Value)| {
             let mut v: serde_json::Value = serde_json::from_str(&good).unwrap();
             f(&mut v);
-            Scene::from_json_str(&v.to_string()).unwrap_err()
+            Scene::from_json_str(&v.to_string())
+                .unwrap_err()
+                .to_string()
         };
         assert!(edit(&|v| v["camera"]["fov_y_deg"] = 0.0.into()).contains("fov"));
         assert!(edit(&|v| v["camera"]["width"] = 0.into()).contains("width"));

@@ -1,6 +1,7 @@
 //! A sample wrapped on a cylinder (the paper's capture setup), the warp along or around it.
 
 use super::{half_size, SurfacePoint};
+use crate::error::FieldError;
 use crate::scene::check::{finite3, positive, unit};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -36,23 +37,27 @@ impl PreparedCylinder {
         warp: CylinderWarp,
         sample_size_mm: &[f64; 2],
         camera_pos: DVec3,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, FieldError> {
         let center = finite3("surface.center", center)?;
         let axis = unit("surface.axis", axis)?;
         let radius = positive("surface.radius", radius)?;
         let to_cam = camera_pos - center;
         let front = to_cam - axis * to_cam.dot(axis);
         if front.length() <= radius {
-            return Err(
-                "surface: the camera must be outside the cylinder and not on its axis line".into(),
-            );
+            return Err(FieldError::new(
+                "surface",
+                "the camera must be outside the cylinder and not on its axis line",
+            ));
         }
         let half = half_size(sample_size_mm)?;
         if half[0] * 2.0 > 2.0 * std::f64::consts::PI * radius * 1000.0 {
-            return Err(format!(
-                "surface.sample_size_mm: {} mm does not fit around a cylinder of radius {} m",
-                half[0] * 2.0,
-                radius
+            return Err(FieldError::new(
+                "surface.sample_size_mm",
+                format!(
+                    "{} mm does not fit around a cylinder of radius {} m",
+                    half[0] * 2.0,
+                    radius
+                ),
             ));
         }
         Ok(Self {

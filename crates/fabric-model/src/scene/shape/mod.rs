@@ -8,6 +8,7 @@ mod plane;
 pub use cylinder::{CylinderWarp, PreparedCylinder};
 pub use plane::PreparedPlane;
 
+use crate::error::FieldError;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -68,7 +69,7 @@ impl Surface {
     }
 
     /// Check the surface (the camera position matters: a cylinder must be seen from outside).
-    pub fn prepare(&self, camera_pos: DVec3) -> Result<PreparedSurface, String> {
+    pub fn prepare(&self, camera_pos: DVec3) -> Result<PreparedSurface, FieldError> {
         Ok(match self {
             Surface::Plane {
                 center,
@@ -113,7 +114,7 @@ impl PreparedSurface {
 }
 
 /// Half the sample size, each side checked positive.
-pub(crate) fn half_size(s: &[f64; 2]) -> Result<[f64; 2], String> {
+pub(crate) fn half_size(s: &[f64; 2]) -> Result<[f64; 2], FieldError> {
     super::check::positive("surface.sample_size_mm[0]", s[0])?;
     super::check::positive("surface.sample_size_mm[1]", s[1])?;
     Ok([s[0] * 0.5, s[1] * 0.5])

@@ -1,6 +1,7 @@
 //! A flat sample: a rectangle in a plane, the warp along a given direction.
 
 use super::{half_size, SurfacePoint};
+use crate::error::FieldError;
 use crate::scene::check::{finite3, unit};
 use glam::DVec3;
 
@@ -19,13 +20,16 @@ impl PreparedPlane {
         normal: [f64; 3],
         warp_direction: [f64; 3],
         sample_size_mm: &[f64; 2],
-    ) -> Result<Self, String> {
+    ) -> Result<Self, FieldError> {
         let center = finite3("surface.center", center)?;
         let normal = unit("surface.normal", normal)?;
         let wd = finite3("surface.warp_direction", warp_direction)?;
         let e_y = wd - normal * wd.dot(normal);
         if e_y.length() < 1e-9 {
-            return Err("surface.warp_direction: parallel to the normal".into());
+            return Err(FieldError::new(
+                "surface.warp_direction",
+                "parallel to the normal",
+            ));
         }
         let e_y = e_y.normalize();
         let e_x = e_y.cross(normal);
