@@ -1,14 +1,17 @@
 //! Every flag of the `fabricfit` command line, parsed in one place.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use fabric_model::limits::MAX_IMAGE_SIDE;
+use fabric_data::dataset::{DEFAULT_CROP, DEFAULT_PHOTO_SIZE, DEFAULT_WHOLE};
+use fabric_data::generate::MAX_COUNT;
+use fabric_model::limits::{MAX_IMAGE_SIDE, MAX_SPP};
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
 #[command(
     name = "fabricfit",
     version,
-    about = "Capture woven-fabric appearance from a single flash photo"
+    about = "Capture woven-fabric appearance from a single flash photo",
+    arg_required_else_help = true
 )]
 pub struct Cli {
     #[command(subcommand)]
@@ -19,7 +22,9 @@ pub struct Cli {
 pub enum Command {
     /// Render a parameter set under a scene to PNG (display-encoded) or EXR (linear).
     Render(RenderArgs),
-    /// Make a synthetic dataset by sampling Table 2 and rendering each sample's views.
+    /// Make a synthetic dataset by sampling the parameter distributions of Table 2 of Jin et
+    /// al., "Woven Fabric Capture from a Single Photo" (SIGGRAPH Asia 2022, supplementary
+    /// material), and rendering each sample's views.
     Generate(GenerateArgs),
     /// Evaluate the BRDF for one yarn frame and one pair of directions; prints JSON.
     Brdf(BrdfArgs),
@@ -32,14 +37,15 @@ pub struct RenderArgs {
     /// Scene file; default: the bundled cylinder capture scene.
     #[arg(long)]
     pub scene: Option<PathBuf>,
-    /// Output image: .png (display-encoded) or .exr (linear, alpha = fabric coverage).
+    /// Output image: .png (display-encoded) or .exr (linear, alpha = fabric coverage);
+    /// default: the parameter file's name with .png, beside it.
     #[arg(short = 'o', long = "output")]
-    pub output: PathBuf,
+    pub output: Option<PathBuf>,
     /// Image size WxH (default: the scene camera's).
     #[arg(long, value_parser = parse_size)]
     pub size: Option<(u32, u32)>,
     /// Samples per pixel.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=MAX_SPP as i64))]
     pub spp: u32,
     /// Seed of the per-pixel sample pattern.
     #[arg(long, default_value_t = 0)]
@@ -56,8 +62,9 @@ pub struct RenderArgs {
 pub struct GenerateArgs {
     /// Dataset folder (created; an existing dataset with the same settings is resumed).
     pub out_dir: PathBuf,
-    /// Number of samples in the dataset (indices 0..count).
-    #[arg(long, required_unless_present = "merge")]
+    /// Number of samples in the dataset (indices 0..count) [default: 20000, the size of
+    /// the default training set].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=MAX_COUNT))]
     pub count: Option<u64>,
     /// Dataset seed: sample i of seed S is always the same bytes.
     #[arg(long, default_value_t = 0)]
@@ -75,20 +82,20 @@ pub struct GenerateArgs {
     #[arg(long = "pattern")]
     pub patterns: Vec<String>,
     /// Side of the square photo the views are cut from, pixels.
-    #[arg(long)]
-    pub photo_size: Option<u32>,
+    #[arg(long, default_value_t = DEFAULT_PHOTO_SIZE)]
+    pub photo_size: u32,
     /// Side of the whole-photo view, pixels.
-    #[arg(long)]
-    pub whole_size: Option<u32>,
+    #[arg(long, default_value_t = DEFAULT_WHOLE.size)]
+    pub whole_size: u32,
     /// Samples per pixel of the whole-photo view.
-    #[arg(long)]
-    pub whole_spp: Option<u32>,
+    #[arg(long, default_value_t = DEFAULT_WHOLE.spp)]
+    pub whole_spp: u32,
     /// Side of the full-resolution crop, pixels.
-    #[arg(long)]
-    pub crop_size: Option<u32>,
+    #[arg(long, default_value_t = DEFAULT_CROP.size)]
+    pub crop_size: u32,
     /// Samples per pixel of the crop.
-    #[arg(long)]
-    pub crop_spp: Option<u32>,
+    #[arg(long, default_value_t = DEFAULT_CROP.spp)]
+    pub crop_spp: u32,
     /// Stop after this many new samples (rerun to continue).
     #[arg(long)]
     pub limit: Option<u64>,

@@ -33,6 +33,13 @@ pub enum ImageFormat {
 
 /// The output format from the file name; refused before any work is done.
 pub fn output_format(path: &Path) -> Result<ImageFormat> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    if [".png", ".exr"].contains(&name.to_ascii_lowercase().as_str()) {
+        bail!(
+            "output file {} has no name before its extension: use, for example, out{name}",
+            path.display()
+        );
+    }
     let ext = path
         .extension()
         .and_then(|e| e.to_str())

@@ -17,6 +17,11 @@ fn main() -> ExitCode {
             let _ = e.print();
             return ExitCode::SUCCESS;
         }
+        Err(e) if e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            // Bare `fabricfit`: the help as clap formats it, and the usage-error exit code.
+            let _ = e.print();
+            return ExitCode::from(2);
+        }
         Err(e) => {
             ui::print_usage_error(&e.render().to_string());
             return ExitCode::from(2);

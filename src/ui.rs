@@ -1,6 +1,9 @@
 //! What the user sees besides results: errors and progress, in one place.
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::sync::Mutex;
+use std::time::Instant;
 
 /// Print a one-line error for `e` and its causes, worded for the command line.
 pub fn print_error(e: &anyhow::Error) {
@@ -57,9 +60,51 @@ pub fn note(quiet: bool, message: &str) {
     }
 }
 
-/// A progress bar on stderr (hidden when `quiet` or when stderr is not a terminal).
-pub fn progress(len: u64, what: &str, quiet: bool) -> ProgressBar {
-    let target = if quiet {
+/// Progress of long work on stderr: a bar on a terminal; in a log (stderr not a terminal, as
+/// in a batch job) one line every few seconds instead; nothing when quiet.
+pub struct Progress {
+    bar: ProgressBar,
+    log: Option<Mutex<LogState>>,
+    what: String,
+}
+
+struct LogState {
+    start: Instant,
+    last: Instant,
+    done: u64,
+    len: u64,
+}
+
+/// Seconds between two progress lines in a log.
+const LOG_EVERY_S: f64 = 5.0;
+
+impl Progress {
+    pub fn inc(&self, n: u64) {
+        self.bar.inc(n);
+        let Some(log) = &self.log else { return };
+        let mut st = log.lock().expect("progress lock");
+        st.done += n;
+        if st.last.elapsed().as_secs_f64() >= LOG_EVERY_S {
+            st.last = Instant::now();
+            let secs = st.start.elapsed().as_secs_f64();
+            let rate = st.done as f64 / secs.max(1e-9);
+            let left = (st.len.saturating_sub(st.done)) as f64 / rate.max(1e-9);
+            eprintln!(
+                "fabricfit: {} {}/{} ({rate:.1}/s, {left:.0} s left)",
+                self.what, st.done, st.len
+            );
+        }
+    }
+
+    pub fn finish_and_clear(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+/// Progress over `len` steps of `what`.
+pub fn progress(len: u64, what: &str, quiet: bool) -> Progress {
+    let terminal = std::io::stderr().is_terminal();
+    let target = if quiet || !terminal {
         ProgressDrawTarget::hidden()
     } else {
         ProgressDrawTarget::stderr()
@@ -77,5 +122,18 @@ pub fn progress(len: u64, what: &str, quiet: bool) -> ProgressBar {
             .progress_chars("=> "),
     );
     bar.set_message(what.to_string());
-    bar
+    let log = (!quiet && !terminal).then(|| {
+        let now = Instant::now();
+        Mutex::new(LogState {
+            start: now,
+            last: now,
+            done: 0,
+            len,
+        })
+    });
+    Progress {
+        bar,
+        log,
+        what: what.to_string(),
+    }
 }

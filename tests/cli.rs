@@ -354,11 +354,7 @@ fn bad_input_gives_one_line_and_no_output() {
         d,
     );
     assert_fails(&["render", &good, "--size", "0x10", "-o", out_s], "size", d);
-    assert_fails(
-        &["render", &good, "--spp", "0", "-o", out_s],
-        "samples per pixel",
-        d,
-    );
+    assert_fails(&["render", &good, "--spp", "0", "-o", out_s], "--spp", d);
     assert_fails(
         &[
             "brdf",
@@ -509,4 +505,79 @@ fn errors_speak_json_and_flags_not_rust() {
             assert!(!e.contains(rust), "{e}");
         }
     }
+}
+
+#[test]
+fn first_commands_work_as_typed() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("params.json");
+    std::fs::write(&params, TWILL).unwrap();
+    // `render params.json` writes params.png beside it and says so.
+    let o = run(&["render", params.to_str().unwrap(), "--size", "24x24"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let png = dir.path().join("params.png");
+    assert!(png.exists());
+    assert!(stderr(&o).contains(png.to_str().unwrap()), "{}", stderr(&o));
+    // Bare `fabricfit`: clap's help, several lines, usage exit code.
+    let o = run(&[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).lines().count() > 5 && stderr(&o).contains("Commands:"));
+    // `generate --help` shows every view default and names the paper.
+    let o = run(&["generate", "--help"]);
+    let help = String::from_utf8_lossy(&o.stdout);
+    for d in [
+        "[default: 3072]",
+        "[default: 128]",
+        "[default: 16]",
+        "[default: 4]",
+        "[default: 20000",
+    ] {
+        assert!(help.contains(d), "{d} missing from {help}");
+    }
+    assert!(help.contains("Jin et al.") && help.contains("SIGGRAPH Asia 2022"));
+}
+
+#[test]
+fn usage_errors_exit_2_and_runtime_errors_exit_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("p.json");
+    std::fs::write(&params, TWILL).unwrap();
+    let p = params.to_str().unwrap();
+    let out = dir.path().join("o.png");
+    let o = out.to_str().unwrap();
+    for args in [
+        vec!["render", p, "--spp", "0", "-o", o],
+        vec!["render", p, "--size", "0x0", "-o", o],
+        vec!["render", p, "--frobnicate"],
+        vec!["generate", o, "--count", "0"],
+    ] {
+        assert_eq!(run(&args).status.code(), Some(2), "{args:?}");
+    }
+    let dot_png = dir.path().join(".png");
+    for args in [
+        vec!["render", "missing.json", "-o", o],
+        vec!["render", p, "-o", dot_png.to_str().unwrap()],
+    ] {
+        let r = run(&args);
+        assert_eq!(r.status.code(), Some(1), "{args:?}");
+        if args[3].ends_with(".png") && args[3] != o {
+            assert!(
+                stderr(&r).contains("no name before its extension"),
+                "{}",
+                stderr(&r)
+            );
+        }
+    }
+}
+
+#[test]
+fn exr_output_is_byte_identical_for_the_same_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("p.json");
+    std::fs::write(&params, TWILL).unwrap();
+    let a = dir.path().join("a.exr");
+    let b = dir.path().join("b.exr");
+    render_ok(&params, &a, &["--size", "64x200"]);
+    render_ok(&params, &b, &["--size", "64x200"]);
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
 }

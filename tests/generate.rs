@@ -93,7 +93,7 @@ fn bad_arguments_are_refused() {
     let ds = d.to_str().unwrap();
     assert_fails(
         &["generate", ds, "--count", "0"],
-        "count must be at least 1",
+        "--count",
     );
     assert!(!d.exists(), "nothing created for a bad count");
     for bad in ["3/2", "1", "x/4", "0/0"] {
@@ -139,4 +139,33 @@ fn bad_arguments_are_refused() {
         &["generate", ds, "--count", "1", "--whole-size", "0"],
         "whole",
     );
+}
+
+#[test]
+fn default_count_and_kept_count_are_announced() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path().join("ds");
+    let o = generate(&d, &["--limit", "2"]);
+    assert!(o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("20000 samples, the size of the default training set"),
+        "{e}"
+    );
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(spec["count"], 20000);
+    assert_eq!(manifest_lines(&d), 2);
+    let o = generate(&d, &["--count", "3"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("already holds 20000 samples; --count 3 does not shrink it"),
+        "{e}"
+    );
+    assert_eq!(manifest_lines(&d), 3);
+    // An impossible count is a usage error, and nothing is written.
+    let big = tmp.path().join("big");
+    let o = generate(&big, &["--count", "1000000000000", "--limit", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!big.exists());
 }

@@ -4,6 +4,7 @@ use crate::cli::GenerateArgs;
 use crate::io;
 use crate::ui;
 use anyhow::{Context, Result};
+use fabric_data::dataset::{ViewSize, DEFAULT_TRAINING_COUNT};
 use fabric_data::{merge, DatasetSpec, Plan, SamplerConfig, Shard, ViewSpec};
 use std::time::Instant;
 
@@ -19,7 +20,13 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
         );
         return Ok(());
     }
-    let count = args.count.expect("clap requires --count without --merge");
+    let count = args.count.unwrap_or(DEFAULT_TRAINING_COUNT);
+    if args.count.is_none() {
+        ui::note(
+            args.quiet,
+            &format!("no --count given: {count} samples, the size of the default training set"),
+        );
+    }
     let scene = io::read_scene(args.scene.as_deref())?;
     let mut sampler = match &args.sampler {
         None => SamplerConfig::default(),
@@ -29,16 +36,15 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
     if !args.patterns.is_empty() {
         sampler.patterns = args.patterns.clone();
     }
-    let d = ViewSpec::default();
     let views = ViewSpec {
-        photo_size: args.photo_size.unwrap_or(d.photo_size),
-        whole: fabric_data::dataset::ViewSize {
-            size: args.whole_size.unwrap_or(d.whole.size),
-            spp: args.whole_spp.unwrap_or(d.whole.spp),
+        photo_size: args.photo_size,
+        whole: ViewSize {
+            size: args.whole_size,
+            spp: args.whole_spp,
         },
-        crop: fabric_data::dataset::ViewSize {
-            size: args.crop_size.unwrap_or(d.crop.size),
-            spp: args.crop_spp.unwrap_or(d.crop.spp),
+        crop: ViewSize {
+            size: args.crop_size,
+            spp: args.crop_spp,
         },
     };
     let plan = Plan {
@@ -48,7 +54,15 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
         limit: args.limit,
     };
     let work = plan.prepare()?;
-    let bar = ui::progress(work.todo.len() as u64, "generate", args.quiet);
+    if let Some(kept) = work.kept_count {
+        ui::note(
+            args.quiet,
+            &format!(
+                "the dataset already holds {kept} samples; --count {count} does not shrink it"
+            ),
+        );
+    }
+    let bar = ui::progress(work.take, "generate", args.quiet);
     let start = Instant::now();
     let summary = plan.run(&work, &|| bar.inc(1))?;
     bar.finish_and_clear();

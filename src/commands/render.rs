@@ -7,8 +7,12 @@ use anyhow::{Context, Result};
 use fabric_model::{render, RenderSettings};
 
 pub fn run(args: &RenderArgs) -> Result<()> {
-    let format = io::output_format(&args.output)?;
-    io::check_output_dir(&args.output)?;
+    let output = args
+        .output
+        .clone()
+        .unwrap_or_else(|| args.params.with_extension("png"));
+    let format = io::output_format(&output)?;
+    io::check_output_dir(&output)?;
     let params = io::read_params(&args.params)?;
     let mut scene = io::read_scene(args.scene.as_deref())?;
     if let Some((w, h)) = args.size {
@@ -27,8 +31,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
 
     let sixteen = args.bit_depth == BitDepth::Sixteen;
     match format {
-        ImageFormat::Png => io::write_png(&image, scene.image.encoding, sixteen, &args.output)?,
-        ImageFormat::Exr => io::write_exr(&image, &args.output)?,
+        ImageFormat::Png => io::write_png(&image, scene.image.encoding, sixteen, &output)?,
+        ImageFormat::Exr => io::write_exr(&image, &output)?,
     }
     let coverage =
         image.coverage.iter().map(|&c| c as f64).sum::<f64>() / image.coverage.len() as f64;
@@ -36,7 +40,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         args.quiet,
         &format!(
             "wrote {} ({}x{}, {} spp, {:.0}% fabric) in {:.2} s",
-            args.output.display(),
+            output.display(),
             settings.width,
             settings.height,
             settings.spp,

@@ -47,13 +47,22 @@ pub struct ViewSpec {
     pub crop: ViewSize,
 }
 
+/// The default views (docs/data.md): a 12 MP phone photo's centre square (3024 px) maps to
+/// a 3072 px photo; the whole view is 128² at 16 spp, the crop its centre 128² at full
+/// resolution and 4 spp.
+pub const DEFAULT_PHOTO_SIZE: u32 = 3072;
+pub const DEFAULT_WHOLE: ViewSize = ViewSize { size: 128, spp: 16 };
+pub const DEFAULT_CROP: ViewSize = ViewSize { size: 128, spp: 4 };
+/// Samples in the default training set (`scripts/train-default.sh`), and the count
+/// `fabricfit generate` uses when none is given.
+pub const DEFAULT_TRAINING_COUNT: u64 = 20_000;
+
 impl Default for ViewSpec {
-    /// See docs/data.md: a 12 MP phone photo's centre square (3024 px) maps to 3072 px.
     fn default() -> Self {
         Self {
-            photo_size: 3072,
-            whole: ViewSize { size: 128, spp: 16 },
-            crop: ViewSize { size: 128, spp: 4 },
+            photo_size: DEFAULT_PHOTO_SIZE,
+            whole: DEFAULT_WHOLE,
+            crop: DEFAULT_CROP,
         }
     }
 }

@@ -40,9 +40,38 @@ pub struct Summary {
 
 /// The samples of one shard that a run must still produce.
 pub struct Work {
-    pub todo: Vec<u64>,
+    /// Indices to render now (this shard's missing samples, at most `--limit` of them),
+    /// produced lazily so that a count of 10⁸ costs no memory.
+    count: u64,
+    shard: Shard,
+    done: std::collections::BTreeSet<u64>,
+    /// How many samples this run renders.
+    pub take: u64,
     pub skipped: u64,
     pub remaining_after: u64,
+    /// The dataset's count when it is larger than the one asked for (a dataset never
+    /// shrinks), so that the caller can say so.
+    pub kept_count: Option<u64>,
+}
+
+impl Work {
+    /// The indices this run renders, in increasing order.
+    pub fn todo(&self) -> impl Iterator<Item = u64> + Send + '_ {
+        let first = self.shard.index.min(self.count);
+        (first..self.count)
+            .step_by(self.shard.total as usize)
+            .filter(|i| !self.done.contains(i))
+            .take(self.take as usize)
+    }
+}
+
+/// Largest dataset: sample files are named with 8-digit indices.
+pub const MAX_COUNT: u64 = 100_000_000;
+
+/// Whether process `pid` still runs (Linux: /proc; elsewhere assume not, so that a stale
+/// file is removed).
+fn process_alive(pid: u32) -> bool {
+    Path::new("/proc").is_dir() && Path::new(&format!("/proc/{pid}")).exists()
 }
 
 /// Render the views and parameters of sample `index` (no file I/O).
@@ -75,6 +104,12 @@ impl Plan {
         let spec = &self.spec;
         if spec.count == 0 {
             return Err(DataError::Refused("count must be at least 1".into()));
+        }
+        if spec.count > MAX_COUNT {
+            return Err(DataError::Refused(format!(
+                "count {} is more than the {MAX_COUNT} samples a dataset can hold",
+                spec.count
+            )));
         }
         spec.views.validate()?;
         spec.sampler.validate()?;
@@ -114,28 +149,50 @@ impl Plan {
         }
         self.remove_own_temp_files()?;
         self.repair_own_manifest()?;
-        let done = finished_records(&self.dir)?;
-        let mine: Vec<u64> = (0..spec.count)
-            .filter(|&i| self.shard.contains(i))
+        let count = on_disk
+            .as_ref()
+            .map_or(spec.count, |d| d.count.max(spec.count));
+        let done: std::collections::BTreeSet<u64> = finished_records(&self.dir)?
+            .into_keys()
+            .filter(|&i| i < count && self.shard.contains(i))
             .collect();
-        let missing: Vec<u64> = mine
-            .iter()
-            .copied()
-            .filter(|i| !done.contains_key(i))
-            .collect();
-        let skipped = (mine.len() - missing.len()) as u64;
-        let take = self
-            .limit
-            .map_or(missing.len(), |l| (l as usize).min(missing.len()));
+        let (i, n) = (self.shard.index, self.shard.total);
+        let mine = if i < count {
+            (count - i).div_ceil(n)
+        } else {
+            0
+        };
+        let skipped = done.len() as u64;
+        let missing = mine - skipped;
+        let take = self.limit.map_or(missing, |l| l.min(missing));
         Ok(Work {
-            remaining_after: (missing.len() - take) as u64,
-            todo: missing[..take].to_vec(),
+            count,
+            shard: self.shard,
+            done,
+            take,
             skipped,
+            remaining_after: missing - take,
+            kept_count: (count > spec.count).then_some(count),
         })
     }
 
     /// Temporary files left by an interrupted run of this shard: never complete, removed.
+    /// In the dataset's root (dataset.json's), those of processes that no longer run.
     fn remove_own_temp_files(&self) -> Result<(), DataError> {
+        if let Ok(files) = std::fs::read_dir(&self.dir) {
+            for f in files.flatten() {
+                let name = f.file_name().to_string_lossy().into_owned();
+                let Some(rest) = name.strip_prefix(TEMP_PREFIX) else {
+                    continue;
+                };
+                let pid = rest
+                    .split_once('-')
+                    .and_then(|(p, _)| p.parse::<u32>().ok());
+                if pid.is_some_and(|p| p != std::process::id() && !process_alive(p)) {
+                    let _ = std::fs::remove_file(f.path());
+                }
+            }
+        }
         let samples = self.dir.join("samples");
         let Ok(buckets) = std::fs::read_dir(&samples) else {
             return Ok(());
@@ -191,7 +248,7 @@ impl Plan {
             .open(&manifest_path)
             .map_err(|e| DataError::io("write", &manifest_path, e))?;
         let manifest = Mutex::new(manifest);
-        work.todo.par_iter().try_for_each(|&index| {
+        work.todo().par_bridge().try_for_each(|index| {
             let record = self.produce(&scene, index)?;
             let mut line = serde_json::to_string(&record).expect("record serialises");
             line.push('\n');
@@ -206,7 +263,7 @@ impl Plan {
         })?;
         Ok(Summary {
             skipped: work.skipped,
-            rendered: work.todo.len() as u64,
+            rendered: work.take,
             remaining: work.remaining_after,
         })
     }

@@ -108,14 +108,18 @@ fn resumes_after_an_interruption_without_redoing_work() {
     let bucket = d.join("samples/00000");
     let stale = bucket.join(".fabricfit-tmp-99999-00000004_whole.png");
     std::fs::write(&stale, b"partial").unwrap();
+    // A dead process's half-written dataset.json in the root (pid 4194304 > Linux's pid_max).
+    let stale_root = d.join(".fabricfit-tmp-4194304-dataset.json");
+    std::fs::write(&stale_root, b"{").unwrap();
     // A finished sample whose image was lost is redone.
     let lost = d.join(fabric_data::dataset::SampleFiles::for_index(1).crop);
     std::fs::remove_file(&lost).unwrap();
 
     p.limit = None;
     let work = p.prepare().unwrap();
-    assert_eq!(work.todo, vec![1, 3, 4, 5]);
+    assert_eq!(work.todo().collect::<Vec<_>>(), vec![1, 3, 4, 5]);
     assert!(!stale.exists(), "stale temporary file removed");
+    assert!(!stale_root.exists(), "stale root temporary file removed");
     let s = p.run(&work, &|| {}).unwrap();
     assert_eq!((s.skipped, s.rendered, s.remaining), (2, 4, 0));
     assert_eq!(
@@ -132,10 +136,38 @@ fn resumes_after_an_interruption_without_redoing_work() {
     );
     assert_eq!(recs, finished_records(reference.path()).unwrap());
     // Nothing left to do; a larger count extends the dataset.
-    assert!(p.prepare().unwrap().todo.is_empty());
+    assert_eq!(p.prepare().unwrap().todo().count(), 0);
     let more = plan(d, 3, 8, Shard::ALL);
-    assert_eq!(more.prepare().unwrap().todo, vec![6, 7]);
+    assert_eq!(
+        more.prepare().unwrap().todo().collect::<Vec<_>>(),
+        vec![6, 7]
+    );
     assert_eq!(DatasetSpec::read(d).unwrap().unwrap().count, 8);
+    // A smaller count keeps the dataset's and says so.
+    let fewer = plan(d, 3, 4, Shard::ALL).prepare().unwrap();
+    assert_eq!(fewer.kept_count, Some(8));
+    assert_eq!(fewer.todo().collect::<Vec<_>>(), vec![6, 7]);
+}
+
+#[test]
+fn huge_counts_stream_or_are_refused_before_writing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("ds");
+    // 10⁸ with a limit: the work is found lazily, without listing every index.
+    let mut p = plan(&d, 1, fabric_data::generate::MAX_COUNT, Shard::ALL);
+    p.limit = Some(1);
+    let w = p.prepare().unwrap();
+    assert_eq!(
+        (w.take, w.remaining_after),
+        (1, fabric_data::generate::MAX_COUNT - 1)
+    );
+    assert_eq!(w.todo().collect::<Vec<_>>(), vec![0]);
+    // Beyond what a dataset can hold: refused, and nothing is written.
+    let e = dir.path().join("e");
+    let mut p = plan(&e, 1, 1_000_000_000_000, Shard::ALL);
+    p.limit = Some(1);
+    assert!(p.prepare().err().unwrap().to_string().contains("can hold"));
+    assert!(!e.exists());
 }
 
 #[test]
