@@ -91,10 +91,7 @@ fn bad_arguments_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path().join("ds");
     let ds = d.to_str().unwrap();
-    assert_fails(
-        &["generate", ds, "--count", "0"],
-        "--count",
-    );
+    assert_fails(&["generate", ds, "--count", "0"], "--count");
     assert!(!d.exists(), "nothing created for a bad count");
     for bad in ["3/2", "1", "x/4", "0/0"] {
         assert_fails(&["generate", ds, "--count", "3", "--shard", bad], "shard");
@@ -103,7 +100,6 @@ fn bad_arguments_are_refused() {
         &["generate", ds, "--count", "3", "--pattern", "tartan"],
         "tartan",
     );
-    assert_fails(&["generate", ds], "--count");
     let o = generate(&d, &["--count", "1", "--seed", "1", "-q"]);
     assert!(o.status.success());
     let mut args = vec!["generate", ds, "--count", "1", "--seed", "2"];
@@ -156,7 +152,7 @@ fn default_count_and_kept_count_are_announced() {
         serde_json::from_str(&std::fs::read_to_string(d.join("dataset.json")).unwrap()).unwrap();
     assert_eq!(spec["count"], 20000);
     assert_eq!(manifest_lines(&d), 2);
-    let o = generate(&d, &["--count", "3"]);
+    let o = generate(&d, &["--count", "3", "--limit", "1"]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
         e.contains("already holds 20000 samples; --count 3 does not shrink it"),
