@@ -1,4 +1,4 @@
-//! The parameter sampler of the seed's Table 2, with optional overrides.
+//! The parameter sampler of the paper's Table 2, with optional overrides.
 //!
 //! Every variable consumes exactly one uniform draw, in a fixed order, whatever its
 //! distribution: changing one distribution never shifts the others. The order is pattern,
@@ -57,7 +57,7 @@ impl Dist {
     }
 }
 
-/// The distributions to sample. Defaults are Table 2 of the seed (and documented fixed
+/// The distributions to sample. Defaults are Table 2 of the paper (and documented fixed
 /// values for what Table 2 leaves out); any field may be overridden in a JSON file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -63,7 +63,7 @@ pub fn normalise(p: &FabricParams) -> [f32; TARGET_COUNT] {
     t
 }
 
-/// The class label of a built-in pattern (the seed's pattern number), if it is one.
+/// The class label of a built-in pattern (the paper's pattern number), if it is one.
 pub fn pattern_label(p: &FabricParams) -> Option<usize> {
     match p.pattern {
         PatternSpec::Builtin(b) => BuiltinPattern::ALL.iter().position(|x| *x == b),

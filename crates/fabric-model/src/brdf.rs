@@ -1,4 +1,4 @@
-//! The fabric BRDF (seed Eqs. 1–4), generic over [`Real`].
+//! The fabric BRDF (the paper's Eqs. 1–4), generic over [`Real`].
 //!
 //! Directions are unit vectors in any common frame: `wi` toward the light, `wo` toward the
 //! camera, `macro_n` the macroscopic normal ω_m, `yarn_n` the (scaled) yarn normal, `yarn_t` the

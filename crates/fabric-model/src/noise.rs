@@ -1,6 +1,6 @@
-//! Deterministic noise for the yarn imperfections (seed Eqs. 5 and 7).
+//! Deterministic noise for the yarn imperfections (the paper's Eqs. 5 and 7).
 //!
-//! `R` is the Tiny Encryption Algorithm used as a hash (as the seed suggests), `P` a 1-D
+//! `R` is the Tiny Encryption Algorithm used as a hash (as the paper suggests), `P` a 1-D
 //! gradient (Perlin) noise whose lattice gradients come from the same hash. Everything is a
 //! pure function of integers, so renders are bit-identical across threads and runs.
 
@@ -50,8 +50,8 @@ fn fade(t: f64) -> f64 {
     t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
 }
 
-/// 1-D Perlin gradient noise with values in [-0.5, 0.5]; zero at every integer (the trap
-/// DESIGN.md 3.3 warns about), so callers evaluate it at non-integer arguments.
+/// 1-D Perlin gradient noise with values in [-0.5, 0.5]; zero at every integer (a trap
+/// docs/model.md describes), so callers evaluate it at non-integer arguments.
 pub fn perlin_1d(x: f64, salt: u32) -> f64 {
     let i0 = x.floor();
     let f = x - i0;

@@ -1,6 +1,6 @@
 //! The fabric parameter set (`params.json`): serde, versioned, strictly validated.
 //!
-//! Accepted ranges are wider than the seed's Table 2 sampling ranges (they cover real
+//! Accepted ranges are wider than the paper's Table 2 sampling ranges (they cover real
 //! fabrics), but never include values the model cannot render.
 
 use crate::error::{FieldError, ModelError};

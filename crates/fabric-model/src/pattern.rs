@@ -1,4 +1,4 @@
-//! Weave patterns from draft matrices (DESIGN.md 3.1).
+//! Weave patterns from draft matrices (docs/model.md).
 //!
 //! A draft `P` has one row per weft and one column per warp; `P[k][j] = 1` when warp `j` lies
 //! over weft `k`. The pattern repeats over the whole fabric. For every cell we precompute which
@@ -32,7 +32,7 @@ impl YarnKind {
     }
 }
 
-/// The five built-in patterns of the seed's Table 2 (index = the seed's pattern number).
+/// The five built-in patterns of the paper's Table 2 (index = the paper's pattern number).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum BuiltinPattern {
     Plain,

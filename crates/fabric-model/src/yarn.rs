@@ -1,5 +1,5 @@
 //! Yarn geometry: which float is on top at a fabric point and its shading frame
-//! (DESIGN.md 3.2–3.3).
+//! (docs/model.md).
 //!
 //! Fabric coordinates (s, t) are in millimetres; warps run along t, wefts along s. A float is
 //! a bent half-round yarn (Irawan and Marschner): tilt θ = (2b/L)·u_max along the yarn,
