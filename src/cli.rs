@@ -28,6 +28,56 @@ pub enum Command {
     Generate(GenerateArgs),
     /// Evaluate the BRDF for one yarn frame and one pair of directions; prints JSON.
     Brdf(BrdfArgs),
+    /// Train FabricNet on a dataset made by `generate`, or score weights with --evaluate.
+    Train(TrainArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Dataset folder to train on (or to score, with --evaluate).
+    #[arg(required_unless_present = "evaluate")]
+    pub dataset: Option<PathBuf>,
+    /// Output weights (.safetensors); the metadata JSON, the loss curves (.loss.png) and the
+    /// resumable state (.state.*) are written beside it.
+    #[arg(short = 'o', long = "output", required_unless_present = "evaluate")]
+    pub output: Option<PathBuf>,
+    #[arg(long, default_value_t = 6)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    pub batch: u64,
+    /// Peak learning rate (warm-up, then cosine decay).
+    #[arg(long, default_value_t = 2e-3)]
+    pub lr: f64,
+    /// Fraction of the samples held out for validation (a stable hash of each index).
+    #[arg(long, default_value_t = 0.1)]
+    pub val_split: f64,
+    /// Seed of initialisation, shuffling and augmentation.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Continue an interrupted run where it stopped (optimiser state included).
+    #[arg(long)]
+    pub resume: bool,
+    /// Train on clean renders only (no phone degradations).
+    #[arg(long)]
+    pub no_augment: bool,
+    /// Score weights on this dataset instead of training.
+    #[arg(long, value_name = "DATASET_DIR", conflicts_with_all = ["dataset", "output", "resume"])]
+    pub evaluate: Option<PathBuf>,
+    /// Weights to score (default: the bundled assets/fabricnet/default.safetensors).
+    #[arg(long, requires = "evaluate")]
+    pub weights: Option<PathBuf>,
+    /// Score on degraded views (the training augmentations, fixed seed) instead of clean ones.
+    #[arg(long, requires = "evaluate")]
+    pub degraded: bool,
+    /// Print the evaluation as JSON.
+    #[arg(long, requires = "evaluate")]
+    pub json: bool,
+    /// Also write the confusion matrix as a PNG.
+    #[arg(long, requires = "evaluate")]
+    pub confusion_png: Option<PathBuf>,
+    /// No progress output.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug)]

@@ -98,3 +98,13 @@ pub fn write_exr(img: &Image, path: &Path) -> Result<()> {
             .map_err(|e| fabric_data::DataError::file(path, format!("cannot write EXR: {e}")))
     })?)
 }
+
+/// An 8-bit RGB image (a plot) as PNG, atomically.
+pub fn write_rgb_png(img: &image::RgbImage, path: &Path) -> Result<()> {
+    use image::ImageEncoder;
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(img.as_raw(), img.width(), img.height(), image::ExtendedColorType::Rgb8)
+        .context("cannot encode PNG")?;
+    Ok(image_io::write_bytes_atomic(path, &bytes)?)
+}

@@ -3,6 +3,7 @@
 mod cli;
 mod commands;
 mod io;
+mod plot;
 mod ui;
 
 use clap::Parser;
@@ -31,6 +32,7 @@ fn main() -> ExitCode {
         Command::Render(a) => commands::render::run(a),
         Command::Brdf(a) => commands::brdf::run(a),
         Command::Generate(a) => commands::generate::run(a),
+        Command::Train(a) => commands::train::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -38,5 +40,21 @@ fn main() -> ExitCode {
             ui::print_error(&e);
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The code version recorded with trained weights: the crate version and, when built from
+/// a git checkout, its commit.
+pub fn code_version() -> String {
+    let commit = std::process::Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    match commit {
+        Some(c) => format!("{} ({c})", env!("CARGO_PKG_VERSION")),
+        None => env!("CARGO_PKG_VERSION").to_string(),
     }
 }

@@ -99,6 +99,16 @@ impl Progress {
     pub fn finish_and_clear(&self) {
         self.bar.finish_and_clear();
     }
+
+    /// Extra text after the bar (loss, rate...).
+    pub fn set_detail(&self, detail: String) {
+        self.bar.set_prefix(detail);
+    }
+
+    pub fn set_position(&self, pos: u64) {
+        let d = pos.saturating_sub(self.bar.position());
+        self.inc(d);
+    }
 }
 
 /// Progress over `len` steps of `what`.
@@ -111,7 +121,7 @@ pub fn progress(len: u64, what: &str, quiet: bool) -> Progress {
     };
     let bar = ProgressBar::with_draw_target(Some(len), target);
     bar.set_style(
-        ProgressStyle::with_template("{msg:>8} [{bar:30}] {pos}/{len} {rate} eta {eta}")
+        ProgressStyle::with_template("{msg:>8} [{bar:30}] {pos}/{len} {rate} eta {eta} {prefix}")
             .expect("valid template")
             .with_key(
                 "rate",

@@ -1,3 +1,4 @@
 pub mod brdf;
 pub mod generate;
 pub mod render;
+pub mod train;

@@ -74,6 +74,54 @@ pub struct ViewTensor {
     pub data: Vec<f32>,
 }
 
+/// An 8-bit display-encoded RGB image, row-major HWC (what a dataset view file holds).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rgb8 {
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<u8>,
+}
+
+/// Decode an image file to 8-bit RGB, as stored (no linearisation): compact enough to keep a
+/// whole training set in memory.
+pub fn load_rgb8(path: &Path) -> Result<Rgb8, DataError> {
+    let img = image::ImageReader::open(path)
+        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
+        .with_guessed_format()
+        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
+        .decode()
+        .map_err(|e| DataError::file(path, format!("cannot decode image: {e}")))?;
+    let rgb = img.to_rgb8();
+    let (width, height) = rgb.dimensions();
+    Ok(Rgb8 {
+        width,
+        height,
+        data: rgb.into_raw(),
+    })
+}
+
+/// Compress to JPEG at `quality` (1..=100) and decode again: what a phone's encoder does
+/// to a photo (8×8 blocks, chroma subsampling).
+pub fn jpeg_round_trip(img: &Rgb8, quality: u8) -> Rgb8 {
+    use image::ImageEncoder;
+    let mut bytes = Vec::new();
+    let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality.clamp(1, 100));
+    if enc
+        .write_image(&img.data, img.width, img.height, image::ExtendedColorType::Rgb8)
+        .is_err()
+    {
+        return img.clone();
+    }
+    match image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg) {
+        Ok(d) => Rgb8 {
+            width: img.width,
+            height: img.height,
+            data: d.to_rgb8().into_raw(),
+        },
+        Err(_) => img.clone(),
+    }
+}
+
 /// Decode an image file (PNG, JPEG; 8 or 16 bits; grey, RGB or RGBA) into linear RGB, CHW.
 /// `image`'s float conversion leaves display-encoded values, so linearise explicitly.
 pub fn load_linear(path: &Path, enc: Encoding) -> Result<ViewTensor, DataError> {

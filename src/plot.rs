@@ -1,0 +1,86 @@
+//! Plots that people would rather see than read: loss curves and a confusion matrix, drawn
+//! straight into an RGB image (no plotting dependency).
+
+use image::{Rgb, RgbImage};
+
+const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
+const GREY: Rgb<u8> = Rgb([200, 200, 200]);
+const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
+
+fn line(img: &mut RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: Rgb<u8>) {
+    let n = ((x1 - x0).abs().max((y1 - y0).abs()) as usize).max(1) * 2;
+    for i in 0..=n {
+        let t = i as f64 / n as f64;
+        let (x, y) = (x0 + (x1 - x0) * t, y0 + (y1 - y0) * t);
+        for (dx, dy) in [(0, 0), (1, 0), (0, 1)] {
+            let (px, py) = (x as i64 + dx, y as i64 + dy);
+            if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height() {
+                img.put_pixel(px as u32, py as u32, c);
+            }
+        }
+    }
+}
+
+/// Curves (each a colour and its points (x, y)) on a log-y axis with a light grid.
+pub fn curves(series: &[(Rgb<u8>, Vec<(f64, f64)>)], width: u32, height: u32) -> RgbImage {
+    let mut img = RgbImage::from_pixel(width, height, WHITE);
+    let pts: Vec<(f64, f64)> = series.iter().flat_map(|s| s.1.iter().copied()).filter(|p| p.1 > 0.0).collect();
+    if pts.is_empty() {
+        return img;
+    }
+    let (xmin, xmax) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
+    let (ymin, ymax) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1.ln()), a.1.max(p.1.ln())));
+    let (xr, yr) = ((xmax - xmin).max(1e-9), (ymax - ymin).max(1e-9));
+    let m = 30.0;
+    let to = |x: f64, y: f64| {
+        (
+            m + (x - xmin) / xr * (width as f64 - 2.0 * m),
+            height as f64 - m - (y.ln() - ymin) / yr * (height as f64 - 2.0 * m),
+        )
+    };
+    for k in 0..=4 {
+        let y = m + k as f64 / 4.0 * (height as f64 - 2.0 * m);
+        line(&mut img, (m, y), (width as f64 - m, y), GREY);
+    }
+    line(&mut img, (m, m), (m, height as f64 - m), BLACK);
+    line(&mut img, (m, height as f64 - m), (width as f64 - m, height as f64 - m), BLACK);
+    for (c, s) in series {
+        for w in s.windows(2) {
+            if w[0].1 > 0.0 && w[1].1 > 0.0 {
+                line(&mut img, to(w[0].0, w[0].1), to(w[1].0, w[1].1), *c);
+            }
+        }
+        for p in s.iter().filter(|p| p.1 > 0.0) {
+            let (x, y) = to(p.0, p.1);
+            for dx in -2..=2 {
+                for dy in -2..=2 {
+                    let (px, py) = (x as i64 + dx, y as i64 + dy);
+                    if px >= 0 && py >= 0 && (px as u32) < width && (py as u32) < height {
+                        img.put_pixel(px as u32, py as u32, *c);
+                    }
+                }
+            }
+        }
+    }
+    img
+}
+
+/// A confusion matrix as a grid of cells, darker for a larger share of the true class.
+pub fn confusion(m: &[[usize; 5]; 5], cell: u32) -> RgbImage {
+    let n = 5u32;
+    let mut img = RgbImage::from_pixel(n * cell, n * cell, WHITE);
+    for (t, row) in m.iter().enumerate() {
+        let total: usize = row.iter().sum::<usize>().max(1);
+        for (p, &v) in row.iter().enumerate() {
+            let share = v as f64 / total as f64;
+            let g = (255.0 * (1.0 - share)) as u8;
+            let colour = if t == p { Rgb([g, g, 255]) } else { Rgb([255, g, g]) };
+            for y in 1..cell - 1 {
+                for x in 1..cell - 1 {
+                    img.put_pixel(p as u32 * cell + x, t as u32 * cell + y, colour);
+                }
+            }
+        }
+    }
+    img
+}
