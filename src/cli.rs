@@ -60,6 +60,9 @@ pub struct TrainArgs {
     /// Train on clean renders only (no phone degradations).
     #[arg(long)]
     pub no_augment: bool,
+    /// Use only the first N samples of the training split (for quick comparisons).
+    #[arg(long)]
+    pub max_train: Option<usize>,
     /// Score weights on this dataset instead of training.
     #[arg(long, value_name = "DATASET_DIR", conflicts_with_all = ["dataset", "output", "resume"])]
     pub evaluate: Option<PathBuf>,

@@ -104,7 +104,12 @@ pub fn write_rgb_png(img: &image::RgbImage, path: &Path) -> Result<()> {
     use image::ImageEncoder;
     let mut bytes = Vec::new();
     image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(img.as_raw(), img.width(), img.height(), image::ExtendedColorType::Rgb8)
+        .write_image(
+            img.as_raw(),
+            img.width(),
+            img.height(),
+            image::ExtendedColorType::Rgb8,
+        )
         .context("cannot encode PNG")?;
     Ok(image_io::write_bytes_atomic(path, &bytes)?)
 }

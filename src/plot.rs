@@ -24,12 +24,20 @@ fn line(img: &mut RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: Rgb<u
 /// Curves (each a colour and its points (x, y)) on a log-y axis with a light grid.
 pub fn curves(series: &[(Rgb<u8>, Vec<(f64, f64)>)], width: u32, height: u32) -> RgbImage {
     let mut img = RgbImage::from_pixel(width, height, WHITE);
-    let pts: Vec<(f64, f64)> = series.iter().flat_map(|s| s.1.iter().copied()).filter(|p| p.1 > 0.0).collect();
+    let pts: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.1.iter().copied())
+        .filter(|p| p.1 > 0.0)
+        .collect();
     if pts.is_empty() {
         return img;
     }
-    let (xmin, xmax) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
-    let (ymin, ymax) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1.ln()), a.1.max(p.1.ln())));
+    let (xmin, xmax) = pts
+        .iter()
+        .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
+    let (ymin, ymax) = pts.iter().fold((f64::MAX, f64::MIN), |a, p| {
+        (a.0.min(p.1.ln()), a.1.max(p.1.ln()))
+    });
     let (xr, yr) = ((xmax - xmin).max(1e-9), (ymax - ymin).max(1e-9));
     let m = 30.0;
     let to = |x: f64, y: f64| {
@@ -43,7 +51,12 @@ pub fn curves(series: &[(Rgb<u8>, Vec<(f64, f64)>)], width: u32, height: u32) ->
         line(&mut img, (m, y), (width as f64 - m, y), GREY);
     }
     line(&mut img, (m, m), (m, height as f64 - m), BLACK);
-    line(&mut img, (m, height as f64 - m), (width as f64 - m, height as f64 - m), BLACK);
+    line(
+        &mut img,
+        (m, height as f64 - m),
+        (width as f64 - m, height as f64 - m),
+        BLACK,
+    );
     for (c, s) in series {
         for w in s.windows(2) {
             if w[0].1 > 0.0 && w[1].1 > 0.0 {
@@ -74,7 +87,11 @@ pub fn confusion(m: &[[usize; 5]; 5], cell: u32) -> RgbImage {
         for (p, &v) in row.iter().enumerate() {
             let share = v as f64 / total as f64;
             let g = (255.0 * (1.0 - share)) as u8;
-            let colour = if t == p { Rgb([g, g, 255]) } else { Rgb([255, g, g]) };
+            let colour = if t == p {
+                Rgb([g, g, 255])
+            } else {
+                Rgb([255, g, g])
+            };
             for y in 1..cell - 1 {
                 for x in 1..cell - 1 {
                     img.put_pixel(p as u32 * cell + x, t as u32 * cell + y, colour);

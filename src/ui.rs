@@ -89,8 +89,10 @@ impl Progress {
             let secs = st.start.elapsed().as_secs_f64();
             let rate = st.done as f64 / secs.max(1e-9);
             let left = (st.len.saturating_sub(st.done)) as f64 / rate.max(1e-9);
+            let detail = self.bar.prefix();
+            let sep = if detail.is_empty() { "" } else { ", " };
             eprintln!(
-                "fabricfit: {} {}/{} ({rate:.1}/s, {left:.0} s left)",
+                "fabricfit: {} {}/{} ({rate:.1}/s, {left:.0} s left{sep}{detail})",
                 self.what, st.done, st.len
             );
         }

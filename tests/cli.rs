@@ -581,3 +581,55 @@ fn exr_output_is_byte_identical_for_the_same_render() {
     render_ok(&params, &b, &["--size", "64x200"]);
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
 }
+
+#[test]
+fn train_refuses_bad_input_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("w.safetensors");
+    let out_s = out.to_str().unwrap();
+    // A folder that is not a dataset, and a dataset with no finished sample.
+    let not_ds = d.join("notes");
+    std::fs::create_dir(&not_ds).unwrap();
+    assert_fails(
+        &["train", not_ds.to_str().unwrap(), "-o", out_s, "-q"],
+        "is not a dataset",
+        d,
+    );
+    let empty = d.join("empty");
+    let o = run(&[
+        "generate",
+        empty.to_str().unwrap(),
+        "--count",
+        "4",
+        "--limit",
+        "0",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_fails(
+        &["train", empty.to_str().unwrap(), "-o", out_s, "-q"],
+        "no finished samples",
+        d,
+    );
+    // Weights that are missing, corrupt, or truncated.
+    let junk = d.join("junk.safetensors");
+    std::fs::write(&junk, b"not weights").unwrap();
+    std::fs::write(d.join("junk.json"), b"{}").unwrap();
+    for (w, needle) in [
+        (d.join("none.safetensors"), "no such weights file"),
+        (junk, "corrupt or truncated"),
+    ] {
+        assert_fails(
+            &[
+                "train",
+                "--evaluate",
+                empty.to_str().unwrap(),
+                "--weights",
+                w.to_str().unwrap(),
+            ],
+            needle,
+            d,
+        );
+    }
+}

@@ -36,7 +36,10 @@ impl Observer for Progress {
         }
     }
     fn resumed(&self, epoch: usize, step: usize) {
-        ui::note(self.quiet, &format!("resuming at epoch {} step {step}", epoch + 1));
+        ui::note(
+            self.quiet,
+            &format!("resuming at epoch {} step {step}", epoch + 1),
+        );
     }
     fn step(&self, s: &StepInfo) {
         let mut seen = self.epoch_seen.lock().unwrap();
@@ -45,7 +48,11 @@ impl Observer for Progress {
             if let Some(bar) = b.take() {
                 bar.finish_and_clear();
             }
-            let bar = ui::progress(s.steps as u64, &format!("epoch {}/{}", s.epoch, s.epochs), self.quiet);
+            let bar = ui::progress(
+                s.steps as u64,
+                &format!("epoch {}/{}", s.epoch, s.epochs),
+                self.quiet,
+            );
             bar.inc((s.step - 1) as u64);
             *b = Some(bar);
             *seen = s.epoch;
@@ -79,9 +86,22 @@ impl Observer for Progress {
 }
 
 fn loss_png(history: &[EpochRecord], path: &Path) -> Result<()> {
-    let train: Vec<(f64, f64)> = history.iter().map(|r| (r.epoch as f64, r.train_loss)).collect();
-    let val: Vec<(f64, f64)> = history.iter().map(|r| (r.epoch as f64, r.val_loss)).collect();
-    let img = plot::curves(&[(image::Rgb([40, 90, 220]), train), (image::Rgb([230, 120, 20]), val)], 640, 400);
+    let train: Vec<(f64, f64)> = history
+        .iter()
+        .map(|r| (r.epoch as f64, r.train_loss))
+        .collect();
+    let val: Vec<(f64, f64)> = history
+        .iter()
+        .map(|r| (r.epoch as f64, r.val_loss))
+        .collect();
+    let img = plot::curves(
+        &[
+            (image::Rgb([40, 90, 220]), train),
+            (image::Rgb([230, 120, 20]), val),
+        ],
+        640,
+        400,
+    );
     crate::io::write_rgb_png(&img, path)
 }
 
@@ -109,8 +129,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         command_line: std::env::args().collect::<Vec<_>>().join(" "),
         code_version: crate::code_version(),
         stop_after_steps: None,
+        max_train: args.max_train,
     };
-    let obs = Progress { quiet: args.quiet, bar: Mutex::new(None), epoch_seen: Mutex::new(0) };
+    let obs = Progress {
+        quiet: args.quiet,
+        bar: Mutex::new(None),
+        epoch_seen: Mutex::new(0),
+    };
     let meta = train(&opts, &obs)?;
     let curves = output.with_extension("loss.png");
     loss_png(&meta.history, &curves)?;
@@ -150,24 +175,40 @@ fn evaluate(args: &TrainArgs, dataset: &Path) -> Result<()> {
         crate::io::write_rgb_png(&plot::confusion(&eval.confusion, 48), p)?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&eval).expect("evaluation serialises"));
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&eval).expect("evaluation serialises")
+        );
         return Ok(());
     }
     let names = ["plain", "twill", "twill-90", "satin", "satin-90"];
     println!(
         "{} samples ({}), pattern accuracy {:.2}%, {:.2} ms per sample",
         eval.samples,
-        if eval.degraded { "degraded views" } else { "clean views" },
+        if eval.degraded {
+            "degraded views"
+        } else {
+            "clean views"
+        },
         100.0 * eval.pattern_accuracy,
         eval.ms_per_sample
     );
-    println!("confusion (rows: true, columns: predicted): {}", names.join(", "));
+    println!(
+        "confusion (rows: true, columns: predicted): {}",
+        names.join(", ")
+    );
     for (name, row) in names.iter().zip(eval.confusion.iter()) {
         println!("  {name:>9} {row:?}");
     }
-    println!("{:<24} {:>12} {:>12}  unit", "parameter", "MAE", "mean pred.");
+    println!(
+        "{:<24} {:>12} {:>12}  unit",
+        "parameter", "MAE", "mean pred."
+    );
     for p in &eval.params {
-        println!("{:<24} {:>12.4} {:>12.4}  {}", p.name, p.mae, p.mean_predictor_mae, p.unit);
+        println!(
+            "{:<24} {:>12.4} {:>12.4}  {}",
+            p.name, p.mae, p.mean_predictor_mae, p.unit
+        );
     }
     Ok(())
 }

@@ -68,6 +68,25 @@ impl Work {
 /// Largest dataset: sample files are named with 8-digit indices.
 pub const MAX_COUNT: u64 = 100_000_000;
 
+/// Remove the temporary files in `dir` for which `stale(pid, name)` holds.
+fn remove_temp_files(dir: &Path, stale: impl Fn(&str, &str) -> bool) {
+    let Ok(files) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for f in files.flatten() {
+        let file_name = f.file_name().to_string_lossy().into_owned();
+        let Some((pid, name)) = file_name
+            .strip_prefix(TEMP_PREFIX)
+            .and_then(|r| r.split_once('-'))
+        else {
+            continue;
+        };
+        if stale(pid, name) {
+            let _ = std::fs::remove_file(f.path());
+        }
+    }
+}
+
 /// Whether process `pid` still runs (Linux: /proc; elsewhere assume not, so that a stale
 /// file is removed).
 fn process_alive(pid: u32) -> bool {
@@ -179,42 +198,21 @@ impl Plan {
     /// Temporary files left by an interrupted run of this shard: never complete, removed.
     /// In the dataset's root (dataset.json's), those of processes that no longer run.
     fn remove_own_temp_files(&self) -> Result<(), DataError> {
-        if let Ok(files) = std::fs::read_dir(&self.dir) {
-            for f in files.flatten() {
-                let name = f.file_name().to_string_lossy().into_owned();
-                let Some(rest) = name.strip_prefix(TEMP_PREFIX) else {
-                    continue;
-                };
-                let pid = rest
-                    .split_once('-')
-                    .and_then(|(p, _)| p.parse::<u32>().ok());
-                if pid.is_some_and(|p| p != std::process::id() && !process_alive(p)) {
-                    let _ = std::fs::remove_file(f.path());
-                }
-            }
-        }
-        let samples = self.dir.join("samples");
-        let Ok(buckets) = std::fs::read_dir(&samples) else {
+        // ".fabricfit-tmp-PID-NAME": the pid, then what was being written.
+        remove_temp_files(&self.dir, |pid, _| {
+            pid.parse::<u32>()
+                .is_ok_and(|p| p != std::process::id() && !process_alive(p))
+        });
+        let Ok(buckets) = std::fs::read_dir(self.dir.join("samples")) else {
             return Ok(());
         };
         for b in buckets.flatten() {
-            let Ok(files) = std::fs::read_dir(b.path()) else {
-                continue;
-            };
-            for f in files.flatten() {
-                let name = f.file_name().to_string_lossy().into_owned();
-                let Some(rest) = name.strip_prefix(TEMP_PREFIX) else {
-                    continue;
-                };
-                // ".fabricfit-tmp-PID-00000042_whole.png": the index follows the pid.
-                let index = rest
-                    .split_once('-')
-                    .and_then(|(_, n)| n.get(..8))
-                    .and_then(|n| n.parse::<u64>().ok());
-                if index.is_some_and(|i| self.shard.contains(i)) {
-                    let _ = std::fs::remove_file(f.path());
-                }
-            }
+            // In a bucket NAME starts with the sample's 8-digit index.
+            remove_temp_files(&b.path(), |_, name| {
+                name.get(..8)
+                    .and_then(|n| n.parse::<u64>().ok())
+                    .is_some_and(|i| self.shard.contains(i))
+            });
         }
         Ok(())
     }

@@ -74,6 +74,16 @@ pub struct ViewTensor {
     pub data: Vec<f32>,
 }
 
+/// Decode an image file, whatever its format says it is.
+fn open_image(path: &Path) -> Result<image::DynamicImage, DataError> {
+    image::ImageReader::open(path)
+        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
+        .with_guessed_format()
+        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
+        .decode()
+        .map_err(|e| DataError::file(path, format!("cannot decode image: {e}")))
+}
+
 /// An 8-bit display-encoded RGB image, row-major HWC (what a dataset view file holds).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rgb8 {
@@ -85,13 +95,7 @@ pub struct Rgb8 {
 /// Decode an image file to 8-bit RGB, as stored (no linearisation): compact enough to keep a
 /// whole training set in memory.
 pub fn load_rgb8(path: &Path) -> Result<Rgb8, DataError> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
-        .with_guessed_format()
-        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
-        .decode()
-        .map_err(|e| DataError::file(path, format!("cannot decode image: {e}")))?;
-    let rgb = img.to_rgb8();
+    let rgb = open_image(path)?.to_rgb8();
     let (width, height) = rgb.dimensions();
     Ok(Rgb8 {
         width,
@@ -107,7 +111,12 @@ pub fn jpeg_round_trip(img: &Rgb8, quality: u8) -> Rgb8 {
     let mut bytes = Vec::new();
     let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality.clamp(1, 100));
     if enc
-        .write_image(&img.data, img.width, img.height, image::ExtendedColorType::Rgb8)
+        .write_image(
+            &img.data,
+            img.width,
+            img.height,
+            image::ExtendedColorType::Rgb8,
+        )
         .is_err()
     {
         return img.clone();
@@ -125,13 +134,7 @@ pub fn jpeg_round_trip(img: &Rgb8, quality: u8) -> Rgb8 {
 /// Decode an image file (PNG, JPEG; 8 or 16 bits; grey, RGB or RGBA) into linear RGB, CHW.
 /// `image`'s float conversion leaves display-encoded values, so linearise explicitly.
 pub fn load_linear(path: &Path, enc: Encoding) -> Result<ViewTensor, DataError> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
-        .with_guessed_format()
-        .map_err(|e| DataError::file(path, format!("cannot read image: {e}")))?
-        .decode()
-        .map_err(|e| DataError::file(path, format!("cannot decode image: {e}")))?;
-    let rgb = img.to_rgb32f();
+    let rgb = open_image(path)?.to_rgb32f();
     let (w, h) = rgb.dimensions();
     let plane = (w * h) as usize;
     let mut data = vec![0.0f32; 3 * plane];

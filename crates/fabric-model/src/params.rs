@@ -159,10 +159,7 @@ pub struct FabricParams {
     pub optical_thickness: f64,
 }
 
-/// A parameter-file problem: where (a field path, or none) and what.
-pub type ParamsError = FieldError;
-
-fn check(errors: &mut Vec<ParamsError>, field: String, v: f64, r: Range) {
+fn check(errors: &mut Vec<FieldError>, field: String, v: f64, r: Range) {
     if !r.contains(v) {
         errors.push(FieldError::new(
             field,

@@ -41,10 +41,24 @@ fn main() {
     println!("inference_ms {infer:.2}");
     println!("parameters {params}");
     // Stage by stage: ours against stock conv2d, forward + backward.
-    for (cin, cout, k, s, p, side) in [(3, 32, 4, 4, 0, 128), (32, 64, 3, 2, 1, 32), (64, 96, 3, 2, 1, 16), (96, 128, 3, 1, 1, 8)] {
+    for (cin, cout, k, s, p, side) in [
+        (3, 32, 4, 4, 0, 128),
+        (32, 64, 3, 2, 1, 32),
+        (64, 96, 3, 2, 1, 16),
+        (96, 128, 3, 1, 1, 8),
+    ] {
         let vm = VarMap::new();
-        let conv = Conv::new(VarBuilder::from_varmap(&vm, DType::F32, &dev), cin, cout, k, s, p).unwrap();
-        let x = Var::from_tensor(&Tensor::rand(0f32, 1.0, (b, cin, side, side), &dev).unwrap()).unwrap();
+        let conv = Conv::new(
+            VarBuilder::from_varmap(&vm, DType::F32, &dev),
+            cin,
+            cout,
+            k,
+            s,
+            p,
+        )
+        .unwrap();
+        let x = Var::from_tensor(&Tensor::rand(0f32, 1.0, (b, cin, side, side), &dev).unwrap())
+            .unwrap();
         let ours = time(5, || {
             let y = conv.forward(x.as_tensor()).unwrap();
             y.sum_all().unwrap().backward().unwrap();
@@ -54,6 +68,8 @@ fn main() {
             let y = x.as_tensor().conv2d(&kernel, p, s, 1, 1).unwrap();
             y.sum_all().unwrap().backward().unwrap();
         });
-        println!("conv {cin}->{cout} k{k} s{s} at {side}: im2col {ours:.1} ms, stock {stock:.1} ms");
+        println!(
+            "conv {cin}->{cout} k{k} s{s} at {side}: im2col {ours:.1} ms, stock {stock:.1} ms"
+        );
     }
 }

@@ -64,14 +64,29 @@ impl Degradation {
         let rotation_rad = u(-self.rotation_deg, self.rotation_deg).to_radians();
         let scale = 1.0 + u(-self.scale, self.scale);
         let exposure = 2f64.powf(u(-self.exposure_stops, self.exposure_stops));
-        let gain = [0; 3].map(|_| (exposure * (1.0 + u(-self.white_balance, self.white_balance))) as f32);
-        let blur = if u(0.0, 1.0) < 0.5 { u(0.0, self.blur_px) } else { 0.0 };
+        let gain =
+            [0; 3].map(|_| (exposure * (1.0 + u(-self.white_balance, self.white_balance))) as f32);
+        let blur = if u(0.0, 1.0) < 0.5 {
+            u(0.0, self.blur_px)
+        } else {
+            0.0
+        };
         let shot = u(0.0, self.shot_noise) as f32;
         let read = u(0.0, self.read_noise) as f32;
         let (q0, q1) = self.jpeg_quality;
         let jpeg = (u(0.0, 1.0) < 0.5).then(|| u(q0 as f64, q1 as f64).round() as u8);
-        let background = (u(0.0, 1.0) < 0.5).then(|| [0; 3].map(|_| u(0.0, self.background) as f32));
-        Draw { rotation_rad, scale, gain, blur, shot, read, jpeg, background }
+        let background =
+            (u(0.0, 1.0) < 0.5).then(|| [0; 3].map(|_| u(0.0, self.background) as f32));
+        Draw {
+            rotation_rad,
+            scale,
+            gain,
+            blur,
+            shot,
+            read,
+            jpeg,
+            background,
+        }
     }
 }
 
@@ -90,7 +105,8 @@ fn warp(img: &[f32], side: usize, angle: f64, scale: f64, mask: Option<&mut Vec<
             let (dx, dy) = (x as f64 + 0.5 - mid, y as f64 + 0.5 - mid);
             let sx = c * dx - s * dy + mid - 0.5;
             let sy = s * dx + c * dy + mid - 0.5;
-            let inside = sx >= 0.0 && sy >= 0.0 && sx <= (side - 1) as f64 && sy <= (side - 1) as f64;
+            let inside =
+                sx >= 0.0 && sy >= 0.0 && sx <= (side - 1) as f64 && sy <= (side - 1) as f64;
             let sx = sx.clamp(0.0, (side - 1) as f64);
             let sy = sy.clamp(0.0, (side - 1) as f64);
             let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
@@ -122,7 +138,9 @@ fn blur(img: &mut [f32], side: usize, sigma: f64) {
         return;
     }
     let r = (2.5 * sigma).ceil() as isize;
-    let k: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
+    let k: Vec<f32> = (-r..=r)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32)
+        .collect();
     let sum: f32 = k.iter().sum();
     let k: Vec<f32> = k.iter().map(|v| v / sum).collect();
     let n = side * side;
@@ -161,7 +179,14 @@ impl Draw {
     /// Degrade one view in place. `mask`: fabric coverage (1) vs background (0), for the
     /// whole view; `None` for the crop. `blur_scale` scales the blur (views differ in
     /// resolution).
-    pub fn apply(&self, img: &mut Vec<f32>, side: usize, mask: Option<&[f32]>, blur_scale: f64, rng: &mut Rng) {
+    pub fn apply(
+        &self,
+        img: &mut Vec<f32>,
+        side: usize,
+        mask: Option<&[f32]>,
+        blur_scale: f64,
+        rng: &mut Rng,
+    ) {
         let n = side * side;
         let mut m = mask.map(|m| m.to_vec());
         *img = warp(img, side, self.rotation_rad, self.scale, m.as_mut());
@@ -184,10 +209,15 @@ impl Draw {
         }
         if let Some(q) = self.jpeg {
             // The phone encodes for display: sRGB, 8 bits, then JPEG.
-            let mut rgb = Rgb8 { width: side as u32, height: side as u32, data: vec![0; 3 * n] };
+            let mut rgb = Rgb8 {
+                width: side as u32,
+                height: side as u32,
+                data: vec![0; 3 * n],
+            };
             for i in 0..n {
                 for ch in 0..3 {
-                    rgb.data[3 * i + ch] = (encode(img[ch * n + i], Encoding::Srgb) * 255.0).round() as u8;
+                    rgb.data[3 * i + ch] =
+                        (encode(img[ch * n + i], Encoding::Srgb) * 255.0).round() as u8;
                 }
             }
             let back = jpeg_round_trip(&rgb, q);
@@ -207,13 +237,17 @@ mod tests {
     #[test]
     fn degradations_stay_in_range_and_change_the_image() {
         let side = 32;
-        let img: Vec<f32> = (0..3 * side * side).map(|i| ((i * 7919) % 1000) as f32 / 1000.0).collect();
+        let img: Vec<f32> = (0..3 * side * side)
+            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
+            .collect();
         let mask = vec![1.0f32; side * side];
         let d = Degradation::default();
         for s in 0..20 {
             let mut rng = Rng::new(s);
             let draw = d.draw(&mut rng);
-            assert!(draw.rotation_rad.abs() <= 4f64.to_radians() && (draw.scale - 1.0).abs() <= 0.04);
+            assert!(
+                draw.rotation_rad.abs() <= 4f64.to_radians() && (draw.scale - 1.0).abs() <= 0.04
+            );
             let mut x = img.clone();
             draw.apply(&mut x, side, Some(&mask), 0.25, &mut rng);
             assert!(x.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)));

@@ -67,9 +67,13 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Res
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".fabricfit-tmp-{}-{name}", std::process::id()));
-    let r = write(&tmp).and_then(|_| std::fs::rename(&tmp, path).map_err(|e| NetError::io("write", path, e)));
+    let r = write(&tmp)
+        .and_then(|_| std::fs::rename(&tmp, path).map_err(|e| NetError::io("write", path, e)));
     if r.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -78,13 +82,16 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Res
 
 pub fn save_tensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
     write_atomic(path, |tmp| {
-        candle_core::safetensors::save(tensors, tmp).map_err(|e| NetError::weights(path, format!("cannot write: {e}")))
+        candle_core::safetensors::save(tensors, tmp)
+            .map_err(|e| NetError::weights(path, format!("cannot write: {e}")))
     })
 }
 
 pub fn save_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(value).expect("metadata serialises") + "\n";
-    write_atomic(path, |tmp| std::fs::write(tmp, text.as_bytes()).map_err(|e| NetError::io("write", tmp, e)))
+    write_atomic(path, |tmp| {
+        std::fs::write(tmp, text.as_bytes()).map_err(|e| NetError::io("write", tmp, e))
+    })
 }
 
 pub fn varmap_tensors(vm: &VarMap) -> HashMap<String, Tensor> {
@@ -101,8 +108,12 @@ pub fn load_tensors(path: &Path) -> Result<HashMap<String, Tensor>> {
     if !path.exists() {
         return Err(NetError::weights(path, "no such weights file"));
     }
-    candle_core::safetensors::load(path, &Device::Cpu)
-        .map_err(|_| NetError::weights(path, "not a readable safetensors file (corrupt or truncated?)"))
+    candle_core::safetensors::load(path, &Device::Cpu).map_err(|_| {
+        NetError::weights(
+            path,
+            "not a readable safetensors file (corrupt or truncated?)",
+        )
+    })
 }
 
 /// Copy saved tensors into the VarMap's variables; every variable must be present with its
@@ -112,16 +123,14 @@ pub fn fill_varmap(vm: &VarMap, tensors: &HashMap<String, Tensor>, path: &Path) 
     for (name, var) in data.iter() {
         match tensors.get(name) {
             Some(t) if t.dims() == var.dims() => var.set(t)?,
-            Some(t) => {
-                return Err(NetError::weights(
-                    path,
-                    format!(
-                        "weights of another architecture: {name} is {:?}, this FabricNet needs {:?}",
-                        t.dims(),
-                        var.dims()
-                    ),
-                ))
-            }
+            Some(t) => return Err(NetError::weights(
+                path,
+                format!(
+                    "weights of another architecture: {name} is {:?}, this FabricNet needs {:?}",
+                    t.dims(),
+                    var.dims()
+                ),
+            )),
             None => {
                 return Err(NetError::weights(
                     path,
@@ -141,7 +150,10 @@ pub fn load_meta(weights: &Path) -> Result<WeightsMeta> {
     if meta.format != WEIGHTS_FORMAT || meta.version != WEIGHTS_VERSION {
         return Err(NetError::weights(
             &path,
-            format!("format {} version {} is not supported", meta.format, meta.version),
+            format!(
+                "format {} version {} is not supported",
+                meta.format, meta.version
+            ),
         ));
     }
     Ok(meta)

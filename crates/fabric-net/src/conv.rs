@@ -18,16 +18,34 @@ pub struct Conv {
 }
 
 impl Conv {
-    pub fn new(vb: VarBuilder, cin: usize, cout: usize, k: usize, stride: usize, pad: usize) -> Result<Self> {
+    pub fn new(
+        vb: VarBuilder,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+    ) -> Result<Self> {
         let fan_in = (k * k * cin) as f64;
         let bound = (6.0 / fan_in).sqrt(); // He-uniform for ReLU
         let weight = vb.get_with_hints(
             (k * k * cin, cout),
             "weight",
-            Init::Uniform { lo: -bound, up: bound },
+            Init::Uniform {
+                lo: -bound,
+                up: bound,
+            },
         )?;
         let bias = vb.get_with_hints(cout, "bias", Init::Const(0.0))?;
-        Ok(Self { weight, bias, k, stride, pad, cin, cout })
+        Ok(Self {
+            weight,
+            bias,
+            k,
+            stride,
+            pad,
+            cin,
+            cout,
+        })
     }
 
     /// The same weights as candle's conv2d kernel layout (Cout, Cin, k, k), for tests.
@@ -66,7 +84,14 @@ impl Unfold {
     /// For output row `r` = (n, oy, ox) and column `q` = (dy, dx, ci): the input index, or
     /// `None` in the zero padding.
     #[inline]
-    fn source(&self, n: usize, oy: usize, ox: usize, dy: usize, dx: usize) -> Option<(usize, usize)> {
+    fn source(
+        &self,
+        n: usize,
+        oy: usize,
+        ox: usize,
+        dy: usize,
+        dx: usize,
+    ) -> Option<(usize, usize)> {
         let y = (oy * self.stride + dy) as isize - self.pad as isize;
         let x = (ox * self.stride + dx) as isize - self.pad as isize;
         if y < 0 || x < 0 || y >= self.h as isize || x >= self.w as isize {
@@ -98,7 +123,11 @@ impl candle_core::CustomOp1 for Im2Col {
     fn name(&self) -> &'static str {
         "im2col"
     }
-    fn cpu_fwd(&self, s: &candle_core::CpuStorage, l: &candle_core::Layout) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+    fn cpu_fwd(
+        &self,
+        s: &candle_core::CpuStorage,
+        l: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
         use rayon::prelude::*;
         let u = self.0;
         let x = f32_slice(s, l)?;
@@ -131,7 +160,11 @@ impl candle_core::CustomOp1 for Fold {
     fn name(&self) -> &'static str {
         "col2im"
     }
-    fn cpu_fwd(&self, s: &candle_core::CpuStorage, l: &candle_core::Layout) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
+    fn cpu_fwd(
+        &self,
+        s: &candle_core::CpuStorage,
+        l: &candle_core::Layout,
+    ) -> Result<(candle_core::CpuStorage, candle_core::Shape)> {
         use rayon::prelude::*;
         let u = self.0;
         let g = f32_slice(s, l)?;
@@ -139,24 +172,29 @@ impl candle_core::CustomOp1 for Fold {
         let plane = u.h * u.w;
         let mut out = vec![0f32; u.b * u.c * plane];
         // One image per task: no two tasks write the same pixel.
-        out.par_chunks_mut(u.c * plane).enumerate().for_each(|(n, img)| {
-            for oy in 0..u.oh {
-                for ox in 0..u.ow {
-                    let row = &g[((n * u.oh + oy) * u.ow + ox) * cols..][..cols];
-                    for dy in 0..u.k {
-                        for dx in 0..u.k {
-                            if let Some((_, pix)) = u.source(n, oy, ox, dy, dx) {
-                                let base = (dy * u.k + dx) * u.c;
-                                for ci in 0..u.c {
-                                    img[ci * plane + pix] += row[base + ci];
+        out.par_chunks_mut(u.c * plane)
+            .enumerate()
+            .for_each(|(n, img)| {
+                for oy in 0..u.oh {
+                    for ox in 0..u.ow {
+                        let row = &g[((n * u.oh + oy) * u.ow + ox) * cols..][..cols];
+                        for dy in 0..u.k {
+                            for dx in 0..u.k {
+                                if let Some((_, pix)) = u.source(n, oy, ox, dy, dx) {
+                                    let base = (dy * u.k + dx) * u.c;
+                                    for ci in 0..u.c {
+                                        img[ci * plane + pix] += row[base + ci];
+                                    }
                                 }
                             }
                         }
                     }
                 }
-            }
-        });
-        Ok((candle_core::CpuStorage::F32(out), (u.b, u.c, u.h, u.w).into()))
+            });
+        Ok((
+            candle_core::CpuStorage::F32(out),
+            (u.b, u.c, u.h, u.w).into(),
+        ))
     }
 }
 
@@ -164,7 +202,17 @@ impl Module for Conv {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
         let (oh, ow) = (self.out_size(h), self.out_size(w));
-        let u = Unfold { b, c, h, w, k: self.k, stride: self.stride, pad: self.pad, oh, ow };
+        let u = Unfold {
+            b,
+            c,
+            h,
+            w,
+            k: self.k,
+            stride: self.stride,
+            pad: self.pad,
+            oh,
+            ow,
+        };
         let patches = x.contiguous()?.apply_op1(Im2Col(u))?;
         let y = patches.matmul(&self.weight)?.broadcast_add(&self.bias)?;
         y.reshape((b, oh, ow, self.cout))?.permute((0, 3, 1, 2))
@@ -211,7 +259,16 @@ mod tests {
     use candle_nn::VarMap;
 
     fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap()
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar()
+            .unwrap()
     }
 
     #[test]
@@ -221,7 +278,8 @@ mod tests {
             let vm = VarMap::new();
             let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
             let conv = Conv::new(vb, 3, 5, k, s, p).unwrap();
-            let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, side, side), &dev).unwrap()).unwrap();
+            let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, side, side), &dev).unwrap())
+                .unwrap();
             let ours = conv.forward(x.as_tensor()).unwrap();
             let stock = x
                 .as_tensor()
@@ -233,12 +291,29 @@ mod tests {
             assert!(max_diff(&ours, &stock) < 1e-4, "k{k} s{s} p{p}");
             // Gradients with respect to the input and the weights agree too.
             let wsum = Tensor::randn(0f32, 1.0, ours.dims(), &dev).unwrap();
-            let g1 = (ours * &wsum).unwrap().sum_all().unwrap().backward().unwrap();
-            let g2 = (stock * &wsum).unwrap().sum_all().unwrap().backward().unwrap();
+            let g1 = (ours * &wsum)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let g2 = (stock * &wsum)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
             let dx1 = g1.get(x.as_tensor()).unwrap();
             let dx2 = g2.get(x.as_tensor()).unwrap();
             assert!(max_diff(dx1, dx2) < 1e-3, "dx k{k} s{s} p{p}");
-            let w = vm.data().lock().unwrap().get("weight").unwrap().as_tensor().clone();
+            let w = vm
+                .data()
+                .lock()
+                .unwrap()
+                .get("weight")
+                .unwrap()
+                .as_tensor()
+                .clone();
             let dw1 = g1.get(&w).unwrap();
             // Stock gradient reaches the same Var through stock_kernel's permute.
             let dw2 = g2.get(&w).unwrap();

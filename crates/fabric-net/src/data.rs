@@ -45,7 +45,11 @@ pub struct TensorBatch {
 
 impl ViewCache {
     /// Decode every view of `positions` (indices into `ds.records`) into memory.
-    pub fn load(ds: &Dataset, positions: &[usize], progress: &(dyn Fn(u64) + Sync)) -> Result<Self> {
+    pub fn load(
+        ds: &Dataset,
+        positions: &[usize],
+        progress: &(dyn Fn(u64) + Sync),
+    ) -> Result<Self> {
         let samples: Vec<CachedSample> = positions
             .par_iter()
             .map(|&k| {
@@ -56,7 +60,10 @@ impl ViewCache {
                     crop: load_rgb8(&ds.dir.join(&r.files.crop))?,
                     target: normalise(&r.params),
                     pattern: pattern_label(&r.params).ok_or_else(|| {
-                        NetError::Invalid(format!("sample {} has a custom draft, not one of the five patterns", r.index))
+                        NetError::Invalid(format!(
+                            "sample {} has a custom draft, not one of the five patterns",
+                            r.index
+                        ))
                     })?,
                 };
                 progress(1);
@@ -83,7 +90,13 @@ impl ViewCache {
         let encoding = ds.spec.scene.image.encoding;
         let whole_mask = whole_coverage(ds)?;
         let lut = std::array::from_fn(|i| decode(i as f32 / 255.0, encoding));
-        Ok(Self { samples, side, encoding, whole_mask, lut })
+        Ok(Self {
+            samples,
+            side,
+            encoding,
+            whole_mask,
+            lut,
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -109,7 +122,12 @@ impl ViewCache {
 
     /// A batch of the samples at `order`, degraded with `degrade` (drawn per sample from
     /// `seed`) or clean.
-    pub fn batch(&self, order: &[usize], degrade: Option<(&Degradation, u64)>, dev: &Device) -> Result<TensorBatch> {
+    pub fn batch(
+        &self,
+        order: &[usize],
+        degrade: Option<(&Degradation, u64)>,
+        dev: &Device,
+    ) -> Result<TensorBatch> {
         let side = self.side;
         let per: Vec<(Vec<f32>, Vec<f32>, [f32; TARGET_COUNT])> = order
             .par_iter()
@@ -154,7 +172,11 @@ impl ViewCache {
             whole: Tensor::from_vec(whole, shape, dev)?,
             crop: Tensor::from_vec(crop, shape, dev)?,
             targets: Tensor::from_vec(targets, (b, TARGET_COUNT), dev)?,
-            patterns: Tensor::from_vec(labels.iter().map(|&l| l as u32).collect::<Vec<_>>(), b, dev)?,
+            patterns: Tensor::from_vec(
+                labels.iter().map(|&l| l as u32).collect::<Vec<_>>(),
+                b,
+                dev,
+            )?,
             labels,
             target_rows,
         })
@@ -170,6 +192,7 @@ fn whole_coverage(ds: &Dataset) -> Result<Vec<f32>> {
     ));
     let mut st = spec.views.settings(View::Whole, 0);
     st.spp = 4;
-    let img = fabric_model::render(&params, &scene, &st, None).map_err(fabric_data::DataError::from)?;
+    let img =
+        fabric_model::render(&params, &scene, &st, None).map_err(fabric_data::DataError::from)?;
     Ok(img.coverage)
 }

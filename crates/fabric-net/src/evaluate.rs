@@ -36,7 +36,10 @@ pub struct Evaluation {
 /// A normalised target in natural units (Q in levels).
 fn natural(k: usize, t: f32) -> f64 {
     if k < CONTINUOUS_TARGET_COUNT {
-        TARGET_SPECS[k].target.expect("a target").invert(t.clamp(0.0, 1.0) as f64)
+        TARGET_SPECS[k]
+            .target
+            .expect("a target")
+            .invert(t.clamp(0.0, 1.0) as f64)
     } else {
         t.clamp(0.0, 1.0) as f64 * MAX_NOISE_LEVEL as f64
     }
@@ -50,7 +53,10 @@ pub fn evaluate(
 ) -> Result<Evaluation> {
     let ds = Dataset::open(dataset)?;
     if ds.is_empty() {
-        return Err(NetError::Invalid(format!("{} holds no finished samples", dataset.display())));
+        return Err(NetError::Invalid(format!(
+            "{} holds no finished samples",
+            dataset.display()
+        )));
     }
     if ds.spec.views.whole.size as usize != predictor.view_size() {
         return Err(NetError::Invalid(format!(
@@ -95,7 +101,11 @@ pub fn evaluate(
     let params = (0..TARGET_COUNT)
         .map(|k| ParamError {
             name: TARGET_NAMES[k].to_string(),
-            unit: if k < CONTINUOUS_TARGET_COUNT { TARGET_SPECS[k].unit.to_string() } else { "levels".into() },
+            unit: if k < CONTINUOUS_TARGET_COUNT {
+                TARGET_SPECS[k].unit.to_string()
+            } else {
+                "levels".into()
+            },
             mae: abs[k] / n,
             mean_predictor_mae: base[k] / n,
         })

@@ -38,9 +38,16 @@ impl Predictor {
         let tensors = load_tensors(weights)?;
         let meta = load_meta(weights)?;
         let vm = VarMap::new();
-        let net = FabricNet::new(VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu), &meta.config)?;
+        let net = FabricNet::new(
+            VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu),
+            &meta.config,
+        )?;
         fill_varmap(&vm, &tensors, weights)?;
-        Ok(Self { meta, net, _vars: vm })
+        Ok(Self {
+            meta,
+            net,
+            _vars: vm,
+        })
     }
 
     pub fn view_size(&self) -> usize {
@@ -68,7 +75,9 @@ impl Predictor {
         let s = self.view_size();
         let n = 3 * s * s;
         if whole.len() != n || crop.len() != n {
-            return Err(NetError::Invalid(format!("FabricNet reads two 3×{s}×{s} views")));
+            return Err(NetError::Invalid(format!(
+                "FabricNet reads two 3×{s}×{s} views"
+            )));
         }
         let dev = Device::Cpu;
         let w = Tensor::from_slice(whole, (1, 3, s, s), &dev)?;

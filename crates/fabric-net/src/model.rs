@@ -60,7 +60,14 @@ struct Stage {
 }
 
 impl Stage {
-    fn new(vb: VarBuilder, cin: usize, cout: usize, k: usize, stride: usize, pad: usize) -> Result<Self> {
+    fn new(
+        vb: VarBuilder,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+    ) -> Result<Self> {
         Ok(Self {
             conv: Conv::new(vb.pp("conv"), cin, cout, k, stride, pad)?,
             norm: GroupNorm::new(vb.pp("norm"), cout, (cout / 8).max(1))?,
@@ -125,8 +132,16 @@ impl FabricNet {
             whole: Branch::new(vb.pp("whole"), c)?,
             whole_reduce: Conv::new(vb.pp("whole.reduce"), c[3], config.whole_reduce, 1, 1, 0)?,
             crop: Branch::new(vb.pp("crop"), c)?,
-            hidden: linear(whole_features + crop_features, config.hidden, vb.pp("head.hidden"))?,
-            out: linear(config.hidden, PATTERN_COUNT + TARGET_COUNT, vb.pp("head.out"))?,
+            hidden: linear(
+                whole_features + crop_features,
+                config.hidden,
+                vb.pp("head.hidden"),
+            )?,
+            out: linear(
+                config.hidden,
+                PATTERN_COUNT + TARGET_COUNT,
+                vb.pp("head.out"),
+            )?,
         })
     }
 

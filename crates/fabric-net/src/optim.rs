@@ -43,7 +43,13 @@ impl AdamW {
             .map(|(_, v)| v.as_tensor().zeros_like())
             .collect::<candle_core::Result<Vec<_>>>()?;
         let v = m.clone();
-        Ok(Self { config, vars, m, v, step: 0 })
+        Ok(Self {
+            config,
+            vars,
+            m,
+            v,
+            step: 0,
+        })
     }
 
     pub fn set_lr(&mut self, lr: f64) {
@@ -61,8 +67,9 @@ impl AdamW {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let m = ((&self.m[k] * c.beta1)? + (g * (1.0 - c.beta1))?)?;
-            let v = ((&self.v[k] * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
+            // Detached: a moment must not keep the graph of every earlier step alive.
+            let m = ((&self.m[k] * c.beta1)? + (g * (1.0 - c.beta1))?)?.detach();
+            let v = ((&self.v[k] * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?.detach();
             let update = ((&m / bc1)? / ((&v / bc2)?.sqrt()? + c.eps)?)?;
             let decayed = (var.as_tensor() * (1.0 - c.lr * c.weight_decay))?;
             var.set(&(decayed - (update * c.lr)?)?)?;
@@ -85,7 +92,10 @@ impl AdamW {
     /// Restore moments saved by [`Self::state`]; `false` if any is missing or misshapen.
     pub fn load_state(&mut self, tensors: &HashMap<String, Tensor>, step: u64) -> bool {
         for (k, (name, var)) in self.vars.iter().enumerate() {
-            match (tensors.get(&format!("adam.m.{name}")), tensors.get(&format!("adam.v.{name}"))) {
+            match (
+                tensors.get(&format!("adam.m.{name}")),
+                tensors.get(&format!("adam.v.{name}")),
+            ) {
                 (Some(m), Some(v)) if m.dims() == var.dims() && v.dims() == var.dims() => {
                     self.m[k] = m.clone();
                     self.v[k] = v.clone();

@@ -4,8 +4,8 @@
 
 use crate::augment::Degradation;
 use crate::checkpoint::{
-    fill_varmap, load_tensors, meta_path, save_json, save_tensors, varmap_tensors, DatasetInfo, EpochRecord,
-    WeightsMeta, WEIGHTS_FORMAT, WEIGHTS_VERSION,
+    fill_varmap, load_tensors, meta_path, save_json, save_tensors, varmap_tensors, DatasetInfo,
+    EpochRecord, WeightsMeta, WEIGHTS_FORMAT, WEIGHTS_VERSION,
 };
 use crate::data::{TensorBatch, ViewCache};
 use crate::error::{NetError, Result};
@@ -45,6 +45,8 @@ pub struct TrainOptions {
     /// Stop (with the state saved, as an interruption would leave it) after this many steps
     /// of this run; `None`: run to the end.
     pub stop_after_steps: Option<usize>,
+    /// Train on only the first N samples of the training split (quick comparisons).
+    pub max_train: Option<usize>,
 }
 
 /// Progress of one step, for a progress bar.
@@ -77,6 +79,7 @@ struct RunKey {
     seed: u64,
     augment: bool,
     config: NetConfig,
+    max_train: Option<usize>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -95,7 +98,10 @@ struct TrainState {
 }
 
 pub fn state_paths(output: &Path) -> (PathBuf, PathBuf) {
-    (output.with_extension("state.safetensors"), output.with_extension("state.json"))
+    (
+        output.with_extension("state.safetensors"),
+        output.with_extension("state.json"),
+    )
 }
 
 /// Loss of a batch: cross-entropy of the pattern plus weighted MSE of the targets.
@@ -115,14 +121,24 @@ fn lr_at(base: f64, step: usize, total: usize) -> f64 {
 }
 
 /// Validation loss and pattern accuracy on clean views.
-fn validate(net: &FabricNet, cache: &ViewCache, positions: &[usize], batch: usize, dev: &Device) -> Result<(f64, f64)> {
+fn validate(
+    net: &FabricNet,
+    cache: &ViewCache,
+    positions: &[usize],
+    batch: usize,
+    dev: &Device,
+) -> Result<(f64, f64)> {
     let (mut loss, mut correct, mut n) = (0.0, 0usize, 0usize);
     for chunk in positions.chunks(batch) {
         let b = cache.batch(chunk, None, dev)?;
         let (l, logits) = batch_loss(net, &b)?;
         loss += l.to_scalar::<f32>()? as f64 * chunk.len() as f64;
         let pred: Vec<u32> = logits.argmax(1)?.to_vec1()?;
-        correct += pred.iter().zip(&b.labels).filter(|(p, l)| **p as usize == **l).count();
+        correct += pred
+            .iter()
+            .zip(&b.labels)
+            .filter(|(p, l)| **p as usize == **l)
+            .count();
         n += chunk.len();
     }
     Ok((loss / n.max(1) as f64, correct as f64 / n.max(1) as f64))
@@ -130,10 +146,15 @@ fn validate(net: &FabricNet, cache: &ViewCache, positions: &[usize], batch: usiz
 
 pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
     if opts.epochs == 0 || opts.batch == 0 {
-        return Err(NetError::Invalid("epochs and batch must be at least 1".into()));
+        return Err(NetError::Invalid(
+            "epochs and batch must be at least 1".into(),
+        ));
     }
     if !(opts.val_split > 0.0 && opts.val_split < 1.0) {
-        return Err(NetError::Invalid(format!("validation split {} is not in (0, 1)", opts.val_split)));
+        return Err(NetError::Invalid(format!(
+            "validation split {} is not in (0, 1)",
+            opts.val_split
+        )));
     }
     let ds = Dataset::open(&opts.dataset)?;
     if ds.is_empty() {
@@ -142,7 +163,10 @@ pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
             opts.dataset.display()
         )));
     }
-    let split = ds.split(opts.val_split);
+    let mut split = ds.split(opts.val_split);
+    if let Some(n) = opts.max_train {
+        split.train.truncate(n);
+    }
     if split.train.is_empty() || split.validation.is_empty() {
         return Err(NetError::Invalid(format!(
             "{} samples cannot be split into training and validation at {}: generate more",
@@ -189,14 +213,26 @@ pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
                 v.set(&v.as_tensor().zeros_like()?)?;
             } else if name.ends_with("weight") {
                 // Linear layers store (out, in); convolutions (k·k·in, out).
-                let fan_in = if name.starts_with("head.") { v.dims()[1] } else { v.dims()[0] } as f64;
+                let fan_in = if name.starts_with("head.") {
+                    v.dims()[1]
+                } else {
+                    v.dims()[0]
+                } as f64;
                 let bound = (6.0 / fan_in).sqrt();
-                let vals: Vec<f32> = (0..v.elem_count()).map(|_| ((rng.uniform() * 2.0 - 1.0) * bound) as f32).collect();
+                let vals: Vec<f32> = (0..v.elem_count())
+                    .map(|_| ((rng.uniform() * 2.0 - 1.0) * bound) as f32)
+                    .collect();
                 v.set(&Tensor::from_vec(vals, v.dims(), &dev)?)?;
             }
         }
     }
-    let mut opt = AdamW::new(vm.data().lock().expect("varmap lock").clone(), AdamWConfig { lr: opts.lr, ..Default::default() })?;
+    let mut opt = AdamW::new(
+        vm.data().lock().expect("varmap lock").clone(),
+        AdamWConfig {
+            lr: opts.lr,
+            ..Default::default()
+        },
+    )?;
     let key = RunKey {
         dataset: opts.dataset.display().to_string(),
         samples: ds.len(),
@@ -207,6 +243,7 @@ pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
         seed: opts.seed,
         augment: opts.augment,
         config: opts.config.clone(),
+        max_train: opts.max_train,
     };
     let (state_w, state_j) = state_paths(&opts.output);
     let mut state = TrainState {
@@ -222,8 +259,12 @@ pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
         epoch_loss_count: 0,
     };
     if opts.resume {
-        let text = std::fs::read_to_string(&state_j)
-            .map_err(|_| NetError::weights(&opts.output, "nothing to resume: no training state beside it"))?;
+        let text = std::fs::read_to_string(&state_j).map_err(|_| {
+            NetError::weights(
+                &opts.output,
+                "nothing to resume: no training state beside it",
+            )
+        })?;
         let saved: TrainState = serde_json::from_str(&text)
             .map_err(|e| NetError::weights(&state_j, format!("not a training state file: {e}")))?;
         if saved.key != key {
@@ -235,7 +276,10 @@ pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
         let tensors = load_tensors(&state_w)?;
         fill_varmap(&vm, &tensors, &state_w)?;
         if !opt.load_state(&tensors, saved.adam_step) {
-            return Err(NetError::weights(&state_w, "the optimiser state is missing or of another architecture"));
+            return Err(NetError::weights(
+                &state_w,
+                "the optimiser state is missing or of another architecture",
+            ));
         }
         state = saved;
         obs.resumed(state.epoch, state.step);

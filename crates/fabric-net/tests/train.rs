@@ -22,7 +22,13 @@ fn tiny_dataset(dir: &Path, count: u64) {
     sampler.density = fabric_data::sampler::Dist::Uniform(45.0, 90.0);
     let plan = Plan {
         dir: dir.to_path_buf(),
-        spec: DatasetSpec::new(3, count, fabric_model::Scene::default_cylinder(), views, sampler),
+        spec: DatasetSpec::new(
+            3,
+            count,
+            fabric_model::Scene::default_cylinder(),
+            views,
+            sampler,
+        ),
         shard: Shard::ALL,
         limit: None,
     };
@@ -45,6 +51,7 @@ fn options(ds: &Path, out: &Path, epochs: usize) -> TrainOptions {
         command_line: "test".into(),
         code_version: "test".into(),
         stop_after_steps: None,
+        max_train: None,
     }
 }
 
@@ -59,20 +66,32 @@ fn trains_resumes_round_trips_and_refuses_bad_input() {
     let meta = train(&options(&ds, &a, 4), &Quiet).unwrap();
     let h = &meta.history;
     assert_eq!(h.len(), 4);
-    assert!(h[3].val_loss < h[0].val_loss * 0.95, "validation loss did not fall: {h:?}");
+    assert!(
+        h[3].val_loss < h[0].val_loss * 0.95,
+        "validation loss did not fall: {h:?}"
+    );
     assert!(load_meta(&a).unwrap().history == *h);
 
     // The same run stopped mid-epoch, then resumed: the same loss curve.
     let b = tmp.path().join("b.safetensors");
     let mut stopped = options(&ds, &b, 4);
     stopped.stop_after_steps = Some(11);
-    assert!(matches!(train(&stopped, &Quiet), Err(NetError::Stopped { .. })));
+    assert!(matches!(
+        train(&stopped, &Quiet),
+        Err(NetError::Stopped { .. })
+    ));
     let mut resumed = options(&ds, &b, 4);
     resumed.resume = true;
     let hb = train(&resumed, &Quiet).unwrap().history;
     for (x, y) in h.iter().zip(&hb) {
-        assert!((x.val_loss - y.val_loss).abs() <= 1e-4 * x.val_loss, "{x:?} vs {y:?}");
-        assert!((x.train_loss - y.train_loss).abs() <= 1e-4 * x.train_loss, "{x:?} vs {y:?}");
+        assert!(
+            (x.val_loss - y.val_loss).abs() <= 1e-4 * x.val_loss,
+            "{x:?} vs {y:?}"
+        );
+        assert!(
+            (x.train_loss - y.train_loss).abs() <= 1e-4 * x.train_loss,
+            "{x:?} vs {y:?}"
+        );
     }
 
     // Save/load round trip: identical outputs.
@@ -90,17 +109,27 @@ fn trains_resumes_round_trips_and_refuses_bad_input() {
     }
 
     // Bad inputs, each with its own clear message.
-    let missing = train(&options(&tmp.path().join("nope"), &a, 1), &Quiet).unwrap_err().to_string();
+    let missing = train(&options(&tmp.path().join("nope"), &a, 1), &Quiet)
+        .unwrap_err()
+        .to_string();
     assert!(missing.contains("is not a dataset"), "{missing}");
     let empty = tmp.path().join("empty");
     let plan = Plan {
         dir: empty.clone(),
-        spec: DatasetSpec::new(1, 4, fabric_model::Scene::default_cylinder(), ViewSpec::default(), SamplerConfig::default()),
+        spec: DatasetSpec::new(
+            1,
+            4,
+            fabric_model::Scene::default_cylinder(),
+            ViewSpec::default(),
+            SamplerConfig::default(),
+        ),
         shard: Shard::ALL,
         limit: Some(0),
     };
     plan.prepare().unwrap();
-    let e = train(&options(&empty, &a, 1), &Quiet).unwrap_err().to_string();
+    let e = train(&options(&empty, &a, 1), &Quiet)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("no finished samples"), "{e}");
     let mut other = options(&ds, &tmp.path().join("c.safetensors"), 1);
     other.config.hidden = 48;
@@ -120,6 +149,14 @@ fn trains_resumes_round_trips_and_refuses_bad_input() {
     assert!(e.contains("corrupt or truncated"), "{e}");
     let junk = tmp.path().join("junk.safetensors");
     std::fs::write(&junk, b"not weights at all").unwrap();
-    assert!(Predictor::load(&junk).err().unwrap().to_string().contains("corrupt or truncated"));
-    assert!(Predictor::load(&tmp.path().join("none.safetensors")).err().unwrap().to_string().contains("no such weights file"));
+    assert!(Predictor::load(&junk)
+        .err()
+        .unwrap()
+        .to_string()
+        .contains("corrupt or truncated"));
+    assert!(Predictor::load(&tmp.path().join("none.safetensors"))
+        .err()
+        .unwrap()
+        .to_string()
+        .contains("no such weights file"));
 }
