@@ -152,7 +152,9 @@ pub fn evaluate_brdf(
     );
     let ci = wi.dot(m);
     let co = wo.dot(m);
-    if ci <= 0.0 || co <= 0.0 {
+    // The normal-mapped diffuse f_r grows as 1/c_i toward the horizon: below MIN_COSINE both
+    // terms are 0, as the specular already is, so no direction gives an overflowing value.
+    if ci < MIN_COSINE || co < MIN_COSINE {
         return BrdfValue {
             specular: [0.0; 3],
             diffuse: [0.0; 3],
@@ -436,6 +438,33 @@ mod tests {
         );
         assert_eq!(s.v, 0.0);
         assert!(s.d[0].is_finite() && s.d[0] > 0.0);
+    }
+
+    #[test]
+    fn no_finite_directions_give_non_finite_or_overflowing_values() {
+        // A deterministic sweep over directions of every scale, grazing ones included.
+        let mut state = 0x1234_5678_9abc_def0u64;
+        let mut next = || {
+            state = crate::noise::splitmix64(state);
+            let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+            let scale = 10f64.powi((state % 600) as i32 - 300);
+            (u * 2.0 - 1.0) * scale
+        };
+        let mut tried = 0;
+        for _ in 0..20_000 {
+            let v: Vec<[f64; 3]> = (0..5).map(|_| [next(), next(), next()]).collect();
+            for tau in [0.0, 1e-9, 2.0, 1e3] {
+                let f = evaluate_brdf(v[0], v[1], v[2], v[3], v[4], [0.7; 3], [0.9; 3], 1e-3, tau, 1.0);
+                // Bound from the equations at c ≥ MIN_COSINE: D ≤ 1/(πα), σ ≥ α, so
+                // f_r ≤ 1/(8πα²·MIN_COSINE) + 1/(π·MIN_COSINE) ≈ 4e13 for α = 1e-3.
+                let bound = 1.0 / (8.0 * PI * 1e-6 * MIN_COSINE) + 1.0 / (PI * MIN_COSINE);
+                for x in f.total() {
+                    assert!(x.is_finite() && (0.0..=bound).contains(&x), "{v:?} tau {tau}: {f:?}");
+                }
+                tried += 1;
+            }
+        }
+        assert_eq!(tried, 80_000);
     }
 
     #[test]

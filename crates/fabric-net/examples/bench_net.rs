@@ -31,12 +31,20 @@ fn main() {
         let loss = out.targets.sqr().unwrap().mean_all().unwrap();
         opt.backward_step(&loss).unwrap();
     });
+    fabric_net::conv::use_stock_conv2d(true);
+    let stock_step = time(5, || {
+        let out = net.forward(&x, &x).unwrap();
+        let loss = out.targets.sqr().unwrap().mean_all().unwrap();
+        opt.backward_step(&loss).unwrap();
+    });
+    fabric_net::conv::use_stock_conv2d(false);
     let one = Tensor::rand(0f32, 1.0, (1, 3, 128, 128), &dev).unwrap();
     let infer = time(20, || {
         net.forward(&one, &one).unwrap();
     });
     let params: usize = vm.all_vars().iter().map(|v| v.elem_count()).sum();
     println!("train_step_b32_ms {step:.1}");
+    println!("train_step_b32_stock_conv2d_ms {stock_step:.1}");
     println!("train_samples_per_s {:.1}", b as f64 * 1000.0 / step);
     println!("inference_ms {infer:.2}");
     println!("parameters {params}");

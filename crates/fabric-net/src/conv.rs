@@ -198,8 +198,20 @@ impl candle_core::CustomOp1 for Fold {
     }
 }
 
+/// Use candle's stock conv2d instead of im2col (same weights, same result): for the
+/// benchmark in `examples/bench_net.rs`, which measures both on the whole network.
+static STOCK_CONV: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+pub fn use_stock_conv2d(on: bool) {
+    STOCK_CONV.store(on, std::sync::atomic::Ordering::Relaxed);
+}
+
 impl Module for Conv {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if STOCK_CONV.load(std::sync::atomic::Ordering::Relaxed) {
+            let y = x.conv2d(&self.stock_kernel()?, self.pad, self.stride, 1, 1)?;
+            return y.broadcast_add(&self.bias.reshape((1, self.cout, 1, 1))?);
+        }
         let (b, c, h, w) = x.dims4()?;
         let (oh, ow) = (self.out_size(h), self.out_size(w));
         let u = Unfold {
