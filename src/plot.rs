@@ -21,8 +21,11 @@ fn line(img: &mut RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: Rgb<u
     }
 }
 
-/// Curves (each a colour and its points (x, y)) on a log-y axis with a light grid.
-pub fn curves(series: &[(Rgb<u8>, Vec<(f64, f64)>)], width: u32, height: u32) -> RgbImage {
+/// One curve: its colour and its points (x, y).
+pub type Series = (Rgb<u8>, Vec<(f64, f64)>);
+
+/// Curves on a log-y axis with a light grid.
+pub fn curves(series: &[Series], width: u32, height: u32) -> RgbImage {
     let mut img = RgbImage::from_pixel(width, height, WHITE);
     let pts: Vec<(f64, f64)> = series
         .iter()

@@ -308,7 +308,7 @@ impl Shard {
 /// All manifest files in a dataset folder.
 pub fn manifest_paths(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| DataError::io("read", &dir, e))?
+        .map_err(|e| DataError::io("read", dir, e))?
         .filter_map(|e| e.ok())
         .map(|e| e.path())
         .filter(|p| {
@@ -323,7 +323,7 @@ pub fn manifest_paths(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
 /// The records of one manifest. A last line without its newline is an interrupted write and
 /// is ignored (its sample is redone); any other bad line is an error.
 pub fn read_manifest(path: &Path) -> Result<Vec<Record>, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::io("read", &path, e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io("read", path, e))?;
     let complete = match text.rfind('\n') {
         Some(i) => &text[..=i],
         None => "",

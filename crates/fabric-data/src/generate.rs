@@ -272,7 +272,7 @@ impl Plan {
         let path = |f: &str| self.dir.join(f);
         let bucket = path(&files.whole);
         let bucket = bucket.parent().expect("sample files live in a bucket");
-        std::fs::create_dir_all(bucket).map_err(|e| DataError::io("create", &bucket, e))?;
+        std::fs::create_dir_all(bucket).map_err(|e| DataError::io("create", bucket, e))?;
         write_bytes_atomic(&path(&files.whole), &whole)?;
         write_bytes_atomic(&path(&files.crop), &crop)?;
         write_bytes_atomic(

@@ -158,7 +158,7 @@ pub fn write_atomic(
 ) -> Result<(), DataError> {
     let tmp = temp_path(path);
     let result = write(&tmp)
-        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| DataError::io("write", &path, e)));
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| DataError::io("write", path, e)));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -168,9 +168,9 @@ pub fn write_atomic(
 /// Write `bytes` to `path` atomically.
 pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
     write_atomic(path, |tmp| {
-        let mut f = std::fs::File::create(tmp).map_err(|e| DataError::io("write", &path, e))?;
+        let mut f = std::fs::File::create(tmp).map_err(|e| DataError::io("write", path, e))?;
         f.write_all(bytes)
-            .map_err(|e| DataError::io("write", &path, e))
+            .map_err(|e| DataError::io("write", path, e))
     })
 }
 

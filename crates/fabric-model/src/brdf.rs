@@ -454,12 +454,17 @@ mod tests {
         for _ in 0..20_000 {
             let v: Vec<[f64; 3]> = (0..5).map(|_| [next(), next(), next()]).collect();
             for tau in [0.0, 1e-9, 2.0, 1e3] {
-                let f = evaluate_brdf(v[0], v[1], v[2], v[3], v[4], [0.7; 3], [0.9; 3], 1e-3, tau, 1.0);
+                let f = evaluate_brdf(
+                    v[0], v[1], v[2], v[3], v[4], [0.7; 3], [0.9; 3], 1e-3, tau, 1.0,
+                );
                 // Bound from the equations at c ≥ MIN_COSINE: D ≤ 1/(πα), σ ≥ α, so
                 // f_r ≤ 1/(8πα²·MIN_COSINE) + 1/(π·MIN_COSINE) ≈ 4e13 for α = 1e-3.
                 let bound = 1.0 / (8.0 * PI * 1e-6 * MIN_COSINE) + 1.0 / (PI * MIN_COSINE);
                 for x in f.total() {
-                    assert!(x.is_finite() && (0.0..=bound).contains(&x), "{v:?} tau {tau}: {f:?}");
+                    assert!(
+                        x.is_finite() && (0.0..=bound).contains(&x),
+                        "{v:?} tau {tau}: {f:?}"
+                    );
                 }
                 tried += 1;
             }

@@ -123,14 +123,16 @@ pub fn fill_varmap(vm: &VarMap, tensors: &HashMap<String, Tensor>, path: &Path) 
     for (name, var) in data.iter() {
         match tensors.get(name) {
             Some(t) if t.dims() == var.dims() => var.set(t)?,
-            Some(t) => return Err(NetError::weights(
-                path,
-                format!(
+            Some(t) => {
+                return Err(NetError::weights(
+                    path,
+                    format!(
                     "weights of another architecture: {name} is {:?}, this FabricNet needs {:?}",
                     t.dims(),
                     var.dims()
                 ),
-            )),
+                ))
+            }
             None => {
                 return Err(NetError::weights(
                     path,

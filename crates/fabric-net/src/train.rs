@@ -347,7 +347,7 @@ pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
                     step: state.step,
                 });
             }
-            if state.step % STATE_EVERY == 0 {
+            if state.step.is_multiple_of(STATE_EVERY) {
                 save_state(&state, &opt)?;
             }
         }
@@ -378,7 +378,7 @@ pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
                 samples: ds.len(),
                 seed: ds.spec.seed,
                 scene: ds.spec.scene.clone(),
-                views: ds.spec.views.clone(),
+                views: ds.spec.views,
             },
             epochs: opts.epochs,
             batch: opts.batch,
