@@ -105,7 +105,7 @@ pub fn load_rgb8(path: &Path) -> Result<Rgb8, DataError> {
 }
 
 /// Compress to JPEG at `quality` (1..=100) and decode again: what a phone's encoder does
-/// to a photo (8×8 blocks, chroma subsampling).
+/// to a photo (8×8 DCT blocks, quantisation).
 pub fn jpeg_round_trip(img: &Rgb8, quality: u8) -> Rgb8 {
     use image::ImageEncoder;
     let mut bytes = Vec::new();
