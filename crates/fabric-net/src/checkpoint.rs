@@ -5,6 +5,8 @@ use crate::error::{NetError, Result};
 use crate::model::NetConfig;
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
+use fabric_data::image_io::{write_atomic, write_bytes_atomic};
+use fabric_data::DataError;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -61,37 +63,18 @@ pub fn meta_path(weights: &Path) -> PathBuf {
     weights.with_extension("json")
 }
 
-/// Write `bytes` to `path` through a temporary file in the same folder.
-pub fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".fabricfit-tmp-{}-{name}", std::process::id()));
-    let r = write(&tmp)
-        .and_then(|_| std::fs::rename(&tmp, path).map_err(|e| NetError::io("write", path, e)));
-    if r.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    r
-}
-
+/// Tensors as safetensors, written through a temporary file and a rename
+/// (`fabric_data::image_io::write_atomic`, the project's one atomic writer).
 pub fn save_tensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
-    write_atomic(path, |tmp| {
+    Ok(write_atomic(path, |tmp| {
         candle_core::safetensors::save(tensors, tmp)
-            .map_err(|e| NetError::weights(path, format!("cannot write: {e}")))
-    })
+            .map_err(|e| DataError::file(path, format!("cannot write weights: {e}")))
+    })?)
 }
 
 pub fn save_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(value).expect("metadata serialises") + "\n";
-    write_atomic(path, |tmp| {
-        std::fs::write(tmp, text.as_bytes()).map_err(|e| NetError::io("write", tmp, e))
-    })
+    Ok(write_bytes_atomic(path, text.as_bytes())?)
 }
 
 pub fn varmap_tensors(vm: &VarMap) -> HashMap<String, Tensor> {

@@ -10,7 +10,6 @@ use fabric_data::rng::Rng;
 use fabric_data::targets::{normalise, pattern_label, TARGET_COUNT, TARGET_SPECS};
 use fabric_data::Dataset;
 use fabric_model::param_table::Quantity;
-use fabric_model::scene::Encoding;
 use rayon::prelude::*;
 
 /// One sample's views and answers.
@@ -25,7 +24,6 @@ pub struct CachedSample {
 pub struct ViewCache {
     pub samples: Vec<CachedSample>,
     pub side: usize,
-    encoding: Encoding,
     /// Fabric coverage of the whole view (the same for every sample of a dataset).
     whole_mask: Vec<f32>,
     lut: [f32; 256],
@@ -93,7 +91,6 @@ impl ViewCache {
         Ok(Self {
             samples,
             side,
-            encoding,
             whole_mask,
             lut,
         })
@@ -104,9 +101,6 @@ impl ViewCache {
     }
     pub fn is_empty(&self) -> bool {
         self.samples.is_empty()
-    }
-    pub fn encoding(&self) -> Encoding {
-        self.encoding
     }
 
     fn linear(&self, v: &Rgb8) -> Vec<f32> {
