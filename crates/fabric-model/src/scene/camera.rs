@@ -89,4 +89,19 @@ impl PreparedCamera {
         let y = (1.0 - 2.0 * py / h) * self.tan_half_fov;
         (self.forward + self.right * x + self.up * y).normalize()
     }
+
+    /// The inverse of [`ray`](Self::ray): the image position (pixels, y down) a world point
+    /// projects to, `None` behind the camera.
+    pub fn project(&self, world: DVec3) -> Option<(f64, f64)> {
+        let d = world - self.position;
+        let z = d.dot(self.forward);
+        if z <= 1e-12 {
+            return None;
+        }
+        let w = self.width as f64;
+        let h = self.height as f64;
+        let x = d.dot(self.right) / z / (self.tan_half_fov * w / h);
+        let y = d.dot(self.up) / z / self.tan_half_fov;
+        Some(((x + 1.0) * 0.5 * w, (1.0 - y) * 0.5 * h))
+    }
 }

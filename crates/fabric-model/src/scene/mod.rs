@@ -122,6 +122,20 @@ impl PreparedScene {
         self.camera.ray(px, py)
     }
 
+    pub fn surface(&self) -> &PreparedSurface {
+        &self.surface
+    }
+
+    /// The image position (pixels) where sample coordinates (mm, before the weave's rotation)
+    /// are seen, `None` outside the sample or where that point faces away or is hidden.
+    pub fn pixel_at(&self, x_mm: f64, y_mm: f64) -> Option<(f64, f64)> {
+        let p = self.surface.point_at(x_mm, y_mm)?;
+        let (px, py) = self.camera.project(p)?;
+        // Visible only if the ray through that pixel hits this very point.
+        let sp = self.surface.hit(self.camera_pos, self.ray(px, py))?;
+        ((sp.position - p).length() < 1e-6).then_some((px, py))
+    }
+
     /// Trace a ray from the camera; `None` where it misses the fabric sample.
     pub fn hit(&self, dir: DVec3) -> Option<FabricHit> {
         let sp = self.surface.hit(self.camera_pos, dir)?;
@@ -294,5 +308,27 @@ mod tests {
             edit(&|v| v["image"]["encoding"] = serde_json::json!({"gamma": -1.0}))
                 .contains("gamma")
         );
+    }
+
+    #[test]
+    fn pixel_at_inverts_hit() {
+        for ps in [
+            Scene::default_cylinder().prepare().unwrap(),
+            plane_scene().prepare().unwrap(),
+        ] {
+            let mut seen = 0;
+            for (px, py) in [(256.3, 256.1), (300.0, 100.5), (180.2, 400.9), (20.0, 30.0)] {
+                let Some(hit) = ps.surface.hit(ps.camera_pos, ps.ray(px, py)) else {
+                    continue;
+                };
+                seen += 1;
+                let (qx, qy) = ps.pixel_at(hit.x_mm, hit.y_mm).unwrap();
+                // The hit uses an f32 atan2 (see cylinder.rs): 1e-4 px is 3 nm here.
+                assert!((qx - px).abs() < 1e-4 && (qy - py).abs() < 1e-4, "{px},{py} -> {qx},{qy}");
+            }
+            assert!(seen >= 3);
+            // Outside the sample.
+            assert!(ps.pixel_at(1e4, 0.0).is_none());
+        }
     }
 }

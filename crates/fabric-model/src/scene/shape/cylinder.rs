@@ -117,4 +117,24 @@ impl PreparedCylinder {
             normal: radial,
         })
     }
+
+    /// The world point at sample coordinates (mm), `None` outside the sample.
+    pub fn point_at(&self, x_mm: f64, y_mm: f64) -> Option<DVec3> {
+        let (arc_mm, along_mm) = match self.warp {
+            CylinderWarp::AlongAxis => (x_mm, y_mm),
+            CylinderWarp::AroundAxis => (y_mm, -x_mm),
+        };
+        if along_mm.abs() > self.half[1] || arc_mm.abs() > self.half[0] {
+            return None;
+        }
+        let angle = arc_mm / (self.radius * 1000.0);
+        let radial = self.front * angle.cos() + self.side * angle.sin();
+        Some(self.center + self.axis * (along_mm * 1e-3) + radial * self.radius)
+    }
+
+    /// Radius in metres and axis direction (for registration).
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
 }
+

@@ -103,6 +103,15 @@ impl Surface {
 }
 
 impl PreparedSurface {
+    /// The world point at sample coordinates (mm, before the weave rotation), `None`
+    /// outside the sample: the inverse of [`hit`](Self::hit).
+    pub fn point_at(&self, x_mm: f64, y_mm: f64) -> Option<DVec3> {
+        match self {
+            PreparedSurface::Plane(p) => p.point_at(x_mm, y_mm),
+            PreparedSurface::Cylinder(c) => c.point_at(x_mm, y_mm),
+        }
+    }
+
     /// Intersect the ray `o + t·dir`; `None` where it misses the sample.
     #[inline]
     pub fn hit(&self, o: DVec3, dir: DVec3) -> Option<SurfacePoint> {

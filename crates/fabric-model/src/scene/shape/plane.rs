@@ -68,4 +68,12 @@ impl PreparedPlane {
             normal: self.normal,
         })
     }
+
+    /// The world point at sample coordinates (mm), `None` outside the sample.
+    pub fn point_at(&self, x_mm: f64, y_mm: f64) -> Option<DVec3> {
+        if x_mm.abs() > self.half[0] || y_mm.abs() > self.half[1] {
+            return None;
+        }
+        Some(self.center + (self.e_x * x_mm + self.e_y * y_mm) * 1e-3)
+    }
 }
