@@ -1,1 +1,17 @@
-pub fn x(){}
+//! fabric-fit: recover a fabric's parameters from one photo (Jin et al., "Woven Fabric Capture
+//! from a Single Photo", SIGGRAPH Asia 2022), by inverse rendering through fabric-model's
+//! differentiable renderer, started from FabricNet and from the photo's power spectrum.
+//!
+//! [`photo`] (decode, linearise, views), [`register`] (camera from the cylinder's silhouette),
+//! [`spectrum`] (yarn densities and rotation from spectral peaks), [`texture`] (translation-
+//! invariant statistics), [`objective`] (the loss as residuals with their Jacobian),
+//! [`reparam`] (bounded parameters as unconstrained ones), [`optimise`] (argmin's L-BFGS and a
+//! Gauss–Newton trust region), [`uncertainty`] (Laplace standard errors, held parameters) and
+//! [`fit`] (the pipeline and its report).
+
+pub mod error;
+pub mod photo;
+pub mod register;
+
+pub use error::FitError;
+pub use photo::Photo;

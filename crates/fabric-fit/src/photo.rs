@@ -1,0 +1,273 @@
+//! The photo side: decode (PNG 8/16-bit, JPEG; grey, RGB or RGBA; EXIF orientation), take the
+//! centred square, linearise with the scene's encoding, and cut the views FabricNet reads.
+//!
+//! The square keeps its full resolution: the scene's camera is set to the square's side, so
+//! the texture terms of the fit see every photo pixel (docs/fit.md).
+
+use crate::error::{FitError, Result};
+use fabric_data::image_io::decode;
+use fabric_data::ViewSpec;
+use fabric_model::scene::Encoding;
+use fabric_model::limits::MAX_IMAGE_SIDE;
+use fabric_model::Scene;
+use image::ImageDecoder;
+use std::path::Path;
+
+/// The smallest square side the views and the spectrum can be cut from.
+pub const MIN_PHOTO_SIDE: u32 = 256;
+
+/// A square linear-RGB photo, row-major.
+#[derive(Clone, Debug)]
+pub struct Photo {
+    pub side: u32,
+    pub rgb: Vec<[f32; 3]>,
+}
+
+fn photo_error(path: &Path, message: impl Into<String>) -> FitError {
+    FitError::Photo {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+impl Photo {
+    /// Read a photo file and linearise it with `encoding`.
+    pub fn load(path: &Path, encoding: Encoding) -> Result<Self> {
+        let reader = image::ImageReader::open(path)
+            .map_err(|e| photo_error(path, format!("cannot read the photo: {}", io_words(&e))))?
+            .with_guessed_format()
+            .map_err(|e| photo_error(path, format!("cannot read the photo: {}", io_words(&e))))?;
+        if reader.format().is_none() {
+            return Err(photo_error(path, "is not a PNG or JPEG image"));
+        }
+        let mut decoder = reader
+            .into_decoder()
+            .map_err(|e| photo_error(path, format!("cannot decode the photo: {e}")))?;
+        let orientation = decoder
+            .orientation()
+            .unwrap_or(image::metadata::Orientation::NoTransforms);
+        let mut img = image::DynamicImage::from_decoder(decoder)
+            .map_err(|e| photo_error(path, format!("cannot decode the photo: {e}")))?;
+        img.apply_orientation(orientation);
+        let (w, h) = (img.width(), img.height());
+        let side = w.min(h);
+        if side < MIN_PHOTO_SIDE {
+            return Err(photo_error(
+                path,
+                format!("is {w}×{h} pixels; a fit needs at least {MIN_PHOTO_SIDE}×{MIN_PHOTO_SIDE}"),
+            ));
+        }
+        // Centred square; 16-bit sources keep their precision through f32.
+        let img = img.crop_imm((w - side) / 2, (h - side) / 2, side, side);
+        let img = if side > MAX_IMAGE_SIDE {
+            img.resize_exact(
+                MAX_IMAGE_SIDE,
+                MAX_IMAGE_SIDE,
+                image::imageops::FilterType::Triangle,
+            )
+        } else {
+            img
+        };
+        let rgb = img.to_rgb32f();
+        let side = rgb.width();
+        let mut lut = None;
+        if matches!(img.color().bytes_per_pixel() / img.color().channel_count(), 1) {
+            // 8-bit: decode through a table.
+            lut = Some((0..256).map(|v| decode(v as f32 / 255.0, encoding)).collect::<Vec<_>>());
+        }
+        let rgb = rgb
+            .pixels()
+            .map(|p| {
+                p.0.map(|v| match &lut {
+                    Some(t) => t[(v * 255.0).round().clamp(0.0, 255.0) as usize],
+                    None => decode(v, encoding),
+                })
+            })
+            .collect();
+        Ok(Self { side, rgb })
+    }
+
+    /// Build from linear pixels (tests, synthetic photos).
+    pub fn from_linear(side: u32, rgb: Vec<[f32; 3]>) -> Self {
+        assert_eq!(rgb.len(), (side * side) as usize);
+        Self { side, rgb }
+    }
+
+    pub fn at(&self, x: u32, y: u32) -> [f32; 3] {
+        self.rgb[(y * self.side + x) as usize]
+    }
+
+    /// Bilinear sample at a continuous pixel position (pixel centres at +0.5).
+    pub fn bilinear(&self, px: f64, py: f64) -> [f32; 3] {
+        let s = self.side as f64;
+        let x = (px - 0.5).clamp(0.0, s - 1.0);
+        let y = (py - 0.5).clamp(0.0, s - 1.0);
+        let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+        let (x1, y1) = ((x0 + 1).min(self.side - 1), (y0 + 1).min(self.side - 1));
+        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        let (a, b, c, d) = (self.at(x0, y0), self.at(x1, y0), self.at(x0, y1), self.at(x1, y1));
+        std::array::from_fn(|k| {
+            (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy
+        })
+    }
+
+    /// Area-average the window [x0, x1) × [y0, y1) (full-resolution pixels) into an n×n image:
+    /// each output pixel is the exact mean over its footprint (fractional pixel weights), as a
+    /// render with many samples per pixel sees it.
+    pub fn area_resample(&self, window: [f64; 4], n: u32) -> Vec<[f32; 3]> {
+        let [x0, y0, x1, y1] = window;
+        let (sx, sy) = ((x1 - x0) / n as f64, (y1 - y0) / n as f64);
+        let spans = |lo: f64, step: f64, i: u32| -> Vec<(u32, f64)> {
+            let (a, b) = (lo + i as f64 * step, lo + (i + 1) as f64 * step);
+            let (first, last) = (a.floor().max(0.0) as i64, (b.ceil() as i64).min(self.side as i64));
+            (first..last)
+                .filter_map(|p| {
+                    let w = (b.min(p as f64 + 1.0) - a.max(p as f64)).max(0.0);
+                    (w > 0.0).then_some((p as u32, w))
+                })
+                .collect()
+        };
+        let xs: Vec<_> = (0..n).map(|i| spans(x0, sx, i)).collect();
+        let mut out = vec![[0.0f32; 3]; (n * n) as usize];
+        for j in 0..n {
+            let ys = spans(y0, sy, j);
+            for i in 0..n {
+                let mut acc = [0.0f64; 3];
+                let mut wsum = 0.0;
+                for &(y, wy) in &ys {
+                    for &(x, wx) in &xs[i as usize] {
+                        let v = self.at(x, y);
+                        let w = wx * wy;
+                        wsum += w;
+                        for c in 0..3 {
+                            acc[c] += v[c] as f64 * w;
+                        }
+                    }
+                }
+                if wsum > 0.0 {
+                    out[(j * n + i) as usize] = acc.map(|a| (a / wsum) as f32);
+                }
+            }
+        }
+        out
+    }
+
+    /// FabricNet's two views (linear RGB, CHW, `size`² each): the whole photo and its centre
+    /// at the scale of a `views.photo_size` photo, however large this photo is.
+    pub fn net_views(&self, views: &ViewSpec, size: u32) -> (Vec<f32>, Vec<f32>) {
+        let s = self.side as f64;
+        let whole = self.area_resample([0.0, 0.0, s, s], size);
+        let half = 0.5 * views.crop.size as f64 * s / views.photo_size as f64;
+        let c = 0.5 * s;
+        let crop = self.area_resample([c - half, c - half, c + half, c + half], size);
+        (to_chw(&whole), to_chw(&crop))
+    }
+
+    /// Mean linear luminance.
+    pub fn mean_luminance(&self) -> f64 {
+        self.rgb.iter().map(|p| luminance(*p) as f64).sum::<f64>() / self.rgb.len() as f64
+    }
+}
+
+pub fn luminance(p: [f32; 3]) -> f32 {
+    0.2126 * p[0] + 0.7152 * p[1] + 0.0722 * p[2]
+}
+
+pub fn to_chw(hwc: &[[f32; 3]]) -> Vec<f32> {
+    let n = hwc.len();
+    let mut out = vec![0.0; 3 * n];
+    for (i, p) in hwc.iter().enumerate() {
+        for c in 0..3 {
+            out[c * n + i] = p[c];
+        }
+    }
+    out
+}
+
+/// The scene a photo of `side` pixels is fitted under: the given scene with its camera at
+/// the photo's resolution (vignetting, given in the scene's pixels, scaled along).
+pub fn photo_scene(scene: &Scene, side: u32) -> Scene {
+    let mut s = scene.clone();
+    let scale = side as f64 / scene.camera.height as f64;
+    s.camera.width = side;
+    s.camera.height = side;
+    if let Some(v) = s.image.vignette_sigma_px.as_mut() {
+        *v *= scale;
+    }
+    s
+}
+
+fn io_words(e: &std::io::Error) -> String {
+    match e.kind() {
+        std::io::ErrorKind::NotFound => "no such file".into(),
+        std::io::ErrorKind::PermissionDenied => "permission denied".into(),
+        _ if e.raw_os_error() == Some(21) => "is a folder, not a file".into(),
+        _ => e.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, name: &str, img: image::DynamicImage) -> std::path::PathBuf {
+        let p = dir.join(name);
+        img.save(&p).unwrap();
+        p
+    }
+
+    #[test]
+    fn decodes_every_layout_to_the_same_linear_values() {
+        let dir = tempfile::tempdir().unwrap();
+        let (w, h) = (400u32, 300u32);
+        let grey = image::GrayImage::from_fn(w, h, |x, _| image::Luma([(x % 256) as u8]));
+        let rgb8 = image::DynamicImage::ImageLuma8(grey.clone()).to_rgb8();
+        let rgba8 = image::DynamicImage::ImageLuma8(grey.clone()).to_rgba8();
+        let rgb16 = image::DynamicImage::ImageLuma8(grey.clone()).to_rgb16();
+        let photos: Vec<Photo> = [
+            write(dir.path(), "g.png", image::DynamicImage::ImageLuma8(grey)),
+            write(dir.path(), "rgb.png", image::DynamicImage::ImageRgb8(rgb8)),
+            write(dir.path(), "rgba.png", image::DynamicImage::ImageRgba8(rgba8)),
+            write(dir.path(), "rgb16.png", image::DynamicImage::ImageRgb16(rgb16)),
+        ]
+        .iter()
+        .map(|p| Photo::load(p, Encoding::Srgb).unwrap())
+        .collect();
+        for p in &photos {
+            assert_eq!(p.side, 300, "centred square of the short side");
+            // Column 50 of the square is column 100 of the file: value 100/255, linearised.
+            let want = decode(100.0 / 255.0, Encoding::Srgb);
+            assert!((p.at(50, 10)[1] - want).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn bad_files_are_refused_in_words() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = Photo::load(&dir.path().join("nope.png"), Encoding::Srgb).unwrap_err();
+        assert!(missing.to_string().contains("no such file"), "{missing}");
+        let text = dir.path().join("t.png");
+        std::fs::write(&text, "hello").unwrap();
+        let e = Photo::load(&text, Encoding::Srgb).unwrap_err().to_string();
+        assert!(e.contains("not a PNG or JPEG") || e.contains("cannot decode"), "{e}");
+        let small = write(
+            dir.path(),
+            "s.png",
+            image::DynamicImage::ImageRgb8(image::RgbImage::new(100, 500)),
+        );
+        let e = Photo::load(&small, Encoding::Srgb).unwrap_err().to_string();
+        assert!(e.contains("at least 256"), "{e}");
+    }
+
+    #[test]
+    fn area_resample_preserves_the_mean() {
+        let side = 300;
+        let rgb: Vec<[f32; 3]> = (0..side * side).map(|i| [(i % 7) as f32, 1.0, 0.0]).collect();
+        let p = Photo::from_linear(side, rgb);
+        let v = p.area_resample([0.0, 0.0, 300.0, 300.0], 128);
+        let mean = v.iter().map(|q| q[0] as f64).sum::<f64>() / v.len() as f64;
+        let want = p.rgb.iter().map(|q| q[0] as f64).sum::<f64>() / p.rgb.len() as f64;
+        assert!((mean - want).abs() < 1e-3);
+        assert!(v.iter().all(|q| (q[1] - 1.0).abs() < 1e-6));
+    }
+}
