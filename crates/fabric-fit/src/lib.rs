@@ -11,7 +11,9 @@
 
 pub mod error;
 pub mod photo;
+pub mod fft;
 pub mod register;
+pub mod spectrum;
 
 pub use error::FitError;
 pub use photo::Photo;

@@ -1,0 +1,89 @@
+//! A small radix-2 FFT: the spectrum estimator needs one 2-D power spectrum per photo and per
+//! candidate, of a power-of-two patch.
+
+use std::f64::consts::PI;
+
+/// In-place complex FFT of `re`/`im` (length a power of two).
+pub fn fft(re: &mut [f64], im: &mut [f64]) {
+    let n = re.len();
+    assert!(n.is_power_of_two() && im.len() == n);
+    let mut j = 0;
+    for i in 1..n {
+        let mut bit = n >> 1;
+        while j & bit != 0 {
+            j ^= bit;
+            bit >>= 1;
+        }
+        j |= bit;
+        if i < j {
+            re.swap(i, j);
+            im.swap(i, j);
+        }
+    }
+    let mut len = 2;
+    while len <= n {
+        let ang = -2.0 * PI / len as f64;
+        let (wr, wi) = (ang.cos(), ang.sin());
+        for start in (0..n).step_by(len) {
+            let (mut cr, mut ci) = (1.0, 0.0);
+            for k in 0..len / 2 {
+                let (a, b) = (start + k, start + k + len / 2);
+                let tr = re[b] * cr - im[b] * ci;
+                let ti = re[b] * ci + im[b] * cr;
+                re[b] = re[a] - tr;
+                im[b] = im[a] - ti;
+                re[a] += tr;
+                im[a] += ti;
+                let nr = cr * wr - ci * wi;
+                ci = cr * wi + ci * wr;
+                cr = nr;
+            }
+        }
+        len <<= 1;
+    }
+}
+
+/// Power spectrum |F|² of a real n×n image (row-major), unshifted: bin (kx, ky) at
+/// `ky * n + kx`, negative frequencies in the upper halves.
+pub fn power_spectrum_2d(img: &[f64], n: usize) -> Vec<f64> {
+    let mut re = img.to_vec();
+    let mut im = vec![0.0; n * n];
+    for r in 0..n {
+        fft(&mut re[r * n..(r + 1) * n], &mut im[r * n..(r + 1) * n]);
+    }
+    let (mut cr, mut ci) = (vec![0.0; n], vec![0.0; n]);
+    for c in 0..n {
+        for r in 0..n {
+            cr[r] = re[r * n + c];
+            ci[r] = im[r * n + c];
+        }
+        fft(&mut cr, &mut ci);
+        for r in 0..n {
+            re[r * n + c] = cr[r];
+            im[r * n + c] = ci[r];
+        }
+    }
+    re.iter().zip(&im).map(|(a, b)| a * a + b * b).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matches_the_direct_dft() {
+        let n = 16;
+        let x: Vec<f64> = (0..n).map(|i| ((i * 7 % 5) as f64).sin() + i as f64 * 0.1).collect();
+        let (mut re, mut im) = (x.clone(), vec![0.0; n]);
+        fft(&mut re, &mut im);
+        for k in 0..n {
+            let (mut a, mut b) = (0.0, 0.0);
+            for (t, v) in x.iter().enumerate() {
+                let ang = -2.0 * PI * (k * t) as f64 / n as f64;
+                a += v * ang.cos();
+                b += v * ang.sin();
+            }
+            assert!((a - re[k]).abs() < 1e-9 && (b - im[k]).abs() < 1e-9);
+        }
+    }
+}

@@ -1,0 +1,487 @@
+//! Yarn densities and the weave's in-plane rotation from the power spectrum.
+//!
+//! A central patch of the photo is resampled onto a grid in the fabric's own coordinates
+//! (millimetres along the weave's axes, through the scene's camera and surface), which undoes
+//! the cylinder's foreshortening and the perspective before any frequency is read. The weave
+//! is periodic, so the patch's spectrum is a lattice of peaks whose spacing along each axis is
+//! the yarn density divided by the pattern's repeat, and which harmonics are strong depends on
+//! the pattern and the yarns. So the photo's spectrum is matched against the spectrum of the
+//! candidate pattern rendered at a known density under the same scene: a correlation in
+//! log-frequency finds the scale, and the matched peaks, interpolated between bins, give the
+//! density to a fraction of a percent (docs/fit.md).
+
+use crate::fft::power_spectrum_2d;
+use fabric_model::{render, FabricParams, PreparedScene, RenderSettings, Scene, Window};
+use serde::Serialize;
+
+/// Largest patch side (samples).
+pub const MAX_PATCH: usize = 512;
+const MIN_PATCH: usize = 64;
+
+/// Luminance on a rectangle of the full-resolution image, sampled bilinearly.
+pub struct Raster {
+    pub x0: f64,
+    pub y0: f64,
+    pub width: usize,
+    pub height: usize,
+    pub lum: Vec<f32>,
+}
+
+impl Raster {
+    pub fn bilinear(&self, px: f64, py: f64) -> f64 {
+        let x = (px - self.x0 - 0.5).clamp(0.0, self.width as f64 - 1.0);
+        let y = (py - self.y0 - 0.5).clamp(0.0, self.height as f64 - 1.0);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+        let at = |x: usize, y: usize| self.lum[y * self.width + x] as f64;
+        (at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx) * (1.0 - fy)
+            + (at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx) * fy
+    }
+}
+
+/// Where the patch lies: its side in samples, its spacing (mm), its rotation (degrees, the
+/// weave axes relative to the sample's), and its bounding window in the image.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct PatchGeometry {
+    pub n: usize,
+    pub spacing_mm: f64,
+    pub rotation_deg: f64,
+    #[serde(skip)]
+    pub window: Window,
+}
+
+/// Millimetres of fabric per image pixel at the image centre.
+fn centre_mm_per_px(ps: &PreparedScene) -> Option<f64> {
+    let c = ps.hit(ps.ray(ps.width() as f64 * 0.5, ps.height() as f64 * 0.5))?;
+    let a = ps.pixel_at(c_sample(ps, &c).0 - 0.5, c_sample(ps, &c).1)?;
+    let b = ps.pixel_at(c_sample(ps, &c).0 + 0.5, c_sample(ps, &c).1)?;
+    let px = ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt();
+    (px > 0.0).then_some(1.0 / px)
+}
+
+/// Sample coordinates (before the weave rotation) of a hit.
+fn c_sample(ps: &PreparedScene, hit: &fabric_model::scene::FabricHit) -> (f64, f64) {
+    let r = ps.scene.surface.rotation_deg().to_radians();
+    let (c, s) = (r.cos(), r.sin());
+    (hit.s_mm * c - hit.t_mm * s, hit.s_mm * s + hit.t_mm * c)
+}
+
+/// Image positions of the patch's samples, row-major (t down the rows, s along them).
+fn patch_pixels(ps: &PreparedScene, g: &PatchGeometry) -> Option<Vec<(f64, f64)>> {
+    let centre = ps.hit(ps.ray(ps.width() as f64 * 0.5, ps.height() as f64 * 0.5))?;
+    let (cx, cy) = c_sample(ps, &centre);
+    let r = (ps.scene.surface.rotation_deg() + g.rotation_deg).to_radians();
+    let (c, s) = (r.cos(), r.sin());
+    let h = g.n as f64 * 0.5;
+    let mut out = Vec::with_capacity(g.n * g.n);
+    for j in 0..g.n {
+        let t = (j as f64 - h + 0.5) * g.spacing_mm;
+        for i in 0..g.n {
+            let u = (i as f64 - h + 0.5) * g.spacing_mm;
+            out.push(ps.pixel_at(cx + u * c - t * s, cy + u * s + t * c)?);
+        }
+    }
+    Some(out)
+}
+
+/// The largest patch (power of two, ≤ `MAX_PATCH`) that is visible whole around the centre.
+pub fn patch_geometry(ps: &PreparedScene, rotation_deg: f64) -> Option<PatchGeometry> {
+    let spacing_mm = centre_mm_per_px(ps)?;
+    let mut n = MAX_PATCH;
+    while n >= MIN_PATCH {
+        let mut g = PatchGeometry {
+            n,
+            spacing_mm,
+            rotation_deg,
+            window: Window {
+                x0: 0.0,
+                y0: 0.0,
+                x1: 1.0,
+                y1: 1.0,
+            },
+        };
+        // Use at most a third of the image: the centre is where the scene is best known.
+        if let Some(px) = patch_pixels(ps, &g) {
+            let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+            for &(x, y) in &px {
+                x0 = x0.min(x);
+                y0 = y0.min(y);
+                x1 = x1.max(x);
+                y1 = y1.max(y);
+            }
+            let (x0, y0) = ((x0 - 2.0).floor().max(0.0), (y0 - 2.0).floor().max(0.0));
+            let x1 = (x1 + 2.0).ceil().min(ps.width() as f64);
+            let y1 = (y1 + 2.0).ceil().min(ps.height() as f64);
+            if x1 - x0 <= ps.width() as f64 * 0.55 || n == MIN_PATCH {
+                g.window = Window { x0, y0, x1, y1 };
+                return Some(g);
+            }
+        }
+        n /= 2;
+    }
+    None
+}
+
+/// The patch's spectral marginals: power summed over the other axis, bins 0..n/2, for the
+/// weave's s axis (warp density) and t axis (weft density).
+#[derive(Clone, Debug)]
+pub struct Marginals {
+    pub n: usize,
+    pub spacing_mm: f64,
+    pub axes: [Vec<f64>; 2],
+    /// The full 2-D power spectrum (for the rotation search).
+    pub power: Vec<f64>,
+}
+
+/// Windowed power spectrum of a patch read through `lum`.
+pub fn measure(
+    ps: &PreparedScene,
+    g: &PatchGeometry,
+    lum: &dyn Fn(f64, f64) -> f64,
+) -> Option<Marginals> {
+    let px = patch_pixels(ps, g)?;
+    let n = g.n;
+    let vals: Vec<f64> = px.iter().map(|&(x, y)| lum(x, y)).collect();
+    let hann: Vec<f64> = (0..n)
+        .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * (i as f64 + 0.5) / n as f64).cos())
+        .collect();
+    let mut wsum = 0.0;
+    let mut mean = 0.0;
+    for j in 0..n {
+        for i in 0..n {
+            let w = hann[i] * hann[j];
+            wsum += w;
+            mean += w * vals[j * n + i];
+        }
+    }
+    mean /= wsum;
+    let img: Vec<f64> = (0..n * n)
+        .map(|k| (vals[k] - mean) * hann[k % n] * hann[k / n])
+        .collect();
+    let power = power_spectrum_2d(&img, n);
+    let half = n / 2;
+    let mut s_axis = vec![0.0; half];
+    let mut t_axis = vec![0.0; half];
+    for ky in 0..n {
+        for kx in 0..n {
+            let p = power[ky * n + kx];
+            let fx = kx.min(n - kx);
+            let fy = ky.min(n - ky);
+            if fx < half {
+                s_axis[fx] += p;
+            }
+            if fy < half {
+                t_axis[fy] += p;
+            }
+        }
+    }
+    Some(Marginals {
+        n,
+        spacing_mm: g.spacing_mm,
+        axes: [s_axis, t_axis],
+        power,
+    })
+}
+
+/// Parabolic interpolation of ln(power) around bin k: the peak's position in bins.
+fn refine_peak(m: &[f64], k: usize) -> f64 {
+    if k == 0 || k + 1 >= m.len() {
+        return k as f64;
+    }
+    let l = |v: f64| (v.max(1e-300)).ln();
+    let (a, b, c) = (l(m[k - 1]), l(m[k]), l(m[k + 1]));
+    let d = a - 2.0 * b + c;
+    if d < 0.0 {
+        k as f64 + (0.5 * (a - c) / d).clamp(-0.5, 0.5)
+    } else {
+        k as f64
+    }
+}
+
+/// Local maxima of a marginal from bin 3 up, strongest first.
+fn peaks(m: &[f64]) -> Vec<usize> {
+    let mut p: Vec<usize> = (3..m.len().saturating_sub(1))
+        .filter(|&k| m[k] > m[k - 1] && m[k] >= m[k + 1])
+        .collect();
+    p.sort_by(|&a, &b| m[b].total_cmp(&m[a]));
+    p
+}
+
+/// The log-frequency profile of a marginal with its smooth trend removed.
+fn log_profile(m: &[f64], grid: &[f64]) -> Vec<f64> {
+    let floor = m.iter().cloned().fold(0.0, f64::max) * 1e-9 + 1e-300;
+    let at = |f: f64| {
+        let k = f.floor() as usize;
+        let t = f - k as f64;
+        let v = m[k] * (1.0 - t) + m[(k + 1).min(m.len() - 1)] * t;
+        (v + floor).ln()
+    };
+    let raw: Vec<f64> = grid.iter().map(|&u| at(u.exp())).collect();
+    let w = 12;
+    (0..raw.len())
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(w), (i + w + 1).min(raw.len()));
+            raw[i] - raw[a..b].iter().sum::<f64>() / (b - a) as f64
+        })
+        .collect()
+}
+
+/// The scale photo/model of one axis, from a log-frequency correlation over `ratio` range
+/// refined by the strongest matched peaks. Returns (ratio, correlation).
+pub fn match_axis(photo: &[f64], model: &[f64], ratio: (f64, f64)) -> Option<(f64, f64)> {
+    let top = photo.len().min(model.len()) as f64 - 2.0;
+    if top < 8.0 {
+        return None;
+    }
+    let (u0, u1) = (3.0f64.ln(), top.ln());
+    let steps = 600;
+    let du = (u1 - u0) / steps as f64;
+    let grid: Vec<f64> = (0..=steps).map(|i| u0 + i as f64 * du).collect();
+    let (p, m) = (log_profile(photo, &grid), log_profile(model, &grid));
+    let (s_lo, s_hi) = (
+        (ratio.0.ln() / du).floor() as i64,
+        (ratio.1.ln() / du).ceil() as i64,
+    );
+    let mut best = (f64::MIN, 0i64);
+    for s in s_lo..=s_hi {
+        let (mut sxy, mut sxx, mut syy, mut cnt) = (0.0, 0.0, 0.0, 0);
+        for (i, mv) in m.iter().enumerate() {
+            let j = i as i64 + s;
+            if j < 0 || j as usize >= p.len() {
+                continue;
+            }
+            let pv = p[j as usize];
+            sxy += pv * mv;
+            sxx += pv * pv;
+            syy += mv * mv;
+            cnt += 1;
+        }
+        if cnt < steps / 4 {
+            continue;
+        }
+        let c = sxy / (sxx * syy).sqrt().max(1e-300);
+        if c > best.0 {
+            best = (c, s);
+        }
+    }
+    if best.0 == f64::MIN {
+        return None;
+    }
+    let coarse = (best.1 as f64 * du).exp();
+    // Refine on the model's strongest peaks that have a photo peak where the scale puts them.
+    let (mut num, mut den) = (0.0, 0.0);
+    for &k in peaks(model).iter().take(4) {
+        let km = refine_peak(model, k);
+        let want = km * coarse;
+        let (lo, hi) = ((want * 0.96).floor() as usize, (want * 1.04).ceil() as usize);
+        if hi + 1 >= photo.len() || lo < 2 {
+            continue;
+        }
+        let Some(kp) = (lo..=hi).max_by(|&a, &b| photo[a].total_cmp(&photo[b])) else {
+            continue;
+        };
+        if kp == lo || kp == hi {
+            continue; // not a local maximum inside the search band
+        }
+        let w = model[k].sqrt();
+        num += w * refine_peak(photo, kp) / km;
+        den += w;
+    }
+    let ratio = if den > 0.0 { num / den } else { coarse };
+    Some((ratio, best.0))
+}
+
+/// The weave's rotation (degrees, in (−45, 45]) relative to the patch axes: the angle at
+/// which the spectrum's strongest peaks line up in rows and columns, as a lattice aligned with
+/// the axes does. Returns (angle, score at that angle / score at 0).
+pub fn estimate_rotation(m: &Marginals) -> (f64, f64) {
+    let n = m.n as i64;
+    let at = |kx: i64, ky: i64| m.power[(ky.rem_euclid(n) * n + kx.rem_euclid(n)) as usize];
+    let mut pk: Vec<(f64, f64, f64)> = Vec::new();
+    let lim = n / 2 - 1;
+    for ky in 0..=lim {
+        for kx in -lim..=lim {
+            if (ky == 0 && kx <= 0) || kx * kx + ky * ky < 9 {
+                continue;
+            }
+            let v = at(kx, ky);
+            let is_max = (-1..=1).all(|dy| {
+                (-1..=1).all(|dx| (dx == 0 && dy == 0) || at(kx + dx, ky + dy) < v)
+            });
+            if is_max {
+                pk.push((kx as f64, ky as f64, v));
+            }
+        }
+    }
+    pk.sort_by(|a, b| b.2.total_cmp(&a.2));
+    pk.truncate(60);
+    let w: Vec<f64> = pk.iter().map(|p| p.2.sqrt()).collect();
+    let score = |deg: f64| {
+        let (c, s) = (deg.to_radians().cos(), deg.to_radians().sin());
+        let proj: Vec<(f64, f64)> = pk
+            .iter()
+            .map(|p| (p.0 * c + p.1 * s, -p.0 * s + p.1 * c))
+            .collect();
+        // A weave's repeat is a rectangle on its axes, so its peaks fall in columns AND rows
+        // there; other lattice directions line up in one projection only.
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for i in 0..pk.len() {
+            for j in i + 1..pk.len() {
+                let (dx, dy) = (proj[i].0 - proj[j].0, proj[i].1 - proj[j].1);
+                sx += w[i] * w[j] * (-dx * dx / 0.5).exp();
+                sy += w[i] * w[j] * (-dy * dy / 0.5).exp();
+            }
+        }
+        sx * sy
+    };
+    let s0 = score(0.0).max(1e-300);
+    let mut best = (0.0, s0);
+    let mut deg = -44.75;
+    while deg <= 45.0 {
+        let s = score(deg);
+        if s > best.1 {
+            best = (deg, s);
+        }
+        deg += 0.25;
+    }
+    // Golden-section polish within ±0.25°.
+    let (mut a, mut b) = (best.0 - 0.25, best.0 + 0.25);
+    for _ in 0..20 {
+        let (c, d) = (b - 0.618 * (b - a), a + 0.618 * (b - a));
+        if score(c) > score(d) {
+            b = d
+        } else {
+            a = c
+        }
+    }
+    let ang = 0.5 * (a + b);
+    (ang, score(ang) / s0)
+}
+
+/// Luminance of a linear-RGB render over a window, for [`measure`].
+pub fn render_raster(
+    params: &FabricParams,
+    ps: &PreparedScene,
+    window: Window,
+    seed: u64,
+) -> Option<Raster> {
+    let (w, h) = (
+        (window.x1 - window.x0).round() as u32,
+        (window.y1 - window.y0).round() as u32,
+    );
+    let st = RenderSettings {
+        window,
+        width: w,
+        height: h,
+        spp: 1,
+        seed,
+    };
+    let img = render(params, ps, &st, None).ok()?;
+    Some(Raster {
+        x0: window.x0,
+        y0: window.y0,
+        width: w as usize,
+        height: h as usize,
+        lum: img.rgb.iter().map(|p| crate::photo::luminance(*p)).collect(),
+    })
+}
+
+/// What the spectrum said about one candidate.
+#[derive(Clone, Debug, Serialize)]
+pub struct DensityEstimate {
+    pub warp_density: f64,
+    pub weft_density: f64,
+    /// Log-frequency correlation of photo and model spectra, per axis (1 = identical).
+    pub correlation: [f64; 2],
+}
+
+/// Densities of `params`' pattern in the photo: render the candidate at its own densities
+/// under the scene, and scale them by the photo/model spectral ratio of each axis.
+pub fn estimate_densities(
+    params: &FabricParams,
+    ps: &PreparedScene,
+    g: &PatchGeometry,
+    photo: &Marginals,
+    ratio_range: (f64, f64),
+) -> Option<DensityEstimate> {
+    let mut scene: Scene = ps.scene.clone();
+    let (fabric_model::scene::Surface::Cylinder { rotation_deg, .. }
+    | fabric_model::scene::Surface::Plane { rotation_deg, .. }) = &mut scene.surface;
+    *rotation_deg += g.rotation_deg;
+    let rotated = scene.prepare().ok()?;
+    let mut g0 = *g;
+    g0.rotation_deg = 0.0;
+    let raster = render_raster(params, &rotated, g.window, 7)?;
+    let model = measure(&rotated, &g0, &|x, y| raster.bilinear(x, y))?;
+    let (rs, cs) = match_axis(&photo.axes[0], &model.axes[0], ratio_range)?;
+    let (rt, ct) = match_axis(&photo.axes[1], &model.axes[1], ratio_range)?;
+    Some(DensityEstimate {
+        warp_density: params.warp.density * rs,
+        weft_density: params.weft.density * rt,
+        correlation: [cs, ct],
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fabric_model::params::PatternSpec;
+    use fabric_model::BuiltinPattern;
+
+    fn scene(side: u32, rotation: f64) -> PreparedScene {
+        let mut s = Scene::default_cylinder();
+        s.camera.width = side;
+        s.camera.height = side;
+        if let fabric_model::scene::Surface::Cylinder { rotation_deg, .. } = &mut s.surface {
+            *rotation_deg = rotation;
+        }
+        s.prepare().unwrap()
+    }
+
+    fn truth(pattern: BuiltinPattern, warp: f64, weft: f64) -> FabricParams {
+        let mut p = FabricParams::example_twill();
+        p.pattern = PatternSpec::Builtin(pattern);
+        p.warp.density = warp;
+        p.weft.density = weft;
+        p
+    }
+
+    /// Densities of known renders, started 20 % off with other parameters at their defaults.
+    #[test]
+    fn recovers_densities_of_known_renders() {
+        let ps = scene(3072, 0.0);
+        let g = patch_geometry(&ps, 0.0).unwrap();
+        assert_eq!(g.n, MAX_PATCH);
+        for (pattern, warp, weft) in [
+            (BuiltinPattern::Twill, 150.0, 110.0),
+            (BuiltinPattern::Satin, 90.0, 210.0),
+            (BuiltinPattern::Plain, 260.0, 60.0),
+        ] {
+            let photo = render_raster(&truth(pattern, warp, weft), &ps, g.window, 3).unwrap();
+            let m = measure(&ps, &g, &|x, y| photo.bilinear(x, y)).unwrap();
+            let mut start = FabricParams::defaults(PatternSpec::Builtin(pattern));
+            start.warp.density = warp * 0.8;
+            start.weft.density = weft * 1.2;
+            let e = estimate_densities(&start, &ps, &g, &m, (0.6, 1.6)).unwrap();
+            let (ew, et) = (e.warp_density / warp - 1.0, e.weft_density / weft - 1.0);
+            eprintln!("{pattern:?}: warp {:+.3}% weft {:+.3}% {:?}", ew * 100.0, et * 100.0, e.correlation);
+            assert!(ew.abs() < 0.005 && et.abs() < 0.005, "{pattern:?} {e:?}");
+        }
+    }
+
+    #[test]
+    fn recovers_the_weave_rotation() {
+        for rot in [0.0, 7.0, -12.0] {
+            let ps = scene(3072, rot);
+            let nominal = scene(3072, 0.0);
+            let g = patch_geometry(&nominal, 0.0).unwrap();
+            let photo = render_raster(&truth(BuiltinPattern::Twill, 140.0, 120.0), &ps, g.window, 3)
+                .unwrap();
+            let m = measure(&nominal, &g, &|x, y| photo.bilinear(x, y)).unwrap();
+            let (est, gain) = estimate_rotation(&m);
+            eprintln!("rotation {rot}: {est:.3} (score ×{gain:.2})");
+            assert!((est - rot).abs() < 0.5, "{rot} → {est}");
+        }
+    }
+}
