@@ -43,9 +43,8 @@ pub fn fft(re: &mut [f64], im: &mut [f64]) {
     }
 }
 
-/// Power spectrum |F|² of a real n×n image (row-major), unshifted: bin (kx, ky) at
-/// `ky * n + kx`, negative frequencies in the upper halves.
-pub fn power_spectrum_2d(img: &[f64], n: usize) -> Vec<f64> {
+/// 2-D FFT of a real n×n image (row-major): (re, im), unshifted.
+pub fn fft2_real(img: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
     let mut re = img.to_vec();
     let mut im = vec![0.0; n * n];
     for r in 0..n {
@@ -63,6 +62,13 @@ pub fn power_spectrum_2d(img: &[f64], n: usize) -> Vec<f64> {
             im[r * n + c] = ci[r];
         }
     }
+    (re, im)
+}
+
+/// Power spectrum |F|² of a real n×n image (row-major), unshifted: bin (kx, ky) at
+/// `ky * n + kx`, negative frequencies in the upper halves.
+pub fn power_spectrum_2d(img: &[f64], n: usize) -> Vec<f64> {
+    let (re, im) = fft2_real(img, n);
     re.iter().zip(&im).map(|(a, b)| a * a + b * b).collect()
 }
 

@@ -10,10 +10,13 @@
 //! [`fit`] (the pipeline and its report).
 
 pub mod error;
+pub mod objective;
 pub mod photo;
 pub mod fft;
 pub mod register;
+pub mod reparam;
 pub mod spectrum;
+pub mod texture;
 
 pub use error::FitError;
 pub use photo::Photo;

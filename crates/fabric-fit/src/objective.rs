@@ -1,0 +1,442 @@
+//! The loss, as a vector of residuals with their Jacobian, for least squares (Gauss–Newton)
+//! and for its sum of squares (L-BFGS).
+//!
+//! - Low frequency: the photo and the render, both averaged down to `lf_size`² over the whole
+//!   image, compared on the pixels the fabric covers entirely (background never enters),
+//!   relative to the photo's mean level.
+//! - Texture: log band energies ([`crate::texture`]) of each channel of the full-resolution
+//!   centre crop; phase-free.
+//! - Gain: a weak log-normal prior at 1 (the scene's exposure is its calibration), which only
+//!   matters where the data cannot tell gain from albedo.
+//!
+//! ∂r/∂θ chains each term's derivative with respect to the image with the renderer's
+//! forward-mode Jacobian ∂pixel/∂θ.
+
+use crate::error::Result;
+use crate::photo::Photo;
+use crate::reparam::Layout;
+use crate::texture::Bands;
+use fabric_model::render::{render_jacobian_f64, RenderSettings, Window};
+use fabric_model::{render, render_jacobian, FabricParams, PreparedScene, CONTINUOUS_COUNT};
+use fabric_model::param_table::{Quantity, CONTINUOUS};
+use serde::Serialize;
+
+/// Relative step of the densities' finite differences: a small fraction of a yarn's width
+/// across the crop, large enough to average over many cell boundaries.
+pub const DENSITY_STEP: f64 = 2e-3;
+
+/// How the loss is sampled: view sizes and samples per pixel.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct LossSettings {
+    pub lf_size: u32,
+    pub lf_spp: u32,
+    pub crop_size: u32,
+    pub crop_spp: u32,
+    pub texture_weight: f64,
+    pub gain_prior_sigma: f64,
+    /// f64 shading instead of f32 (for derivative checks).
+    pub precise: bool,
+}
+
+impl Default for LossSettings {
+    fn default() -> Self {
+        Self {
+            lf_size: 64,
+            lf_spp: 16,
+            crop_size: 128,
+            crop_spp: 2,
+            texture_weight: 0.3,
+            gain_prior_sigma: std::f64::consts::LN_2,
+            precise: false,
+        }
+    }
+}
+
+/// The value of each term (sums of squared residuals, halved).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Terms {
+    pub low_frequency: f64,
+    pub texture: f64,
+    pub gain_prior: f64,
+    pub total: f64,
+}
+
+/// Residuals, and their Jacobian (rows = residuals, columns = the layout's coordinates in
+/// natural units: θ_i, then the gain).
+pub struct Evaluation {
+    pub residuals: Vec<f64>,
+    pub jacobian: Option<Vec<Vec<f64>>>,
+    pub terms: Terms,
+}
+
+/// The photo's side of the loss, and the scene it is compared under.
+pub struct Objective {
+    pub scene: PreparedScene,
+    clamp: Option<f64>,
+    pub settings: LossSettings,
+    lf: RenderSettings,
+    lf_target: Vec<[f64; 3]>,
+    lf_mask: Vec<usize>,
+    lf_scale: f64,
+    crop: RenderSettings,
+    bands: Bands,
+    crop_target: [Vec<f64>; 3],
+    crop_eps: [f64; 3],
+    pub render_seed: u64,
+}
+
+/// The centre crop window of an image of `side` pixels.
+pub fn crop_window(side: u32, size: u32) -> Window {
+    let x0 = ((side - size) / 2) as f64;
+    Window {
+        x0,
+        y0: x0,
+        x1: x0 + size as f64,
+        y1: x0 + size as f64,
+    }
+}
+
+impl Objective {
+    /// `scene` is the registered photo scene (camera at the photo's resolution).
+    pub fn new(
+        photo: &Photo,
+        scene: &PreparedScene,
+        settings: LossSettings,
+        probe: &FabricParams,
+        seed: u64,
+    ) -> Result<Self> {
+        let side = photo.side;
+        // The FFT wants a power of two.
+        let mut crop_size = settings.crop_size.max(16).next_power_of_two();
+        while crop_size > side || crop_size > settings.crop_size.max(16) {
+            crop_size /= 2;
+        }
+        let mut s = scene.scene.clone();
+        let clamp = s.image.clamp.take();
+        let scene = s.prepare()?;
+        let lf = RenderSettings {
+            window: Window::full(&scene),
+            width: settings.lf_size,
+            height: settings.lf_size,
+            spp: settings.lf_spp,
+            seed,
+        };
+        let crop = RenderSettings {
+            window: crop_window(side, crop_size),
+            width: crop_size,
+            height: crop_size,
+            spp: settings.crop_spp,
+            seed: seed ^ 0x5eed,
+        };
+        // The fabric mask does not depend on the parameters: coverage of a probe render.
+        let cov = render(probe, &scene, &lf, None)?.coverage;
+        let lf_target: Vec<[f64; 3]> = photo
+            .area_resample([0.0, 0.0, side as f64, side as f64], settings.lf_size)
+            .iter()
+            .map(|p| p.map(|v| v as f64))
+            .collect();
+        let lf_mask: Vec<usize> = (0..cov.len()).filter(|&i| cov[i] >= 1.0).collect();
+        let mean = lf_mask
+            .iter()
+            .map(|&i| lf_target[i].iter().sum::<f64>() / 3.0)
+            .sum::<f64>()
+            / lf_mask.len().max(1) as f64;
+        let lf_scale = (mean.max(1e-4)) * ((lf_mask.len().max(1) * 3) as f64).sqrt();
+        let bands = Bands::new(crop_size as usize);
+        let w = &crop.window;
+        let crop_px: Vec<[f32; 3]> = (w.y0 as u32..w.y1 as u32)
+            .flat_map(|y| (w.x0 as u32..w.x1 as u32).map(move |x| (x, y)))
+            .map(|(x, y)| photo.at(x, y))
+            .collect();
+        let crop_target: [Vec<f64>; 3] = std::array::from_fn(|c| {
+            bands.energies(&crop_px.iter().map(|p| p[c] as f64).collect::<Vec<_>>())
+        });
+        let crop_eps = std::array::from_fn(|c| {
+            1e-3 * crop_target[c].iter().sum::<f64>() / crop_target[c].len() as f64 + 1e-12
+        });
+        Ok(Self {
+            scene,
+            clamp,
+            settings,
+            lf,
+            lf_target,
+            lf_mask,
+            lf_scale,
+            crop,
+            bands,
+            crop_target,
+            crop_eps,
+            render_seed: seed,
+        })
+    }
+
+    /// Pixels of the fabric in the low-frequency view.
+    pub fn mask_len(&self) -> usize {
+        self.lf_mask.len()
+    }
+
+    fn view(
+        &self,
+        p: &FabricParams,
+        st: &RenderSettings,
+        jac: bool,
+    ) -> Result<(Vec<[f64; 3]>, Option<Vec<[[f64; CONTINUOUS_COUNT]; 3]>>)> {
+        Ok(match (jac, self.settings.precise) {
+            (false, false) => {
+                let img = render(p, &self.scene, st, None)?;
+                (img.rgb.iter().map(|v| v.map(|x| x as f64)).collect(), None)
+            }
+            (true, false) => {
+                let img = render_jacobian(p, &self.scene, st, None)?;
+                (
+                    img.image.rgb.iter().map(|v| v.map(|x| x as f64)).collect(),
+                    Some(img.jacobian.iter().map(|d| d.map(|r| r.map(|x| x as f64))).collect()),
+                )
+            }
+            (_, true) => {
+                let px = render_jacobian_f64(p, &self.scene, st)?;
+                let v = px.iter().map(|q| q.0).collect();
+                (v, jac.then(|| px.iter().map(|q| q.1).collect()))
+            }
+        })
+    }
+
+    /// The texture residuals alone, values only.
+    fn texture_residuals(&self, p: &FabricParams, gain: f64) -> Result<Vec<f64>> {
+        let (v, _) = self.view(p, &self.crop, false)?;
+        let nb = self.bands.count();
+        let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
+        let mut out = Vec::with_capacity(3 * nb);
+        for c in 0..3 {
+            let e = self.bands.energies(&v.iter().map(|q| q[c]).collect::<Vec<_>>());
+            let eps = self.crop_eps[c];
+            for b in 0..nb {
+                let model = gain * gain * e[b] + eps;
+                out.push((model.ln() - (self.crop_target[c][b] + eps).ln()) * wt);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Residuals (and, with `jac`, their Jacobian) at `p` with overall gain `gain`.
+    pub fn evaluate(
+        &self,
+        layout: &Layout,
+        p: &FabricParams,
+        gain: f64,
+        jac: bool,
+    ) -> Result<Evaluation> {
+        let cols = layout.dim();
+        let gcol = layout.gain.then_some(layout.free.len());
+        let mut res = Vec::new();
+        let mut rows: Vec<Vec<f64>> = Vec::new();
+        let mut terms = Terms::default();
+
+        // Low frequency.
+        let (v, d) = self.view(p, &self.lf, jac)?;
+        for &i in &self.lf_mask {
+            for c in 0..3 {
+                let raw = gain * v[i][c];
+                let clamped = self.clamp.is_some_and(|cl| raw > cl);
+                let val = if clamped { self.clamp.unwrap() } else { raw };
+                let r = (val - self.lf_target[i][c]) / self.lf_scale;
+                res.push(r);
+                terms.low_frequency += 0.5 * r * r;
+                if let Some(d) = &d {
+                    let mut row = vec![0.0; cols];
+                    if !clamped {
+                        for (k, &pi) in layout.free.iter().enumerate() {
+                            row[k] = gain * d[i][c][pi] / self.lf_scale;
+                        }
+                        if let Some(g) = gcol {
+                            row[g] = v[i][c] / self.lf_scale;
+                        }
+                    }
+                    rows.push(row);
+                }
+            }
+        }
+
+        // Texture: log band energies, each channel.
+        let (v, d) = self.view(p, &self.crop, jac)?;
+        let nb = self.bands.count();
+        let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
+        for c in 0..3 {
+            let img: Vec<f64> = v.iter().map(|q| q[c]).collect();
+            let g2 = gain * gain;
+            let (e, de) = match &d {
+                Some(d) => {
+                    let dimg: Vec<Vec<f64>> = layout
+                        .free
+                        .iter()
+                        .map(|&pi| d.iter().map(|q| q[c][pi]).collect())
+                        .collect();
+                    let (e, de) = self.bands.energies_with_jacobian(&img, &dimg);
+                    (e, Some(de))
+                }
+                None => (self.bands.energies(&img), None),
+            };
+            let eps = self.crop_eps[c];
+            for b in 0..nb {
+                let model = g2 * e[b] + eps;
+                let r = (model.ln() - (self.crop_target[c][b] + eps).ln()) * wt;
+                res.push(r);
+                terms.texture += 0.5 * r * r;
+                if let Some(de) = &de {
+                    let mut row = vec![0.0; cols];
+                    for k in 0..layout.free.len() {
+                        row[k] = g2 * de[b][k] / model * wt;
+                    }
+                    if let Some(g) = gcol {
+                        row[g] = 2.0 * gain * e[b] / model * wt;
+                    }
+                    rows.push(row);
+                }
+            }
+        }
+
+        // Gain prior (1e-2: far weaker than the data wherever the data speaks).
+        if let Some(g) = gcol {
+            let w = 0.1 / self.settings.gain_prior_sigma;
+            let r = gain.ln() * w;
+            res.push(r);
+            terms.gain_prior = 0.5 * r * r;
+            if jac {
+                let mut row = vec![0.0; cols];
+                row[g] = w / gain;
+                rows.push(row);
+            }
+        }
+        terms.total = terms.low_frequency + terms.texture + terms.gain_prior;
+
+        // Texture density columns by central differences: a density moves the yarn cells'
+        // boundaries across the crop, and a forward-mode derivative has no boundary term. The
+        // low-frequency view averages over many cells, where the boundary terms cancel in
+        // expectation, and keeps its forward-mode column (see the test below).
+        if jac {
+            let v0 = p.continuous();
+            let tex0 = self.lf_mask.len() * 3;
+            for (k, &pi) in layout.free.iter().enumerate() {
+                if CONTINUOUS[pi].quantity != Quantity::Density {
+                    continue;
+                }
+                let h = DENSITY_STEP * v0[pi];
+                let at = |x: f64| -> Result<Vec<f64>> {
+                    let mut v = v0;
+                    v[pi] = x;
+                    let mut q = p.clone();
+                    q.set_continuous(&v);
+                    self.texture_residuals(&q, gain)
+                };
+                let (rp, rm) = (at(v0[pi] + h)?, at(v0[pi] - h)?);
+                for (i, (a, b)) in rp.iter().zip(&rm).enumerate() {
+                    rows[tex0 + i][k] = (a - b) / (2.0 * h);
+                }
+            }
+        }
+        Ok(Evaluation {
+            residuals: res,
+            jacobian: jac.then_some(rows),
+            terms,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fabric_model::{RenderSettings as RS, Scene};
+
+    /// The full loss's gradient Jᵀr against central finite differences, every coordinate.
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let mut sc = Scene::default_cylinder();
+        sc.camera.width = 256;
+        sc.camera.height = 256;
+        let ps = sc.prepare().unwrap();
+        let mut truth = FabricParams::example_twill();
+        truth.noise_level = 3;
+        let img = render(&truth, &ps, &RS::full(&ps, 2, 9), None).unwrap();
+        let photo = Photo::from_linear(256, img.rgb);
+        let settings = LossSettings {
+            lf_size: 32,
+            lf_spp: 16,
+            crop_size: 64,
+            crop_spp: 2,
+            precise: true,
+            ..LossSettings::default()
+        };
+        let mut start = truth.clone();
+        start.warp.density *= 1.03;
+        start.weft.roughness *= 1.2;
+        start.warp.diffuse[1] *= 0.9;
+        start.optical_thickness = 0.7;
+        let obj = Objective::new(&photo, &ps, settings, &start, 1).unwrap();
+        let layout = Layout {
+            free: (0..CONTINUOUS_COUNT).collect(),
+            gain: true,
+        };
+        let gain = 1.1;
+        let ev = obj.evaluate(&layout, &start, gain, true).unwrap();
+        let j = ev.jacobian.unwrap();
+        let grad: Vec<f64> = (0..layout.dim())
+            .map(|k| j.iter().zip(&ev.residuals).map(|(row, r)| row[k] * r).sum())
+            .collect();
+        let cost = |p: &FabricParams, g: f64| obj.evaluate(&layout, p, g, false).unwrap().terms.total;
+        let lf_rows = obj.mask_len() * 3;
+        let v0 = start.continuous();
+        for k in 0..layout.dim() {
+            if k < CONTINUOUS_COUNT && CONTINUOUS[k].quantity == Quantity::Density {
+                // The sampled loss jumps where a sample crosses a cell boundary. Low frequency:
+                // a step too small to cross any; texture: the objective's own step.
+                let term = |p: &FabricParams, tex: bool| {
+                    let t = obj.evaluate(&layout, p, gain, false).unwrap().terms;
+                    if tex { t.texture } else { t.low_frequency }
+                };
+                for (tex, rel, range) in [(false, 1e-8, 0..lf_rows), (true, DENSITY_STEP, lf_rows..j.len() - 1)] {
+                    let h = rel * v0[k];
+                    let (mut a, mut b) = (v0, v0);
+                    a[k] += h;
+                    b[k] -= h;
+                    let (mut pa, mut pb) = (start.clone(), start.clone());
+                    pa.set_continuous(&a);
+                    pb.set_continuous(&b);
+                    let fd = (term(&pa, tex) - term(&pb, tex)) / (2.0 * h);
+                    let g: f64 = range.map(|i| j[i][k] * ev.residuals[i]).sum();
+                    // Texture: the secant's J·r(θ) against the cost's own secant, which
+                    // differ by the jumps' curvature (measured 30 % at this small crop).
+                    let tol = if tex { 0.4 } else { 0.02 };
+                    assert!(
+                        (fd - g).abs() <= tol * fd.abs().max(g.abs()) + 1e-9 && fd * g > 0.0,
+                        "{} ({}): {g} vs finite difference {fd}",
+                        layout.names()[k],
+                        if tex { "texture" } else { "low frequency" }
+                    );
+                }
+                continue;
+            }
+            let (fd, h) = if k < CONTINUOUS_COUNT {
+                let h = 1e-5 * (1.0 + v0[k].abs());
+                let mut a = v0;
+                let mut b = v0;
+                a[k] += h;
+                b[k] -= h;
+                let (mut pa, mut pb) = (start.clone(), start.clone());
+                pa.set_continuous(&a);
+                pb.set_continuous(&b);
+                ((cost(&pa, gain) - cost(&pb, gain)) / (2.0 * h), h)
+            } else {
+                let h = 1e-6;
+                ((cost(&start, gain + h) - cost(&start, gain - h)) / (2.0 * h), h)
+            };
+            let scale = grad.iter().map(|g| g.abs()).fold(0.0, f64::max);
+            let tol = 1e-6 * scale + 1e-5 * fd.abs();
+            assert!(
+                (fd - grad[k]).abs() <= tol,
+                "{}: analytic {} vs finite difference {fd} (h {h})",
+                layout.names()[k],
+                grad[k]
+            );
+        }
+    }
+}
