@@ -30,6 +30,74 @@ pub enum Command {
     Brdf(BrdfArgs),
     /// Train FabricNet on a dataset made by `generate`, or score weights with --evaluate.
     Train(TrainArgs),
+    /// Recover the fabric's parameters from photos: FabricNet's start, the spectrum's yarn
+    /// densities, and a refinement through the differentiable renderer.
+    Fit(FitArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct FitArgs {
+    /// Photos (PNG or JPEG); each is fitted in turn.
+    #[arg(required = true)]
+    pub photos: Vec<PathBuf>,
+    /// The capture scene; default: the bundled cylinder scene.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Output folder (with several photos: one sub-folder per photo inside it); default: a
+    /// folder beside each photo, named after it (photo.jpg → photo.fit/).
+    #[arg(short = 'o', long = "output")]
+    pub output: Option<PathBuf>,
+    /// FabricNet weights; default: the bundled assets/fabricnet/default.safetensors.
+    #[arg(long, conflicts_with = "no_net")]
+    pub weights: Option<PathBuf>,
+    /// Do not use FabricNet: start from the spectrum and image statistics.
+    #[arg(long)]
+    pub no_net: bool,
+    /// Time against accuracy (docs/results.md measures each).
+    #[arg(long, value_enum, default_value_t = BudgetArg::Default)]
+    pub budget: BudgetArg,
+    /// The refinement's optimiser.
+    #[arg(long, value_enum, default_value_t = MethodArg::GaussNewton)]
+    pub method: MethodArg,
+    /// Hold the overall gain at 1 (the scene's exposure is trusted) instead of fitting it.
+    #[arg(long)]
+    pub fixed_gain: bool,
+    /// FabricNet's estimate only (or the spectrum start with --no-net): no refinement.
+    #[arg(long)]
+    pub no_refine: bool,
+    /// Refinement iterations per candidate (default: the budget's).
+    #[arg(long, hide = true)]
+    pub iterations: Option<u64>,
+    /// Weight of the texture term (default 0.3).
+    #[arg(long, hide = true)]
+    pub texture_weight: Option<f64>,
+    /// Known parameters to print beside the recovered ones (a synthetic photo's truth).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Seed of the render sample patterns.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Also print each report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress output.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BudgetArg {
+    Fast,
+    Default,
+    Best,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MethodArg {
+    /// Trust region with JᵀJ as the Hessian (Steihaug CG).
+    GaussNewton,
+    /// L-BFGS with a Moré–Thuente line search.
+    Lbfgs,
 }
 
 #[derive(Args, Debug)]

@@ -33,6 +33,7 @@ fn main() -> ExitCode {
         Command::Brdf(a) => commands::brdf::run(a),
         Command::Generate(a) => commands::generate::run(a),
         Command::Train(a) => commands::train::run(a),
+        Command::Fit(a) => commands::fit::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -11,12 +11,18 @@
 
 pub mod error;
 pub mod objective;
+pub mod optimise;
 pub mod photo;
 pub mod fft;
+pub mod fit;
+pub mod metrics;
 pub mod register;
 pub mod reparam;
 pub mod spectrum;
 pub mod texture;
+pub mod uncertainty;
 
 pub use error::FitError;
+pub use fit::{fit, Budget, FitOptions, FitResult, Report};
+pub use optimise::Method;
 pub use photo::Photo;

@@ -201,6 +201,40 @@ impl Objective {
         })
     }
 
+    /// Mean fabric colour of the render at `p` (gain 1) and of the photo, low-frequency view.
+    pub fn mean_colours(&self, p: &FabricParams) -> Result<Option<([f64; 3], [f64; 3])>> {
+        if self.lf_mask.is_empty() {
+            return Ok(None);
+        }
+        let (v, _) = self.view(p, &self.lf, false)?;
+        let (mut m, mut t) = ([0.0; 3], [0.0; 3]);
+        for &i in &self.lf_mask {
+            for c in 0..3 {
+                m[c] += v[i][c];
+                t[c] += self.lf_target[i][c];
+            }
+        }
+        let k = self.lf_mask.len() as f64;
+        Ok(Some((m.map(|x| x / k), t.map(|x| x / k))))
+    }
+
+    /// RMS of the low-frequency residual relative to the photo's mean fabric level.
+    pub fn low_frequency_relative_rms(&self, p: &FabricParams, gain: f64) -> Result<f64> {
+        let (v, _) = self.view(p, &self.lf, false)?;
+        let mut s = 0.0;
+        for &i in &self.lf_mask {
+            for c in 0..3 {
+                let mut val = gain * v[i][c];
+                if let Some(cl) = self.clamp {
+                    val = val.min(cl);
+                }
+                s += (val - self.lf_target[i][c]).powi(2);
+            }
+        }
+        // lf_scale = level · sqrt(3 · pixels).
+        Ok(s.sqrt() / self.lf_scale)
+    }
+
     /// The texture residuals alone, values only.
     fn texture_residuals(&self, p: &FabricParams, gain: f64) -> Result<Vec<f64>> {
         let (v, _) = self.view(p, &self.crop, false)?;

@@ -7,11 +7,15 @@
 use crate::photo::Photo;
 use fabric_model::scene::Surface;
 use fabric_model::Scene;
+use fabric_model::{render, RenderSettings};
 use glam::DVec3;
 use serde::Serialize;
 
-/// Working resolution of the edge search (pixels across the photo's square).
-const EDGE_SIDE: u32 = 256;
+/// Working resolution of the edge search (pixels across the photo's square), at most: a
+/// millimetre of camera distance moves the edges by a third of a pixel at this size.
+const EDGE_SIDE: u32 = 1024;
+/// Resolution at which edges are found (yarns average out).
+const COARSE_SIDE: u32 = 256;
 /// Horizontal bands whose silhouette points are measured.
 const BANDS: usize = 24;
 
@@ -66,12 +70,12 @@ fn fabric_distance_mm(scene: &Scene) -> Option<f64> {
 
 /// Silhouette x positions (in `EDGE_SIDE` pixels) on the band rows, for a scene: left and
 /// right, `None` where the row shows no edge (the fabric fills or misses the row).
-fn model_edges(scene: &Scene, rows: &[f64]) -> Option<Vec<[Option<f64>; 2]>> {
+fn model_edges(scene: &Scene, rows: &[f64], side: u32) -> Option<Vec<[Option<f64>; 2]>> {
     let mut s = scene.clone();
-    s.camera.width = EDGE_SIDE;
-    s.camera.height = EDGE_SIDE;
+    s.camera.width = side;
+    s.camera.height = side;
     let ps = s.prepare().ok()?;
-    let n = EDGE_SIDE as f64;
+    let n = side as f64;
     let covered = |x: f64, y: f64| ps.hit(ps.ray(x, y)).is_some();
     let cx = n * 0.5;
     Some(
@@ -101,50 +105,122 @@ fn model_edges(scene: &Scene, rows: &[f64]) -> Option<Vec<[Option<f64>; 2]>> {
     )
 }
 
-/// The strongest colour step near `guess` along one band's profile, with sub-pixel position,
-/// or `None` when the step does not stand out of the texture.
-fn find_step(profile: &[[f64; 3]], guess: f64, reach: f64) -> Option<f64> {
-    const K: usize = 5;
-    let n = profile.len();
-    let lo = ((guess - reach).floor().max(K as f64)) as usize;
-    let hi = ((guess + reach).ceil() as usize).min(n - K);
+/// The silhouette edge near `guess` along one band's profile (channel sums), with sub-pixel
+/// position, or `None` when no edge stands out. `left`: fabric to the right of the edge.
+///
+/// The strongest jump between neighbouring pixels marks the edge (a grazing fabric is dim,
+/// but it still jumps from the background; the shading inside only ramps). The position
+/// within the pixel comes from the partial coverage of the edge pixels: the fabric "mass"
+/// between the background level and the extrapolated fabric level.
+fn find_edge(profile: &[f64], guess: f64, reach: f64, left: bool) -> Option<f64> {
+    let n = profile.len() as i64;
+    // Work as if the fabric is to the right: mirror right edges.
+    let at = |i: i64| -> f64 {
+        let i = i.clamp(0, n - 1);
+        if left {
+            profile[i as usize]
+        } else {
+            profile[(n - 1 - i) as usize]
+        }
+    };
+    let g = if left { guess } else { n as f64 - guess };
+    let lo = ((g - reach).floor() as i64).max(6);
+    let hi = ((g + reach).ceil() as i64).min(n - 4);
     if hi <= lo + 2 {
         return None;
     }
-    let step = |x: usize| -> f64 {
-        (0..3)
-            .map(|c| {
-                let l: f64 = profile[x - K..x].iter().map(|p| p[c]).sum::<f64>() / K as f64;
-                let r: f64 = profile[x..x + K].iter().map(|p| p[c]).sum::<f64>() / K as f64;
-                (l - r).abs()
-            })
-            .sum()
-    };
-    let scores: Vec<f64> = (lo..hi).map(step).collect();
-    let (imax, &best) = scores
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1))?;
-    let mut sorted = scores.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
-    let level: f64 = profile.iter().map(|p| p.iter().sum::<f64>()).sum::<f64>() / n as f64;
-    if best < 3.0 * median || best < 0.02 * level.max(1e-3) || best < 1e-3 {
+    // Jump between pixel x−1 and x, over a two-pixel gap to tolerate a partial pixel.
+    let jump = |x: i64| (at(x + 1) - at(x - 2)).abs();
+    let (x, best) = (lo..hi)
+        .map(|x| (x, jump(x)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))?;
+    let mut jumps: Vec<f64> = (lo..hi).map(jump).collect();
+    jumps.sort_by(f64::total_cmp);
+    let median = jumps[jumps.len() / 2];
+    let level: f64 = profile.iter().sum::<f64>() / n as f64;
+    let bg = (at(x - 6) + at(x - 5) + at(x - 4) + at(x - 3)) / 4.0;
+    let fab = 2.0 * at(x + 2) - at(x + 3);
+    let contrast = fab - bg;
+    if best < 2.0 * median || contrast.abs() < 0.02 * level.max(1e-3) || best < 1e-3 {
         return None;
     }
-    // Parabola through the peak and its neighbours. A step at x sits between pixels x−1 and x.
-    let off = if imax > 0 && imax + 1 < scores.len() {
-        let (a, b, c) = (scores[imax - 1], scores[imax], scores[imax + 1]);
-        let d = a - 2.0 * b + c;
-        if d < 0.0 {
-            (0.5 * (a - c) / d).clamp(-0.5, 0.5)
-        } else {
-            0.0
-        }
-    } else {
-        0.0
+    // Covered pixels among x−2..=x+1, from the fabric mass.
+    let mass: f64 = (x - 2..=x + 1)
+        .map(|i| ((at(i) - bg) / contrast).clamp(0.0, 1.0))
+        .sum();
+    let edge = (x + 2) as f64 - mass;
+    Some(if left { edge } else { n as f64 - edge })
+}
+
+/// The grey fabric of the edge templates.
+fn template_params() -> fabric_model::FabricParams {
+    fabric_model::FabricParams::defaults(fabric_model::params::PatternSpec::Builtin(
+        fabric_model::BuiltinPattern::Plain,
+    ))
+}
+
+/// The shift δ (fine pixels) that best maps the template's edge at `edge` onto the photo's
+/// edge found near `x`: least squares of photo ≈ a + A·template(· − δ) over a window that
+/// starts on the background side and ends inside the fabric.
+fn match_shift(photo: &[f64], tpl: &[f64], x: f64, edge: f64, reach: f64, left: bool) -> Option<f64> {
+    let n = photo.len() as i64;
+    let tat = |v: f64| {
+        let i = v.floor() as i64;
+        let t = v - i as f64;
+        let g = |j: i64| tpl[j.clamp(0, n - 1) as usize];
+        g(i) * (1.0 - t) + g(i + 1) * t
     };
-    Some((lo + imax) as f64 + off)
+    let guess = x - edge;
+    let span = 2.0 * reach;
+    // Window in photo pixels around the photo edge: mostly fabric side.
+    let (a, b) = if left {
+        ((x - reach) as i64, (x + span) as i64)
+    } else {
+        ((x - span) as i64, (x + reach) as i64)
+    };
+    let (a, b) = (a.max(0), b.min(n));
+    if b - a < 8 {
+        return None;
+    }
+    let cost = |d: f64| -> f64 {
+        let (mut st, mut stt, mut sp, mut spt, mut spp) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let m = (b - a) as f64;
+        for i in a..b {
+            let t = tat(i as f64 - d);
+            let p = photo[i as usize];
+            st += t;
+            stt += t * t;
+            sp += p;
+            spt += p * t;
+            spp += p * p;
+        }
+        let var_t = stt - st * st / m;
+        if var_t <= 1e-12 {
+            return f64::MAX;
+        }
+        let cov = spt - sp * st / m;
+        spp - sp * sp / m - cov * cov / var_t
+    };
+    let mut best = (f64::MAX, guess);
+    let steps = 80;
+    for i in 0..=steps {
+        let d = guess - reach + 2.0 * reach * i as f64 / steps as f64;
+        let c = cost(d);
+        if c < best.0 {
+            best = (c, d);
+        }
+    }
+    let h = reach / steps as f64;
+    let (mut lo, mut hi) = (best.1 - h, best.1 + h);
+    for _ in 0..30 {
+        let (c, d) = (hi - 0.618 * (hi - lo), lo + 0.618 * (hi - lo));
+        if cost(c) < cost(d) {
+            hi = d
+        } else {
+            lo = c
+        }
+    }
+    Some(0.5 * (lo + hi))
 }
 
 /// Solve the camera from the photo's silhouette; returns the registered scene (the input scene
@@ -169,44 +245,82 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
     if !matches!(scene.surface, Surface::Cylinder { .. }) {
         return fail("the scene's surface is not a cylinder: no silhouette to register on");
     }
-    let n = EDGE_SIDE as f64;
-    let small = photo.area_resample([0.0, 0.0, photo.side as f64, photo.side as f64], EDGE_SIDE);
+    // Edges are found at a coarse size, where the yarns average out, and placed at a fine
+    // one from the partial coverage of the pixels around them.
+    let side = EDGE_SIDE.min(photo.side);
+    let coarse = COARSE_SIDE.min(side);
+    let n = side as f64;
+    let k = n / coarse as f64;
+    let full = [0.0, 0.0, photo.side as f64, photo.side as f64];
+    let (fine_img, coarse_img) = (photo.area_resample(full, side), photo.area_resample(full, coarse));
     // Band rows over the middle 70 % of the height (the sample's ends may enter the frame).
     let rows: Vec<f64> = (0..BANDS)
         .map(|b| n * (0.15 + 0.7 * (b as f64 + 0.5) / BANDS as f64))
         .collect();
-    let band_h = 0.7 * n / BANDS as f64;
-    let Some(nominal_edges) = model_edges(scene, &rows) else {
+    let band_h = 0.7 / BANDS as f64;
+    let Some(nominal_edges) = model_edges(scene, &rows, side) else {
         return fail("the scene cannot be traced");
     };
-    let reach = 0.12 * n;
-    let mut points: Vec<(usize, usize, f64)> = Vec::new(); // (row, side, x)
-    for (b, &y) in rows.iter().enumerate() {
-        let (y0, y1) = ((y - band_h * 0.5) as u32, ((y + band_h * 0.5) as u32).min(EDGE_SIDE));
-        let mut profile = vec![[0.0f64; 3]; EDGE_SIDE as usize];
+    let profile = |img: &[[f32; 3]], size: u32, y_frac: f64| -> Vec<f64> {
+        let y0 = ((y_frac - band_h * 0.5) * size as f64) as u32;
+        let y1 = (((y_frac + band_h * 0.5) * size as f64) as u32).clamp(y0 + 1, size);
+        let mut p = vec![0.0f64; size as usize];
         for yy in y0..y1 {
-            for (x, p) in profile.iter_mut().enumerate() {
-                let v = small[(yy * EDGE_SIDE) as usize + x];
-                for c in 0..3 {
-                    p[c] += v[c] as f64 / (y1 - y0) as f64;
-                }
+            for (x, v) in p.iter_mut().enumerate() {
+                let q = img[(yy * size) as usize + x];
+                *v += (q[0] + q[1] + q[2]) as f64 / (y1 - y0) as f64;
             }
         }
-        for side in 0..2 {
-            let Some(guess) = nominal_edges[b][side] else {
+        p
+    };
+    let mut coarse_points: Vec<(usize, usize, f64)> = Vec::new(); // (row, side, x at `side`)
+    let fine_profiles: Vec<Vec<f64>> = rows.iter().map(|&y| profile(&fine_img, side, y / n)).collect();
+    for (b, &y) in rows.iter().enumerate() {
+        let pc = profile(&coarse_img, coarse, y / n);
+        for s in 0..2 {
+            let Some(guess) = nominal_edges[b][s] else {
                 continue;
             };
-            if let Some(x) = find_step(&profile, guess, reach) {
-                points.push((b, side, x));
+            if let Some(xc) = find_edge(&pc, guess / k, 0.12 * coarse as f64, s == 0) {
+                coarse_points.push((b, s, xc * k));
             }
         }
     }
+    // Place each edge by matching the photo's profile around it with the profile of a
+    // render under the current camera (a grey fabric): the dim ramp of a grazing fabric then
+    // biases nothing, since the template has it too.
+    let template = |sc: &Scene| -> Option<(Vec<Vec<f64>>, Vec<[Option<f64>; 2]>)> {
+        let mut t = sc.clone();
+        t.camera.width = side;
+        t.camera.height = side;
+        t.image.background = [0.0; 3];
+        let ps = t.prepare().ok()?;
+        let img = render(&template_params(), &ps, &RenderSettings::full(&ps, 1, 5), None).ok()?;
+        let profiles = rows.iter().map(|&y| profile(&img.rgb, side, y / n)).collect();
+        Some((profiles, model_edges(sc, &rows, side)?))
+    };
+    let place = |sc: &Scene| -> Option<Vec<(usize, usize, f64)>> {
+        let (tp, te) = template(sc)?;
+        Some(
+            coarse_points
+                .iter()
+                .filter_map(|&(b, s, xc)| {
+                    let e = te[b][s]?;
+                    let d = match_shift(&fine_profiles[b], &tp[b], xc, e, 3.0 * k, s == 0)?;
+                    Some((b, s, e + d))
+                })
+                .collect(),
+        )
+    };
+    let Some(mut points) = place(scene) else {
+        return fail("the scene cannot be traced");
+    };
     if per_side(&points, 0) < 6 || per_side(&points, 1) < 6 {
         return fail("no cylinder silhouette was found in the photo; the scene's camera is used as given");
     }
     // Gauss–Newton on (dz, dx, roll) with numeric derivatives; outliers dropped once.
     let residuals = |q: &[f64; 3], pts: &[(usize, usize, f64)]| -> Option<Vec<f64>> {
-        let edges = model_edges(&moved_camera(scene, q[0], q[1], q[2]), &rows)?;
+        let edges = model_edges(&moved_camera(scene, q[0], q[1], q[2]), &rows, side)?;
         pts.iter()
             .map(|&(b, s, x)| edges[b][s].map(|m| m - x))
             .collect()
@@ -267,6 +381,12 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
             if per_side(&points, 0) < 6 || per_side(&points, 1) < 6 {
                 return fail("the silhouette points disagree; the scene's camera is used as given");
             }
+            // Templates under the solved camera: their ramps now match the photo's.
+            let keep: Vec<(usize, usize)> = points.iter().map(|p| (p.0, p.1)).collect();
+            let Some(again) = place(&moved_camera(scene, q[0], q[1], q[2])) else {
+                return fail("the silhouette solve left the scene");
+            };
+            points = again.into_iter().filter(|p| keep.contains(&(p.0, p.1))).collect();
         }
     }
     let Some(r) = residuals(&q, &points) else {
@@ -352,7 +472,7 @@ mod tests {
 
     #[test]
     fn recovers_distance_offset_and_roll() {
-        let scene = nominal(512);
+        let scene = nominal(1024);
         for (dz, dx, roll, bg) in [
             (-10.0, 3.0, 0.0, [0.0; 3]),
             (10.0, -4.0, 2.0, [0.3, 0.5, 0.2]),
@@ -361,9 +481,10 @@ mod tests {
             let photo = photo_from(&moved_camera(&scene, dz, dx, roll), bg);
             let (_, reg) = register(&photo, &scene);
             assert!(reg.found, "{reg:?}");
-            assert!((reg.distance_change_mm - dz).abs() < 1.0, "{dz} {reg:?}");
-            assert!((reg.sideways_mm - dx).abs() < 0.4, "{dx} {reg:?}");
-            assert!((reg.roll_deg - roll).abs() < 0.4, "{roll} {reg:?}");
+            eprintln!("{dz} {dx} {roll}: {reg:?}");
+            assert!((reg.distance_change_mm - dz).abs() < 0.6, "{dz} {reg:?}");
+            assert!((reg.sideways_mm - dx).abs() < 0.2, "{dx} {reg:?}");
+            assert!((reg.roll_deg - roll).abs() < 0.2, "{roll} {reg:?}");
         }
     }
 

@@ -52,7 +52,7 @@ pub struct PatchGeometry {
 }
 
 /// Millimetres of fabric per image pixel at the image centre.
-fn centre_mm_per_px(ps: &PreparedScene) -> Option<f64> {
+pub fn centre_mm_per_px(ps: &PreparedScene) -> Option<f64> {
     let c = ps.hit(ps.ray(ps.width() as f64 * 0.5, ps.height() as f64 * 0.5))?;
     let a = ps.pixel_at(c_sample(ps, &c).0 - 0.5, c_sample(ps, &c).1)?;
     let b = ps.pixel_at(c_sample(ps, &c).0 + 0.5, c_sample(ps, &c).1)?;
@@ -229,7 +229,14 @@ fn log_profile(m: &[f64], grid: &[f64]) -> Vec<f64> {
 
 /// The scale photo/model of one axis, from a log-frequency correlation over `ratio` range
 /// refined by the strongest matched peaks. Returns (ratio, correlation).
-pub fn match_axis(photo: &[f64], model: &[f64], ratio: (f64, f64)) -> Option<(f64, f64)> {
+/// `prior`: where the start is trusted (FabricNet's estimate), a mild preference for scales
+/// near 1, so that a harmonic of the right pitch (an octave away) must correlate clearly better.
+pub fn match_axis(
+    photo: &[f64],
+    model: &[f64],
+    ratio: (f64, f64),
+    prior: bool,
+) -> Option<(f64, f64)> {
     let top = photo.len().min(model.len()) as f64 - 2.0;
     if top < 8.0 {
         return None;
@@ -243,7 +250,7 @@ pub fn match_axis(photo: &[f64], model: &[f64], ratio: (f64, f64)) -> Option<(f6
         (ratio.0.ln() / du).floor() as i64,
         (ratio.1.ln() / du).ceil() as i64,
     );
-    let mut best = (f64::MIN, 0i64);
+    let mut best = (f64::MIN, 0i64, 0.0);
     for s in s_lo..=s_hi {
         let (mut sxy, mut sxx, mut syy, mut cnt) = (0.0, 0.0, 0.0, 0);
         for (i, mv) in m.iter().enumerate() {
@@ -261,8 +268,10 @@ pub fn match_axis(photo: &[f64], model: &[f64], ratio: (f64, f64)) -> Option<(f6
             continue;
         }
         let c = sxy / (sxx * syy).sqrt().max(1e-300);
-        if c > best.0 {
-            best = (c, s);
+        let ln_r = s as f64 * du;
+        let score = if prior { c - 0.05 * (ln_r / 0.35).powi(2) } else { c };
+        if score > best.0 {
+            best = (score, s, c);
         }
     }
     if best.0 == f64::MIN {
@@ -289,7 +298,7 @@ pub fn match_axis(photo: &[f64], model: &[f64], ratio: (f64, f64)) -> Option<(f6
         den += w;
     }
     let ratio = if den > 0.0 { num / den } else { coarse };
-    Some((ratio, best.0))
+    Some((ratio, best.2))
 }
 
 /// The weave's rotation (degrees, in (−45, 45]) relative to the patch axes: the angle at
@@ -414,8 +423,9 @@ pub fn estimate_densities(
     g0.rotation_deg = 0.0;
     let raster = render_raster(params, &rotated, g.window, 7)?;
     let model = measure(&rotated, &g0, &|x, y| raster.bilinear(x, y))?;
-    let (rs, cs) = match_axis(&photo.axes[0], &model.axes[0], ratio_range)?;
-    let (rt, ct) = match_axis(&photo.axes[1], &model.axes[1], ratio_range)?;
+    let prior = ratio_range.0 * ratio_range.1 > 0.9 && ratio_range.0 * ratio_range.1 < 1.1;
+    let (rs, cs) = match_axis(&photo.axes[0], &model.axes[0], ratio_range, prior)?;
+    let (rt, ct) = match_axis(&photo.axes[1], &model.axes[1], ratio_range, prior)?;
     Some(DensityEstimate {
         warp_density: params.warp.density * rs,
         weft_density: params.weft.density * rt,

@@ -56,6 +56,14 @@ pub enum PatternSpec {
 }
 
 impl PatternSpec {
+    /// The built-in name, or "draft" for a custom draft.
+    pub fn name(&self) -> &'static str {
+        match self {
+            PatternSpec::Builtin(b) => b.name(),
+            PatternSpec::Draft(_) => "draft",
+        }
+    }
+
     pub fn compile(&self) -> Result<WeavePattern, ModelError> {
         match self {
             PatternSpec::Builtin(p) => Ok(WeavePattern::builtin(*p)),

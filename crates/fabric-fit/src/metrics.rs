@@ -1,0 +1,136 @@
+//! How a fit compares with its photo. Full-resolution SSIM of a weave is a lottery of yarn
+//! phase (a photo against itself shifted by a few pixels can score anywhere in [−0.3, 0.8]),
+//! so beside plain SSIM we report phase-tolerant measures: SSIM of the downsampled whole view
+//! (the large-scale shading), SSIM of the crop after the best shift within one weave repeat,
+//! and the correlation of the crops' log band energies (a texture statistic).
+
+use crate::texture::Bands;
+
+/// SSIM constants for values in [0, 1].
+const C1: f64 = 0.01 * 0.01;
+const C2: f64 = 0.03 * 0.03;
+
+/// Mean SSIM of two w×h images with an 11×11 Gaussian window (σ = 1.5), averaged over the
+/// pixels where `mask` is true (all pixels when `None`).
+pub fn ssim(a: &[f64], b: &[f64], w: usize, h: usize, mask: Option<&[bool]>) -> f64 {
+    let k: Vec<f64> = (-5i32..=5).map(|i| (-(i * i) as f64 / (2.0 * 1.5 * 1.5)).exp()).collect();
+    let ks: f64 = k.iter().sum();
+    let k: Vec<f64> = k.iter().map(|v| v / ks).collect();
+    let blur = |x: &[f64]| -> Vec<f64> {
+        let mut t = vec![0.0; w * h];
+        for y in 0..h {
+            for xx in 0..w {
+                let mut s = 0.0;
+                let mut ws = 0.0;
+                for (j, kv) in k.iter().enumerate() {
+                    let xi = xx as i64 + j as i64 - 5;
+                    if xi >= 0 && (xi as usize) < w {
+                        s += kv * x[y * w + xi as usize];
+                        ws += kv;
+                    }
+                }
+                t[y * w + xx] = s / ws;
+            }
+        }
+        let mut o = vec![0.0; w * h];
+        for y in 0..h {
+            for xx in 0..w {
+                let mut s = 0.0;
+                let mut ws = 0.0;
+                for (j, kv) in k.iter().enumerate() {
+                    let yi = y as i64 + j as i64 - 5;
+                    if yi >= 0 && (yi as usize) < h {
+                        s += kv * t[yi as usize * w + xx];
+                        ws += kv;
+                    }
+                }
+                o[y * w + xx] = s / ws;
+            }
+        }
+        o
+    };
+    let prod = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(p, q)| p * q).collect::<Vec<_>>();
+    let (ma, mb) = (blur(a), blur(b));
+    let (saa, sbb, sab) = (blur(&prod(a, a)), blur(&prod(b, b)), blur(&prod(a, b)));
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for i in 0..w * h {
+        if mask.is_some_and(|m| !m[i]) {
+            continue;
+        }
+        let (va, vb, cov) = (
+            saa[i] - ma[i] * ma[i],
+            sbb[i] - mb[i] * mb[i],
+            sab[i] - ma[i] * mb[i],
+        );
+        sum += ((2.0 * ma[i] * mb[i] + C1) * (2.0 * cov + C2))
+            / ((ma[i] * ma[i] + mb[i] * mb[i] + C1) * (va + vb + C2));
+        n += 1;
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
+}
+
+/// The best SSIM over integer shifts of `b` against `a` within ±`reach` pixels, on the
+/// overlapping part (n×n images).
+pub fn best_shift_ssim(a: &[f64], b: &[f64], n: usize, reach: usize) -> f64 {
+    let reach = reach.min(n / 4);
+    let m = n - 2 * reach;
+    let cut = |x: &[f64], dx: usize, dy: usize| -> Vec<f64> {
+        (0..m).flat_map(|y| (0..m).map(move |xx| (xx, y))).map(|(xx, y)| x[(y + dy) * n + xx + dx]).collect()
+    };
+    let a0 = cut(a, reach, reach);
+    let mut best = f64::MIN;
+    for dy in 0..=2 * reach {
+        for dx in 0..=2 * reach {
+            best = best.max(ssim(&a0, &cut(b, dx, dy), m, m, None));
+        }
+    }
+    best
+}
+
+/// Pearson correlation of the log band energies of two n×n images.
+pub fn spectrum_correlation(a: &[f64], b: &[f64], n: usize) -> f64 {
+    let bands = Bands::new(n);
+    let (ea, eb) = (bands.energies(a), bands.energies(b));
+    let floor = 1e-12 + 1e-6 * ea.iter().chain(&eb).cloned().fold(0.0, f64::max);
+    let la: Vec<f64> = ea.iter().map(|v| (v + floor).ln()).collect();
+    let lb: Vec<f64> = eb.iter().map(|v| (v + floor).ln()).collect();
+    let k = la.len() as f64;
+    let (ma, mb) = (la.iter().sum::<f64>() / k, lb.iter().sum::<f64>() / k);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in la.iter().zip(&lb) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    if saa <= 0.0 || sbb <= 0.0 {
+        return 0.0;
+    }
+    sab / (saa * sbb).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ssim_is_one_for_equal_images_and_shift_recovers_it() {
+        let n = 64;
+        let a: Vec<f64> = (0..n * n).map(|i| 0.5 + 0.4 * ((i % n) as f64 * 0.8).sin() * ((i / n) as f64 * 0.5).cos()).collect();
+        assert!((ssim(&a, &a, n, n, None) - 1.0).abs() < 1e-9);
+        // b is a shifted by (3, 2).
+        let b: Vec<f64> = (0..n * n)
+            .map(|i| {
+                let (x, y) = ((i % n) as f64 - 3.0, (i / n) as f64 - 2.0);
+                0.5 + 0.4 * (x * 0.8).sin() * (y * 0.5).cos()
+            })
+            .collect();
+        assert!(ssim(&a, &b, n, n, None) < 0.9);
+        assert!(best_shift_ssim(&a, &b, n, 4) > 0.999);
+        assert!(spectrum_correlation(&a, &b, n) > 0.95);
+    }
+}

@@ -1,0 +1,208 @@
+//! The refinement: argmin over the unconstrained coordinates of [`crate::reparam`], with
+//! either L-BFGS on the sum of squares, or a Gauss–Newton trust region (Steihaug's CG on
+//! JᵀJ), which the forward-mode Jacobian makes available at the price of one render.
+
+use crate::error::{FitError, Result};
+use crate::objective::{Objective, Terms};
+use crate::reparam::{apply, Layout};
+use argmin::core::{CostFunction, Error, Executor, Gradient, Hessian, State};
+use argmin::solver::linesearch::MoreThuenteLineSearch;
+use argmin::solver::quasinewton::LBFGS;
+use argmin::solver::trustregion::{Steihaug, TrustRegion};
+use fabric_model::FabricParams;
+use serde::{Deserialize, Serialize};
+use std::sync::Mutex;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// L-BFGS (memory 7) with a Moré–Thuente line search.
+    Lbfgs,
+    /// Trust region with JᵀJ as the Hessian (Gauss–Newton), Steihaug's CG subproblem.
+    GaussNewton,
+}
+
+/// Called after every evaluation with (evaluations so far, best total loss so far).
+pub type OnEval<'a> = &'a (dyn Fn(usize, f64) + Sync);
+
+/// The objective seen by argmin: unconstrained coordinates in, loss, gradient and JᵀJ out.
+struct Problem<'a> {
+    objective: &'a Objective,
+    layout: &'a Layout,
+    base: &'a FabricParams,
+    base_gain: f64,
+    on_eval: Option<OnEval<'a>>,
+    state: &'a Mutex<Track>,
+}
+
+#[derive(Default)]
+struct Track {
+    evaluations: usize,
+    best: Option<(f64, Vec<f64>, Terms)>,
+    /// The last point whose gradient and JᵀJ were computed.
+    derivs: Option<(Vec<f64>, Vec<f64>, Vec<Vec<f64>>)>,
+}
+
+impl Problem<'_> {
+    fn note(&self, u: &[f64], terms: Terms) {
+        let mut t = self.state.lock().unwrap();
+        t.evaluations += 1;
+        if t.best.as_ref().is_none_or(|b| terms.total < b.0) {
+            t.best = Some((terms.total, u.to_vec(), terms));
+        }
+        let (n, best) = (t.evaluations, t.best.as_ref().map_or(f64::NAN, |b| b.0));
+        drop(t);
+        if let Some(f) = self.on_eval {
+            f(n, best);
+        }
+    }
+
+    fn derivatives(&self, u: &[f64]) -> std::result::Result<(Vec<f64>, Vec<Vec<f64>>), Error> {
+        if let Some((pu, g, h)) = &self.state.lock().unwrap().derivs {
+            if pu.as_slice() == u {
+                return Ok((g.clone(), h.clone()));
+            }
+        }
+        let (p, gain, chain) = apply(self.layout, self.base, self.base_gain, u);
+        let ev = self
+            .objective
+            .evaluate(self.layout, &p, gain, true)
+            .map_err(|e| Error::msg(e.to_string()))?;
+        self.note(u, ev.terms);
+        let jac = ev.jacobian.expect("asked for the Jacobian");
+        let n = u.len();
+        let mut g = vec![0.0; n];
+        let mut h = vec![vec![0.0; n]; n];
+        for (row, r) in jac.iter().zip(&ev.residuals) {
+            let ju: Vec<f64> = row.iter().zip(&chain).map(|(a, c)| a * c).collect();
+            for i in 0..n {
+                if ju[i] == 0.0 {
+                    continue;
+                }
+                g[i] += ju[i] * r;
+                for j in 0..n {
+                    h[i][j] += ju[i] * ju[j];
+                }
+            }
+        }
+        if g.iter().any(|v| !v.is_finite()) {
+            return Err(Error::msg("the gradient is not finite"));
+        }
+        self.state.lock().unwrap().derivs = Some((u.to_vec(), g.clone(), h.clone()));
+        Ok((g, h))
+    }
+}
+
+impl CostFunction for Problem<'_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, u: &Vec<f64>) -> std::result::Result<f64, Error> {
+        if u.iter().any(|v| !v.is_finite()) {
+            return Ok(f64::MAX);
+        }
+        let (p, gain, _) = apply(self.layout, self.base, self.base_gain, u);
+        let ev = self
+            .objective
+            .evaluate(self.layout, &p, gain, false)
+            .map_err(|e| Error::msg(e.to_string()))?;
+        self.note(u, ev.terms);
+        Ok(if ev.terms.total.is_finite() {
+            ev.terms.total
+        } else {
+            f64::MAX
+        })
+    }
+}
+
+impl Gradient for Problem<'_> {
+    type Param = Vec<f64>;
+    type Gradient = Vec<f64>;
+    fn gradient(&self, u: &Vec<f64>) -> std::result::Result<Vec<f64>, Error> {
+        Ok(self.derivatives(u)?.0)
+    }
+}
+
+impl Hessian for Problem<'_> {
+    type Param = Vec<f64>;
+    type Hessian = Vec<Vec<f64>>;
+    fn hessian(&self, u: &Vec<f64>) -> std::result::Result<Vec<Vec<f64>>, Error> {
+        Ok(self.derivatives(u)?.1)
+    }
+}
+
+/// Where a refinement ended.
+#[derive(Clone, Debug)]
+pub struct Refined {
+    pub params: FabricParams,
+    pub gain: f64,
+    pub terms: Terms,
+    pub iterations: u64,
+    pub evaluations: usize,
+}
+
+/// Refine `start` (with `gain`) over the layout's coordinates for at most `iterations`.
+/// The best point evaluated is returned, whatever the solver's state when it stopped.
+pub fn refine(
+    objective: &Objective,
+    layout: &Layout,
+    start: &FabricParams,
+    gain: f64,
+    method: Method,
+    iterations: u64,
+    on_eval: Option<OnEval>,
+) -> Result<Refined> {
+    let u0 = crate::reparam::coordinates(layout, start, gain);
+    let track = Mutex::new(Track::default());
+    let problem = Problem {
+        objective,
+        layout,
+        base: start,
+        base_gain: gain,
+        on_eval,
+        state: &track,
+    };
+    let words = |e: Error| FitError::Optimiser(e.to_string());
+    // Evaluate the start so that "best" is never worse than it.
+    let c0 = problem.cost(&u0).map_err(words)?;
+    let iters = if iterations == 0 || u0.is_empty() {
+        0
+    } else {
+        let run = match method {
+            Method::Lbfgs => {
+                let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
+                    .with_tolerance_grad(1e-12)
+                    .map_err(words)?
+                    .with_tolerance_cost(1e-12)
+                    .map_err(words)?;
+                Executor::new(problem, solver)
+                    .configure(|s| s.param(u0.clone()).cost(c0).max_iters(iterations))
+                    .run()
+                    .map(|r| r.state().get_iter())
+            }
+            Method::GaussNewton => {
+                let solver = TrustRegion::new(Steihaug::new().with_max_iters(2 * u0.len() as u64))
+                    .with_radius(1.0)
+                    .map_err(words)?
+                    .with_max_radius(8.0)
+                    .map_err(words)?;
+                Executor::new(problem, solver)
+                    .configure(|s| s.param(u0.clone()).max_iters(iterations))
+                    .run()
+                    .map(|r| r.state().get_iter())
+            }
+        };
+        // A solver that stops on an error (a line search that cannot descend, say) still
+        // leaves its best point: keep it.
+        run.unwrap_or(iterations)
+    };
+    let t = track.into_inner().unwrap();
+    let (_, u, terms) = t.best.expect("the start was evaluated");
+    let (params, gain, _) = apply(layout, start, gain, &u);
+    Ok(Refined {
+        params,
+        gain,
+        terms,
+        iterations: iters,
+        evaluations: t.evaluations,
+    })
+}
