@@ -158,7 +158,7 @@ pub struct RenderArgs {
     /// Scene file; default: the bundled cylinder capture scene.
     #[arg(long)]
     pub scene: Option<PathBuf>,
-    /// Output image: .png (display-encoded) or .exr (linear, alpha = fabric coverage);
+    /// Output image: .png or .jpg (display-encoded) or .exr (linear, alpha = fabric coverage);
     /// default: the parameter file's name with .png, beside it.
     #[arg(short = 'o', long = "output")]
     pub output: Option<PathBuf>,

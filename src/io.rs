@@ -29,12 +29,14 @@ pub fn read_scene(path: Option<&Path>) -> Result<Scene> {
 pub enum ImageFormat {
     Png,
     Exr,
+    /// 8-bit display-encoded, quality 92: what a phone writes.
+    Jpeg,
 }
 
 /// The output format from the file name; refused before any work is done.
 pub fn output_format(path: &Path) -> Result<ImageFormat> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-    if [".png", ".exr"].contains(&name.to_ascii_lowercase().as_str()) {
+    if [".png", ".exr", ".jpg", ".jpeg"].contains(&name.to_ascii_lowercase().as_str()) {
         bail!(
             "output file {} has no name before its extension: use, for example, out{name}",
             path.display()
@@ -47,8 +49,9 @@ pub fn output_format(path: &Path) -> Result<ImageFormat> {
     match ext.as_deref() {
         Some("png") => Ok(ImageFormat::Png),
         Some("exr") => Ok(ImageFormat::Exr),
+        Some("jpg") | Some("jpeg") => Ok(ImageFormat::Jpeg),
         _ => bail!(
-            "unsupported output file {}: use .png or .exr",
+            "unsupported output file {}: use .png, .jpg or .exr",
             path.display()
         ),
     }
@@ -76,6 +79,21 @@ fn parent_dir(path: &Path) -> PathBuf {
 
 pub fn write_png(img: &Image, enc: Encoding, sixteen_bit: bool, path: &Path) -> Result<()> {
     let bytes = image_io::png_bytes(img, enc, sixteen_bit)?;
+    Ok(image_io::write_bytes_atomic(path, &bytes)?)
+}
+
+/// Display-encoded 8-bit JPEG at quality 92 (a phone's photo).
+pub fn write_jpeg(img: &Image, enc: Encoding, path: &Path) -> Result<()> {
+    use image::ImageEncoder;
+    let data: Vec<u8> = img
+        .rgb
+        .iter()
+        .flat_map(|p| p.map(|v| (image_io::encode(v, enc) * 255.0).round() as u8))
+        .collect();
+    let mut bytes = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 92)
+        .write_image(&data, img.width, img.height, image::ExtendedColorType::Rgb8)
+        .context("cannot encode JPEG")?;
     Ok(image_io::write_bytes_atomic(path, &bytes)?)
 }
 

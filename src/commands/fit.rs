@@ -224,15 +224,20 @@ fn comparison(photo: &Photo, render: &fabric_model::Image, enc: fabric_model::sc
     let to8 = |v: f32| (encode(v, enc) * 255.0).round() as u8;
     let crop = (CELL / 3).min(side);
     let c0 = (side - crop) / 2;
+    // The whole image area-averaged (as the loss sees it), the crop magnified.
+    let full = [0.0, 0.0, side as f64, side as f64];
+    let photo_small = photo.area_resample(full, CELL);
+    let render_small = Photo::from_linear(side, render.rgb.clone()).area_resample(full, CELL);
     for row in 0..2u32 {
         for j in 0..CELL {
             for i in 0..CELL {
-                let (x, y) = if row == 0 {
-                    (i * side / CELL, j * side / CELL)
+                let (p, r) = if row == 0 {
+                    let k = (j * CELL + i) as usize;
+                    (photo_small[k], render_small[k])
                 } else {
-                    (c0 + i * crop / CELL, c0 + j * crop / CELL)
+                    let (x, y) = (c0 + i * crop / CELL, c0 + j * crop / CELL);
+                    (photo.at(x, y), render_at(x, y))
                 };
-                let (p, r) = (photo.at(x, y), render_at(x, y));
                 let d = [0, 1, 2].map(|c| ((p[c] - r[c]).abs() * 4.0).min(1.0));
                 let px = [p, r, d];
                 for (k, v) in px.iter().enumerate() {

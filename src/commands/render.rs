@@ -33,6 +33,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     match format {
         ImageFormat::Png => io::write_png(&image, scene.image.encoding, sixteen, &output)?,
         ImageFormat::Exr => io::write_exr(&image, &output)?,
+        ImageFormat::Jpeg => io::write_jpeg(&image, scene.image.encoding, &output)?,
     }
     let coverage =
         image.coverage.iter().map(|&c| c as f64).sum::<f64>() / image.coverage.len() as f64;

@@ -593,13 +593,14 @@ fn quality(
     let enc = ps.scene.image.encoding;
     let side = photo.side;
     let display = |p: [f32; 3]| encode(luminance(p.map(|v| v.clamp(0.0, 1.0))), enc) as f64;
-    // Whole view, 128², on fully covered pixels.
+    // Whole view, 128², on fully covered pixels; 256 spp so that the render is as smooth as
+    // the photo's area average (16 spp leaves ~13 % noise, which SSIM would count).
     let n = 128u32;
     let st = RenderSettings {
         window: Window::full(ps),
         width: n,
         height: n,
-        spp: 16,
+        spp: 256,
         seed,
     };
     let img = render(params, ps, &st, None)?;

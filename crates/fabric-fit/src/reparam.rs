@@ -32,10 +32,28 @@ fn sigmoid(u: f64) -> f64 {
     1.0 / (1.0 + (-u).exp())
 }
 
+/// The range the optimiser may move a parameter in: Table 2's range widened by a quarter on
+/// each side (real fabrics stray a little beyond the paper's prior; far beyond it the model is
+/// rarely what the photo shows, and degenerate directions would wander), within the valid
+/// range. Parameters Table 2 does not sample keep their valid range, optical thickness up
+/// to 50 (beyond, the yarn is opaque and nothing changes).
+pub fn fit_bounds(i: usize) -> (f64, f64) {
+    use fabric_model::param_table::Sampling;
+    let spec = &CONTINUOUS[i];
+    let (vlo, vhi) = (spec.valid.min, spec.valid.max);
+    let (lo, hi) = match spec.table2 {
+        Some(Sampling::Uniform(a, b)) => (a - 0.25 * (b - a), b + 0.25 * (b - a)),
+        Some(Sampling::UniformSquared(a, b)) => ((0.75 * a).powi(2), b * b),
+        None if spec.quantity == Quantity::OpticalThickness => (vlo, 50.0),
+        None => (vlo, vhi),
+    };
+    (lo.max(vlo), hi.min(vhi))
+}
+
 /// (offset, lo, hi, log): θ = exp/id(lo + (hi − lo)·σ(u)) − offset.
 fn transform(i: usize) -> (f64, f64, f64, bool) {
     let spec = &CONTINUOUS[i];
-    let (lo, hi) = (spec.valid.min, spec.valid.max);
+    let (lo, hi) = fit_bounds(i);
     match spec.quantity {
         Quantity::Density | Quantity::Roughness => (0.0, lo.ln(), hi.ln(), true),
         Quantity::OpticalThickness => (0.01, (lo + 0.01).ln(), (hi + 0.01).ln(), true),
@@ -49,8 +67,8 @@ pub fn from_u(i: usize, u: f64) -> (f64, f64) {
     let s = sigmoid(u);
     let v = lo + (hi - lo) * s;
     let dv = (hi - lo) * s * (1.0 - s);
-    let spec = &CONTINUOUS[i];
-    let clamp = |x: f64| x.clamp(spec.valid.min, spec.valid.max);
+    let (blo, bhi) = fit_bounds(i);
+    let clamp = |x: f64| x.clamp(blo, bhi);
     if log {
         let e = v.exp();
         (clamp(e - off), e * dv)
@@ -117,13 +135,17 @@ mod tests {
         for i in 0..CONTINUOUS_COUNT {
             let u = to_u(i, v[i]);
             let (t, d) = from_u(i, u);
+            let (lo, hi) = fit_bounds(i);
+            if !(lo..=hi).contains(&v[i]) {
+                continue;
+            }
             assert!((t - v[i]).abs() <= 1e-9 * (1.0 + v[i].abs()), "{i}");
             assert!(d.is_finite() && d > 0.0);
             let fd = (from_u(i, u + 1e-6).0 - from_u(i, u - 1e-6).0) / 2e-6;
             assert!((fd - d).abs() <= 1e-5 * (1.0 + d.abs()), "{i}: {fd} {d}");
             for far in [-1e6, -50.0, 50.0, 1e6, f64::MAX] {
                 let (t, d) = from_u(i, far);
-                assert!(CONTINUOUS[i].valid.contains(t) && d.is_finite(), "{i} {far}: {t}");
+                assert!(CONTINUOUS[i].valid.contains(t) && (lo..=hi).contains(&t) && d.is_finite(), "{i} {far}: {t}");
             }
         }
     }

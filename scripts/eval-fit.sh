@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# Accuracy and speed of `fabricfit fit` on photos whose answers we know: a held-out synthetic
+# set (seed 5005, never used for training; the training set is seed 1, the test set 1001),
+# rendered at phone resolution (3072², 4 spp), every fourth photo saved as JPEG (quality 92),
+# then fitted in each mode. Every step resumes: rerun the script after an interruption.
+#
+#   scripts/eval-fit.sh [WORK_DIR]              (default WORK_DIR: ./data/eval-fit)
+#   COUNT=100 MODES="default no-refine fast no-net best lbfgs" scripts/eval-fit.sh
+#   LIMIT_best=40 ...                           (fit only the first 40 photos in mode best)
+#
+# Writes WORK_DIR/MODE.jsonl (one report per photo) and WORK_DIR/summary.md (the tables of
+# docs/results.md, by scripts/fit-results.py).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+WORK=${1:-data/eval-fit}
+COUNT=${COUNT:-100}
+MODES=${MODES:-default no-refine fast no-net best}
+SEED=5005
+cargo build --release --locked -q
+BIN=$PWD/target/release/fabricfit
+mkdir -p "$WORK/photos"
+start=$(date +%s)
+$BIN generate "$WORK/set" --count "$COUNT" --seed $SEED --quiet
+# Photos.
+for ((i = 0; i < COUNT; i++)); do
+  params=$(printf "%s/set/samples/%05d/%08d.json" "$WORK" $((i / 1000)) "$i")
+  ext=png; if (( i % 4 == 3 )); then ext=jpg; fi
+  photo=$(printf "%s/photos/%04d.%s" "$WORK" "$i" "$ext")
+  [ -f "$photo" ] || $BIN render "$params" --size 3072x3072 --spp 4 --seed "$i" -o "$photo" --quiet
+done
+echo "eval-fit: $COUNT photos ready after $(( $(date +%s) - start )) s"
+# Fits: one JSON report per line, resumable per photo.
+for mode in $MODES; do
+  case $mode in
+    default) flags=() ;;
+    fast) flags=(--budget fast) ;;
+    best) flags=(--budget best) ;;
+    no-refine) flags=(--no-refine) ;;
+    no-net) flags=(--no-net) ;;
+    lbfgs) flags=(--method lbfgs) ;;
+    *) echo "unknown mode $mode" >&2; exit 2 ;;
+  esac
+  out="$WORK/$mode.jsonl"
+  touch "$out"
+  limit_var="LIMIT_${mode//-/_}"
+  limit=${!limit_var:-$COUNT}
+  for ((i = 0; i < limit && i < COUNT; i++)); do
+    ext=png; if (( i % 4 == 3 )); then ext=jpg; fi
+    photo=$(printf "%s/photos/%04d.%s" "$WORK" "$i" "$ext")
+    grep -q "\"photo\":\"$photo\"" "$out" && continue
+    line=$($BIN fit "$photo" -o "$WORK/fits/$mode/$i" --json --quiet "${flags[@]}") || { echo "eval-fit: $mode $photo failed" >&2; continue; }
+    echo "$line" >> "$out"
+    echo "eval-fit: $mode $i done"
+  done
+done
+python3 scripts/fit-results.py "$WORK" $MODES > "$WORK/summary.md"
+echo "eval-fit: done in $(( ($(date +%s) - start) / 60 )) min; tables in $WORK/summary.md"

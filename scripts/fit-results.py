@@ -1,0 +1,120 @@
+#!/usr/bin/env python3
+"""Tables of scripts/eval-fit.sh: per mode, the median seconds per fit, the pattern accuracy,
+the median and 90th-percentile error of each parameter in natural units (densities in
+percent), and the median SSIMs. Standard library only.
+
+    scripts/fit-results.py WORK_DIR MODE...
+"""
+import json
+import os
+import statistics
+import sys
+
+NAMES = [
+    "density", "roughness", "diffuse[0]", "diffuse[1]", "diffuse[2]",
+    "specular[0]", "specular[1]", "specular[2]", "heightfield_scale",
+]
+
+
+def truth(work, index):
+    path = os.path.join(work, "set", "samples", "%05d" % (index // 1000), "%08d.json" % index)
+    with open(path) as f:
+        return json.load(f)
+
+
+def fitted(report_line):
+    with open(os.path.join(report_line["output"], "params.json")) as f:
+        return json.load(f)
+
+
+def flat(p):
+    out = {}
+    for y in ("warp", "weft"):
+        for k in ("density", "roughness", "heightfield_scale"):
+            out[f"{y}.{k}"] = p[y][k]
+        for k in ("diffuse", "specular"):
+            for c in range(3):
+                out[f"{y}.{k}[{c}]"] = p[y][k][c]
+    out["diffuse_blend"] = p["diffuse_blend"]
+    out["noise_level"] = p["noise_level"]
+    return out
+
+
+def pct(xs, q):
+    xs = sorted(xs)
+    if not xs:
+        return float("nan")
+    k = (len(xs) - 1) * q
+    lo = int(k)
+    hi = min(lo + 1, len(xs) - 1)
+    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
+
+
+def summarise(work, mode):
+    path = os.path.join(work, mode + ".jsonl")
+    if not os.path.exists(path):
+        return None
+    rows = [json.loads(l) for l in open(path) if l.strip()]
+    if not rows:
+        return None
+    errs = {}
+    hits = 0
+    times, ssim_w, ssim_c, ssim_s, spec = [], [], [], [], []
+    poor = 0
+    for r in rows:
+        i = int(os.path.basename(r["photo"]).split(".")[0])
+        t, f = truth(work, i), fitted(r)
+        hits += t["pattern"] == f["pattern"]
+        ft, ff = flat(t), flat(f)
+        for k in ft:
+            if k.endswith("density"):
+                e = abs(ff[k] / ft[k] - 1) * 100
+            else:
+                e = abs(ff[k] - ft[k])
+            # Warp and weft pooled per quantity.
+            q = k.split(".", 1)[-1]
+            if q.startswith("diffuse") and "[" in q:
+                q = "diffuse"
+            elif q.startswith("specular"):
+                q = "specular"
+            errs.setdefault(q, []).append(e)
+        times.append(r["timings"]["total_s"])
+        ssim_w.append(r["quality"]["ssim_whole"])
+        ssim_c.append(r["quality"]["ssim_crop"])
+        ssim_s.append(r["quality"]["ssim_crop_best_shift"])
+        spec.append(r["quality"]["spectrum_correlation"])
+        poor += bool(r["quality"]["poor"])
+    return {
+        "mode": mode, "n": len(rows), "time": statistics.median(times),
+        "accuracy": hits / len(rows), "errs": errs,
+        "ssim_whole": statistics.median(ssim_w), "ssim_crop": statistics.median(ssim_c),
+        "ssim_shift": statistics.median(ssim_s), "spectrum": statistics.median(spec),
+        "poor": poor,
+    }
+
+
+def main():
+    work, modes = sys.argv[1], sys.argv[2:]
+    res = [s for s in (summarise(work, m) for m in modes) if s]
+    print("| mode | photos | median s/fit | pattern accuracy | median SSIM whole | median SSIM crop | crop, best shift | spectrum corr. | flagged poor |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for s in res:
+        print(f"| {s['mode']} | {s['n']} | {s['time']:.1f} | {s['accuracy']*100:.1f} % | {s['ssim_whole']:.3f} | {s['ssim_crop']:.3f} | {s['ssim_shift']:.3f} | {s['spectrum']:.3f} | {s['poor']} |")
+    print()
+    qs = ["density", "roughness", "diffuse", "specular", "heightfield_scale", "diffuse_blend", "noise_level"]
+    units = {"density": "%", "roughness": "α", "diffuse": "albedo", "specular": "albedo",
+             "heightfield_scale": "β", "diffuse_blend": "w", "noise_level": "Q"}
+    print("Median / 90th-percentile absolute error (warp and weft pooled; colour channels pooled):")
+    print()
+    print("| mode | " + " | ".join(f"{q} ({units[q]})" for q in qs) + " |")
+    print("|---|" + "---|" * len(qs))
+    for s in res:
+        cells = []
+        for q in qs:
+            e = s["errs"].get(q, [])
+            cells.append(f"{pct(e, 0.5):.3g} / {pct(e, 0.9):.3g}")
+        print(f"| {s['mode']} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
