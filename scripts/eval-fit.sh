@@ -17,8 +17,12 @@ COUNT=${COUNT:-100}
 MODES=${MODES:-default no-refine fast no-net best}
 SEED=5005
 cargo build --release --locked -q
-BIN=$PWD/target/release/fabricfit
 mkdir -p "$WORK/photos"
+# A copy of the binary: rebuilding the checkout mid-run must not change what is measured.
+[ -x "$WORK/fabricfit" ] || cp target/release/fabricfit "$WORK/fabricfit"
+BIN=$PWD/$WORK/fabricfit
+case $WORK in /*) BIN=$WORK/fabricfit ;; esac
+git rev-parse --short HEAD > "$WORK/commit" 2>/dev/null || true
 start=$(date +%s)
 $BIN generate "$WORK/set" --count "$COUNT" --seed $SEED --quiet
 # Photos.
