@@ -359,10 +359,13 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
                 apply(p, &e);
                 est = Some(e);
             }
+            // The octave check: a comb at twice the pitch hits every other true peak, so
+            // the spectral match alone can land an octave off. The loss decides among the
+            // nine combinations of ×½, ×1, ×2 per axis.
             let base = p.clone();
             let mut best = (f64::MAX, base.clone());
-            for fw in [0.5, 1.0, 2.0] {
-                for ft in [0.5, 1.0, 2.0] {
+            for fw in [1.0, 0.5, 2.0] {
+                for ft in [1.0, 0.5, 2.0] {
                     let mut q = base.clone();
                     q.warp.density *= fw;
                     q.weft.density *= ft;
@@ -370,8 +373,8 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
                         continue;
                     }
                     if let Ok(ev) = objective.evaluate(&layout, &q, gain0, false) {
-                        if ev.terms.texture < best.0 {
-                            best = (ev.terms.texture, q);
+                        if ev.terms.total < best.0 {
+                            best = (ev.terms.total, q);
                         }
                     }
                 }

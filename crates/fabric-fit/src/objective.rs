@@ -82,7 +82,62 @@ pub struct Objective {
     bands: Bands,
     crop_target: [Vec<f64>; 3],
     crop_eps: [f64; 3],
+    colour_target: [f64; 9],
+    /// Normalisers of the colour statistics: the mean level, then the total variance.
+    colour_scale: [f64; 2],
     pub render_seed: u64,
+}
+
+/// The crop's colour statistics: the three channel means, then the six entries of the colour
+/// covariance (rr, gg, bb, rg, rb, gb). Phase-free, and they say which yarn has which colour
+/// (a power spectrum per channel cannot tell warp red and weft blue from the reverse).
+fn colour_stats(v: &[[f64; 3]]) -> [f64; 9] {
+    let n = v.len() as f64;
+    let mut m = [0.0; 3];
+    for q in v {
+        for c in 0..3 {
+            m[c] += q[c] / n;
+        }
+    }
+    let mut out = [m[0], m[1], m[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    for q in v {
+        let d = [q[0] - m[0], q[1] - m[1], q[2] - m[2]];
+        for (k, (a, b)) in COV_PAIRS.iter().enumerate() {
+            out[3 + k] += d[*a] * d[*b] / n;
+        }
+    }
+    out
+}
+
+const COV_PAIRS: [(usize, usize); 6] = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
+
+/// ∂colour_stats/∂θ_p for each parameter column `pi`.
+fn colour_stats_jacobian(
+    v: &[[f64; 3]],
+    d: &[[[f64; CONTINUOUS_COUNT]; 3]],
+    cols: &[usize],
+) -> Vec<[f64; 9]> {
+    let n = v.len() as f64;
+    let st = colour_stats(v);
+    cols.iter()
+        .map(|&pi| {
+            let mut dm = [0.0; 3];
+            for q in d {
+                for c in 0..3 {
+                    dm[c] += q[c][pi] / n;
+                }
+            }
+            let mut out = [dm[0], dm[1], dm[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+            for (q, dq) in v.iter().zip(d) {
+                let x = [q[0] - st[0], q[1] - st[1], q[2] - st[2]];
+                let dx = [dq[0][pi] - dm[0], dq[1][pi] - dm[1], dq[2][pi] - dm[2]];
+                for (k, (a, b)) in COV_PAIRS.iter().enumerate() {
+                    out[3 + k] += (dx[*a] * x[*b] + x[*a] * dx[*b]) / n;
+                }
+            }
+            out
+        })
+        .collect()
 }
 
 /// The centre crop window of an image of `side` pixels.
@@ -151,6 +206,12 @@ impl Objective {
         let crop_target: [Vec<f64>; 3] = std::array::from_fn(|c| {
             bands.energies(&crop_px.iter().map(|p| p[c] as f64).collect::<Vec<_>>())
         });
+        let crop_f64: Vec<[f64; 3]> = crop_px.iter().map(|p| p.map(|v| v as f64)).collect();
+        let colour_target = colour_stats(&crop_f64);
+        let colour_scale = [
+            ((colour_target[0] + colour_target[1] + colour_target[2]) / 3.0).max(1e-4),
+            (colour_target[3] + colour_target[4] + colour_target[5]).max(1e-8),
+        ];
         let crop_eps = std::array::from_fn(|c| {
             1e-3 * crop_target[c].iter().sum::<f64>() / crop_target[c].len() as f64 + 1e-12
         });
@@ -166,6 +227,8 @@ impl Objective {
             bands,
             crop_target,
             crop_eps,
+            colour_target,
+            colour_scale,
             render_seed: seed,
         })
     }
@@ -249,6 +312,12 @@ impl Objective {
                 out.push((model.ln() - (self.crop_target[c][b] + eps).ln()) * wt);
             }
         }
+        let stats = colour_stats(&v);
+        let wc = (self.settings.texture_weight / 9.0).sqrt();
+        for k in 0..9 {
+            let (pow, scale) = if k < 3 { (1, self.colour_scale[0]) } else { (2, self.colour_scale[1]) };
+            out.push((gain.powi(pow) * stats[k] - self.colour_target[k]) / scale * wc);
+        }
         Ok(out)
     }
 
@@ -326,6 +395,28 @@ impl Objective {
                     }
                     rows.push(row);
                 }
+            }
+        }
+        let stats = colour_stats(&v);
+        let dstats = d
+            .as_ref()
+            .map(|d| colour_stats_jacobian(&v, d, &layout.free));
+        let wc = (self.settings.texture_weight / 9.0).sqrt();
+        for k in 0..9 {
+            let (pow, scale) = if k < 3 { (1, self.colour_scale[0]) } else { (2, self.colour_scale[1]) };
+            let g = gain.powi(pow);
+            let r = (g * stats[k] - self.colour_target[k]) / scale * wc;
+            res.push(r);
+            terms.texture += 0.5 * r * r;
+            if let Some(ds) = &dstats {
+                let mut row = vec![0.0; cols];
+                for (j, dj) in ds.iter().enumerate() {
+                    row[j] = g * dj[k] / scale * wc;
+                }
+                if let Some(gc) = gcol {
+                    row[gc] = pow as f64 * gain.powi(pow - 1) * stats[k] / scale * wc;
+                }
+                rows.push(row);
             }
         }
 
