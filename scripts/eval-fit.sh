@@ -44,6 +44,7 @@ for mode in $MODES; do
     lbfgs) flags=(--method lbfgs) ;;
     *) echo "unknown mode $mode" >&2; exit 2 ;;
   esac
+  mkdir -p "$WORK/fits/$mode"
   out="$WORK/$mode.jsonl"
   touch "$out"
   limit_var="LIMIT_${mode//-/_}"
