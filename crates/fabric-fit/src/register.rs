@@ -327,6 +327,29 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
     };
     let mut q = [0.0f64; 3];
     let steps = [0.5, 0.2, 0.2];
+    // Edges found on the texture instead of the silhouette: drop what the nominal camera
+    // puts far off before solving (a real offset moves all points together, so the median
+    // absorbs it).
+    {
+        let Some(r) = residuals(&q, &points) else {
+            return fail("the silhouette solve left the scene");
+        };
+        let mut sorted = r.clone();
+        sorted.sort_by(f64::total_cmp);
+        let med = sorted[sorted.len() / 2];
+        let mut dev: Vec<f64> = r.iter().map(|v| (v - med).abs()).collect();
+        dev.sort_by(f64::total_cmp);
+        let cut = (4.0 * dev[dev.len() / 2]).max(2.0 * k) + 0.1 * n * 0.05;
+        points = points
+            .into_iter()
+            .zip(r)
+            .filter(|(_, r)| (r - med).abs() <= cut)
+            .map(|(p, _)| p)
+            .collect();
+        if per_side(&points, 0) < 6 || per_side(&points, 1) < 6 {
+            return fail("the silhouette points disagree; the scene's camera is used as given");
+        }
+    }
     for round in 0..2 {
         for _ in 0..10 {
             let Some(r0) = residuals(&q, &points) else {
@@ -358,6 +381,9 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
                 ai[i] += 1e-9;
             }
             let Some(d) = solve3(a, g) else { break };
+            // Bounded steps: a bad point must not throw the camera across the room.
+            let limit = [5.0, 5.0, 3.0];
+            let d: [f64; 3] = std::array::from_fn(|i| d[i].clamp(-limit[i], limit[i]));
             for k in 0..3 {
                 q[k] -= d[k];
             }
