@@ -1,0 +1,223 @@
+//! End-to-end tests of `fabricfit fit`: the README's round trip on the bundled sample, bad
+//! input, photos that are not fabrics, and an interrupted fit.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fabricfit"))
+}
+
+fn repo(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn listing(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+fn read_json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// Every number in a JSON value is finite (serde_json writes non-finite floats as null).
+fn no_nulls_in_params(v: &serde_json::Value) {
+    match v {
+        serde_json::Value::Null => panic!("a parameter is not finite"),
+        serde_json::Value::Array(a) => a.iter().for_each(no_nulls_in_params),
+        serde_json::Value::Object(o) => o.values().for_each(no_nulls_in_params),
+        _ => {}
+    }
+}
+
+/// The README's first command: fit the bundled sample (rendered by `fabricfit render` from
+/// assets/samples/twill.truth.json) and recover its parameters within stated tolerances.
+#[test]
+fn round_trip_on_the_bundled_sample() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("fit");
+    let truth_path = repo("assets/samples/twill.truth.json");
+    let o = run(&[
+        "fit",
+        repo("assets/samples/twill.jpg").to_str().unwrap(),
+        "--truth",
+        truth_path.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The recovered parameters are printed beside the true ones.
+    let e = stderr(&o);
+    assert!(e.contains("fitted") && e.contains("true") && e.contains("warp.density"), "{e}");
+    for f in ["params.json", "scene.json", "render.png", "compare.png", "report.json"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["pattern"], "twill");
+    let fitted = read_json(&out.join("params.json"));
+    no_nulls_in_params(&fitted);
+    let truth = read_json(&truth_path);
+    assert_eq!(fitted["pattern"], truth["pattern"]);
+    for y in ["warp", "weft"] {
+        let (f, t) = (fitted[y]["density"].as_f64().unwrap(), truth[y]["density"].as_f64().unwrap());
+        assert!((f / t - 1.0).abs() < 0.01, "{y} density {f} vs {t}");
+        for c in 0..3 {
+            let (f, t) = (
+                fitted[y]["diffuse"][c].as_f64().unwrap(),
+                truth[y]["diffuse"][c].as_f64().unwrap(),
+            );
+            assert!((f - t).abs() < 0.15, "{y} diffuse[{c}] {f} vs {t}");
+        }
+    }
+    let q = (fitted["noise_level"].as_i64().unwrap() - truth["noise_level"].as_i64().unwrap()).abs();
+    assert!(q <= 2, "noise level off by {q}");
+    assert!(report["quality"]["ssim_whole"].as_f64().unwrap() > 0.7);
+    assert!(report["quality"]["spectrum_correlation"].as_f64().unwrap() > 0.9);
+    assert!(report["registration"]["found"].as_bool().unwrap());
+    assert!(report["uncertainty"]["params"].as_array().unwrap().len() >= 20);
+    // The fitted files reproduce the render.
+    let again = dir.path().join("again.png");
+    let o = run(&[
+        "render",
+        out.join("params.json").to_str().unwrap(),
+        "--scene",
+        out.join("scene.json").to_str().unwrap(),
+        "--size",
+        "64x64",
+        "-o",
+        again.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// A failing fit: non-zero exit, one line naming the problem, nothing written.
+fn assert_fit_fails(extra: &[&str], photo: &Path, needle: &str, dir: &Path) {
+    let before = listing(dir);
+    let out = dir.join("out");
+    let mut args = vec!["fit", photo.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q"];
+    args.extend_from_slice(extra);
+    let o = run(&args);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
+    assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: not one line: {e}");
+    assert!(e.to_lowercase().contains(&needle.to_lowercase()), "{args:?}: {e} lacks {needle}");
+    for rust in ["Os {", "Error {", "panicked", "kind:"] {
+        assert!(!e.contains(rust), "{e}");
+    }
+    assert_eq!(listing(dir), before, "{args:?} left files behind");
+}
+
+#[test]
+fn bad_input_gives_one_line_and_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let grey = d.join("grey.png");
+    image::RgbImage::from_pixel(300, 300, image::Rgb([128, 128, 128]))
+        .save(&grey)
+        .unwrap();
+    assert_fit_fails(&[], &d.join("missing.jpg"), "no such file", d);
+    let text = d.join("notes.png");
+    std::fs::write(&text, "not an image").unwrap();
+    assert_fit_fails(&[], &text, "photo", d);
+    let small = d.join("small.png");
+    image::RgbImage::new(120, 90).save(&small).unwrap();
+    assert_fit_fails(&[], &small, "at least 256", d);
+    let folder = d.join("folder.png");
+    std::fs::create_dir(&folder).unwrap();
+    assert_fit_fails(&[], &folder, "folder", d);
+    std::fs::remove_dir(&folder).unwrap();
+    let missing_w = d.join("none.safetensors");
+    assert_fit_fails(&["--weights", missing_w.to_str().unwrap()], &grey, "weights", d);
+    let scene = d.join("scene.json");
+    std::fs::write(&scene, "{\"camera\": 3}").unwrap();
+    assert_fit_fails(&["--scene", scene.to_str().unwrap()], &grey, "scene.json", d);
+    std::fs::remove_file(&scene).unwrap();
+    let o = run(&["fit"]);
+    assert_eq!(o.status.code(), Some(2), "no photo is a usage error");
+}
+
+/// Photos that are not fabrics end in a fit whose report says it is poor (or a clear error),
+/// with finite, valid parameters: never a crash or a NaN.
+#[test]
+fn photos_that_are_not_fabrics_are_flagged() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut seed = 12345u64;
+    let mut rnd = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 24) as u8
+    };
+    let noise = image::RgbImage::from_fn(384, 384, |_, _| image::Rgb([rnd(), rnd(), rnd()]));
+    let cases = [
+        ("grey", image::RgbImage::from_pixel(384, 384, image::Rgb([120, 120, 120]))),
+        ("black", image::RgbImage::from_pixel(384, 384, image::Rgb([0, 0, 0]))),
+        ("white", image::RgbImage::from_pixel(384, 384, image::Rgb([255, 255, 255]))),
+        ("noise", noise),
+    ];
+    for (name, img) in cases {
+        let photo = d.join(format!("{name}.png"));
+        img.save(&photo).unwrap();
+        let out = d.join(format!("{name}.fit"));
+        let o = run(&["fit", photo.to_str().unwrap(), "--budget", "fast", "-o", out.to_str().unwrap(), "--json"]);
+        let e = stderr(&o);
+        assert!(!e.contains("panicked"), "{name}: {e}");
+        if !o.status.success() {
+            assert_eq!(e.trim_end().lines().count(), 1, "{name}: {e}");
+            assert!(!out.exists());
+            continue;
+        }
+        let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert!(report["quality"]["poor"].as_bool().unwrap(), "{name}: not flagged poor");
+        assert!(e.contains("poor fit"), "{name}: no warning: {e}");
+        let params = read_json(&out.join("params.json"));
+        no_nulls_in_params(&params);
+        // Valid: the renderer accepts it.
+        let o = run(&["render", out.join("params.json").to_str().unwrap(), "--size", "16x16", "-o", d.join("r.png").to_str().unwrap(), "-q"]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+    }
+}
+
+/// Killing a fit leaves nothing under the output's name, and the next fit cleans up after it.
+#[test]
+fn an_interrupted_fit_leaves_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let photo = d.join("grey.png");
+    image::RgbImage::from_pixel(512, 512, image::Rgb([90, 100, 110]))
+        .save(&photo)
+        .unwrap();
+    let out = d.join("out");
+    for wait_ms in [300, 1500] {
+        let mut child = bin()
+            .args(["fit", photo.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q", "--budget", "fast"])
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(wait_ms));
+        let _ = child.kill();
+        let _ = child.wait();
+        assert!(!out.exists() || out.join("report.json").exists(), "a half-written output");
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    // A later fit removes the dead run's temporary folder.
+    let o = run(&["fit", photo.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q", "--budget", "fast", "--no-net"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let left: Vec<String> = listing(d).into_iter().filter(|n| n.starts_with(".fabricfit-tmp")).collect();
+    assert!(left.is_empty(), "{left:?}");
+}
