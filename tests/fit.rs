@@ -62,8 +62,17 @@ fn round_trip_on_the_bundled_sample() {
     assert!(o.status.success(), "{}", stderr(&o));
     // The recovered parameters are printed beside the true ones.
     let e = stderr(&o);
-    assert!(e.contains("fitted") && e.contains("true") && e.contains("warp.density"), "{e}");
-    for f in ["params.json", "scene.json", "render.png", "compare.png", "report.json"] {
+    assert!(
+        e.contains("fitted") && e.contains("true") && e.contains("warp.density"),
+        "{e}"
+    );
+    for f in [
+        "params.json",
+        "scene.json",
+        "render.png",
+        "compare.png",
+        "report.json",
+    ] {
         assert!(out.join(f).exists(), "{f} missing");
     }
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -73,7 +82,10 @@ fn round_trip_on_the_bundled_sample() {
     let truth = read_json(&truth_path);
     assert_eq!(fitted["pattern"], truth["pattern"]);
     for y in ["warp", "weft"] {
-        let (f, t) = (fitted[y]["density"].as_f64().unwrap(), truth[y]["density"].as_f64().unwrap());
+        let (f, t) = (
+            fitted[y]["density"].as_f64().unwrap(),
+            truth[y]["density"].as_f64().unwrap(),
+        );
         assert!((f / t - 1.0).abs() < 0.01, "{y} density {f} vs {t}");
         for c in 0..3 {
             let (f, t) = (
@@ -83,7 +95,8 @@ fn round_trip_on_the_bundled_sample() {
             assert!((f - t).abs() < 0.15, "{y} diffuse[{c}] {f} vs {t}");
         }
     }
-    let q = (fitted["noise_level"].as_i64().unwrap() - truth["noise_level"].as_i64().unwrap()).abs();
+    let q =
+        (fitted["noise_level"].as_i64().unwrap() - truth["noise_level"].as_i64().unwrap()).abs();
     assert!(q <= 2, "noise level off by {q}");
     assert!(report["quality"]["ssim_whole"].as_f64().unwrap() > 0.7);
     assert!(report["quality"]["spectrum_correlation"].as_f64().unwrap() > 0.9);
@@ -109,13 +122,26 @@ fn round_trip_on_the_bundled_sample() {
 fn assert_fit_fails(extra: &[&str], photo: &Path, needle: &str, dir: &Path) {
     let before = listing(dir);
     let out = dir.join("out");
-    let mut args = vec!["fit", photo.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q"];
+    let mut args = vec![
+        "fit",
+        photo.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "-q",
+    ];
     args.extend_from_slice(extra);
     let o = run(&args);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
-    assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: not one line: {e}");
-    assert!(e.to_lowercase().contains(&needle.to_lowercase()), "{args:?}: {e} lacks {needle}");
+    assert_eq!(
+        e.trim_end().lines().count(),
+        1,
+        "{args:?}: not one line: {e}"
+    );
+    assert!(
+        e.to_lowercase().contains(&needle.to_lowercase()),
+        "{args:?}: {e} lacks {needle}"
+    );
     for rust in ["Os {", "Error {", "panicked", "kind:"] {
         assert!(!e.contains(rust), "{e}");
     }
@@ -142,10 +168,20 @@ fn bad_input_gives_one_line_and_no_output() {
     assert_fit_fails(&[], &folder, "folder", d);
     std::fs::remove_dir(&folder).unwrap();
     let missing_w = d.join("none.safetensors");
-    assert_fit_fails(&["--weights", missing_w.to_str().unwrap()], &grey, "weights", d);
+    assert_fit_fails(
+        &["--weights", missing_w.to_str().unwrap()],
+        &grey,
+        "weights",
+        d,
+    );
     let scene = d.join("scene.json");
     std::fs::write(&scene, "{\"camera\": 3}").unwrap();
-    assert_fit_fails(&["--scene", scene.to_str().unwrap()], &grey, "scene.json", d);
+    assert_fit_fails(
+        &["--scene", scene.to_str().unwrap()],
+        &grey,
+        "scene.json",
+        d,
+    );
     std::fs::remove_file(&scene).unwrap();
     let o = run(&["fit"]);
     assert_eq!(o.status.code(), Some(2), "no photo is a usage error");
@@ -166,16 +202,33 @@ fn photos_that_are_not_fabrics_are_flagged() {
     };
     let noise = image::RgbImage::from_fn(384, 384, |_, _| image::Rgb([rnd(), rnd(), rnd()]));
     let cases = [
-        ("grey", image::RgbImage::from_pixel(384, 384, image::Rgb([120, 120, 120]))),
-        ("black", image::RgbImage::from_pixel(384, 384, image::Rgb([0, 0, 0]))),
-        ("white", image::RgbImage::from_pixel(384, 384, image::Rgb([255, 255, 255]))),
+        (
+            "grey",
+            image::RgbImage::from_pixel(384, 384, image::Rgb([120, 120, 120])),
+        ),
+        (
+            "black",
+            image::RgbImage::from_pixel(384, 384, image::Rgb([0, 0, 0])),
+        ),
+        (
+            "white",
+            image::RgbImage::from_pixel(384, 384, image::Rgb([255, 255, 255])),
+        ),
         ("noise", noise),
     ];
     for (name, img) in cases {
         let photo = d.join(format!("{name}.png"));
         img.save(&photo).unwrap();
         let out = d.join(format!("{name}.fit"));
-        let o = run(&["fit", photo.to_str().unwrap(), "--budget", "fast", "-o", out.to_str().unwrap(), "--json"]);
+        let o = run(&[
+            "fit",
+            photo.to_str().unwrap(),
+            "--budget",
+            "fast",
+            "-o",
+            out.to_str().unwrap(),
+            "--json",
+        ]);
         let e = stderr(&o);
         assert!(!e.contains("panicked"), "{name}: {e}");
         if !o.status.success() {
@@ -184,12 +237,23 @@ fn photos_that_are_not_fabrics_are_flagged() {
             continue;
         }
         let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-        assert!(report["quality"]["poor"].as_bool().unwrap(), "{name}: not flagged poor");
+        assert!(
+            report["quality"]["poor"].as_bool().unwrap(),
+            "{name}: not flagged poor"
+        );
         assert!(e.contains("poor fit"), "{name}: no warning: {e}");
         let params = read_json(&out.join("params.json"));
         no_nulls_in_params(&params);
         // Valid: the renderer accepts it.
-        let o = run(&["render", out.join("params.json").to_str().unwrap(), "--size", "16x16", "-o", d.join("r.png").to_str().unwrap(), "-q"]);
+        let o = run(&[
+            "render",
+            out.join("params.json").to_str().unwrap(),
+            "--size",
+            "16x16",
+            "-o",
+            d.join("r.png").to_str().unwrap(),
+            "-q",
+        ]);
         assert!(o.status.success(), "{name}: {}", stderr(&o));
     }
 }
@@ -206,18 +270,41 @@ fn an_interrupted_fit_leaves_no_output() {
     let out = d.join("out");
     for wait_ms in [300, 1500] {
         let mut child = bin()
-            .args(["fit", photo.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q", "--budget", "fast"])
+            .args([
+                "fit",
+                photo.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+                "-q",
+                "--budget",
+                "fast",
+            ])
             .spawn()
             .unwrap();
         std::thread::sleep(std::time::Duration::from_millis(wait_ms));
         let _ = child.kill();
         let _ = child.wait();
-        assert!(!out.exists() || out.join("report.json").exists(), "a half-written output");
+        assert!(
+            !out.exists() || out.join("report.json").exists(),
+            "a half-written output"
+        );
         let _ = std::fs::remove_dir_all(&out);
     }
     // A later fit removes the dead run's temporary folder.
-    let o = run(&["fit", photo.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q", "--budget", "fast", "--no-net"]);
+    let o = run(&[
+        "fit",
+        photo.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "-q",
+        "--budget",
+        "fast",
+        "--no-net",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let left: Vec<String> = listing(d).into_iter().filter(|n| n.starts_with(".fabricfit-tmp")).collect();
+    let left: Vec<String> = listing(d)
+        .into_iter()
+        .filter(|n| n.starts_with(".fabricfit-tmp"))
+        .collect();
     assert!(left.is_empty(), "{left:?}");
 }

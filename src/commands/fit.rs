@@ -40,7 +40,10 @@ pub fn run(args: &FitArgs) -> Result<()> {
         }
     }
     if failed > 0 {
-        bail!("{failed} of {} photos could not be fitted", args.photos.len());
+        bail!(
+            "{failed} of {} photos could not be fitted",
+            args.photos.len()
+        );
     }
     Ok(())
 }
@@ -157,10 +160,14 @@ fn fit_one(
 
 /// Leftover temporary folders of interrupted fits (their process is gone).
 fn remove_stale_temps(dir: &Path) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().to_string();
-        let Some(rest) = name.strip_prefix(TEMP_PREFIX) else { continue };
+        let Some(rest) = name.strip_prefix(TEMP_PREFIX) else {
+            continue;
+        };
         let pid = rest.split('-').next().and_then(|p| p.parse::<u32>().ok());
         if let Some(pid) = pid {
             if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
@@ -172,7 +179,13 @@ fn remove_stale_temps(dir: &Path) {
 
 /// Everything into a temporary folder beside the output, then one rename: an interrupted
 /// fit leaves no half-written results under the output's name.
-fn write_outputs(res: &FitResult, photo: &Photo, photo_path: &Path, out: &Path, seed: u64) -> Result<()> {
+fn write_outputs(
+    res: &FitResult,
+    photo: &Photo,
+    photo_path: &Path,
+    out: &Path,
+    seed: u64,
+) -> Result<()> {
     let parent = match out.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
@@ -193,7 +206,12 @@ fn write_outputs(res: &FitResult, photo: &Photo, photo_path: &Path, out: &Path, 
         let ps = res.scene.prepare()?;
         let st = RenderSettings::full(&ps, 2, seed);
         let img = render(&res.params, &ps, &st, None)?;
-        io::write_png(&img, ps.scene.image.encoding, false, &tmp.join("render.png"))?;
+        io::write_png(
+            &img,
+            ps.scene.image.encoding,
+            false,
+            &tmp.join("render.png"),
+        )?;
         let cmp = comparison(photo, &img, ps.scene.image.encoding);
         io::write_rgb_png(&cmp, &tmp.join("compare.png"))?;
         Ok(())
@@ -204,8 +222,7 @@ fn write_outputs(res: &FitResult, photo: &Photo, photo_path: &Path, out: &Path, 
     }
     if out.exists() {
         let old = parent.join(format!("{TEMP_PREFIX}{}-old-{name}", std::process::id()));
-        std::fs::rename(out, &old)
-            .with_context(|| format!("cannot replace {}", out.display()))?;
+        std::fs::rename(out, &old).with_context(|| format!("cannot replace {}", out.display()))?;
         std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
         let _ = std::fs::remove_dir_all(&old);
     } else {
@@ -216,7 +233,11 @@ fn write_outputs(res: &FitResult, photo: &Photo, photo_path: &Path, out: &Path, 
 
 /// Photo | render | difference (×4), for the whole image (top row) and the centre crop at
 /// full resolution, magnified (bottom row).
-fn comparison(photo: &Photo, render: &fabric_model::Image, enc: fabric_model::scene::Encoding) -> image::RgbImage {
+fn comparison(
+    photo: &Photo,
+    render: &fabric_model::Image,
+    enc: fabric_model::scene::Encoding,
+) -> image::RgbImage {
     const CELL: u32 = 384;
     let side = photo.side;
     let mut out = image::RgbImage::new(3 * CELL, 2 * CELL);
@@ -282,7 +303,11 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
         "\n  {:<24} {:>10}{}",
         "parameter",
         "fitted",
-        if truth.is_some() { "       true      error" } else { "" }
+        if truth.is_some() {
+            "       true      error"
+        } else {
+            ""
+        }
     );
     if let Some(t) = truth {
         s += &format!(
@@ -291,7 +316,10 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
             res.params.pattern.name(),
             t.pattern.name()
         );
-        s += &format!("\n  {:<24} {:>10}  {:>9}", "noise_level", res.params.noise_level, t.noise_level);
+        s += &format!(
+            "\n  {:<24} {:>10}  {:>9}",
+            "noise_level", res.params.noise_level, t.noise_level
+        );
     } else {
         s += &format!("\n  {:<24} {:>10}", "noise_level", res.params.noise_level);
     }
@@ -305,7 +333,10 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
                 } else {
                     format!("{:+.3}", v[i] - t[i])
                 };
-                s += &format!("\n  {:<24} {:>10.4}  {:>9.4}  {:>9}{mark}", spec.name, v[i], t[i], err)
+                s += &format!(
+                    "\n  {:<24} {:>10.4}  {:>9.4}  {:>9}{mark}",
+                    spec.name, v[i], t[i], err
+                )
             }
             None => s += &format!("\n  {:<24} {:>10.4}{mark}", spec.name, v[i]),
         }

@@ -306,8 +306,9 @@ pub(crate) mod tests {
     fn continuous_marginals_match_table_2() {
         let s = samples();
         type Get = fn(&FabricParams) -> Vec<f64>;
+        type Cdf = Box<dyn Fn(f64) -> f64>;
         let u = |a: f64, b: f64| move |x: f64| ((x - a) / (b - a)).clamp(0.0, 1.0);
-        let checks: Vec<(&str, Get, Box<dyn Fn(f64) -> f64>)> = vec![
+        let checks: Vec<(&str, Get, Cdf)> = vec![
             (
                 "density",
                 |p| vec![p.warp.density, p.weft.density],

@@ -332,8 +332,8 @@ fn shards_merge_and_read_back() {
     .unwrap();
     let plane = 16 * 16;
     for (i, px) in img.rgb.iter().enumerate() {
-        for c in 0..3 {
-            assert!((s.crop.data[c * plane + i] - px[c].min(1.0)).abs() < 0.01);
+        for (c, v) in px.iter().enumerate() {
+            assert!((s.crop.data[c * plane + i] - v.min(1.0)).abs() < 0.01);
         }
     }
 }

@@ -79,7 +79,9 @@ mod tests {
     #[test]
     fn matches_the_direct_dft() {
         let n = 16;
-        let x: Vec<f64> = (0..n).map(|i| ((i * 7 % 5) as f64).sin() + i as f64 * 0.1).collect();
+        let x: Vec<f64> = (0..n)
+            .map(|i| ((i * 7 % 5) as f64).sin() + i as f64 * 0.1)
+            .collect();
         let (mut re, mut im) = (x.clone(), vec![0.0; n]);
         fft(&mut re, &mut im);
         for k in 0..n {

@@ -10,15 +10,19 @@ use crate::optimise::{refine, Method, Refined};
 use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, Registration};
 use crate::reparam::Layout;
-use crate::spectrum::{estimate_densities, estimate_rotation, measure, patch_geometry, DensityEstimate};
+use crate::spectrum::{
+    estimate_densities, estimate_rotation, measure, patch_geometry, DensityEstimate,
+};
 use crate::uncertainty::{laplace, to_hold, Held, Uncertainty};
 use fabric_data::image_io::encode;
 use fabric_model::param_table::{Quantity, CONTINUOUS};
 use fabric_model::params::PatternSpec;
-use fabric_model::scene::Surface;
-use fabric_model::{render, BuiltinPattern, FabricParams, PreparedScene, RenderSettings, Scene, Window};
 use fabric_model::params::MAX_NOISE_LEVEL;
+use fabric_model::scene::Surface;
 use fabric_model::CONTINUOUS_COUNT;
+use fabric_model::{
+    render, BuiltinPattern, FabricParams, PreparedScene, RenderSettings, Scene, Window,
+};
 use fabric_net::Predictor;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -210,18 +214,25 @@ pub fn same_scene(a: &Scene, b: &Scene) -> bool {
         let mut s = s.clone();
         s.camera.width = 1;
         s.camera.height = 1;
-        s.image.vignette_sigma_px = s.image.vignette_sigma_px.map(|v| v / b.camera.height as f64);
+        s.image.vignette_sigma_px = s
+            .image
+            .vignette_sigma_px
+            .map(|v| v / b.camera.height as f64);
         s
     };
     let mut na = norm(a);
-    na.image.vignette_sigma_px = a.image.vignette_sigma_px.map(|v| v / a.camera.height as f64);
+    na.image.vignette_sigma_px = a
+        .image
+        .vignette_sigma_px
+        .map(|v| v / a.camera.height as f64);
     let nb = norm(b);
     na == nb
 }
 
 fn with_rotation(scene: &Scene, extra_deg: f64) -> Scene {
     let mut s = scene.clone();
-    let (Surface::Cylinder { rotation_deg, .. } | Surface::Plane { rotation_deg, .. }) = &mut s.surface;
+    let (Surface::Cylinder { rotation_deg, .. } | Surface::Plane { rotation_deg, .. }) =
+        &mut s.surface;
     *rotation_deg += extra_deg;
     s
 }
@@ -300,13 +311,18 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             None
         }
         None => {
-            start_note = Some("--no-net: started from the spectrum and image statistics alone".into());
+            start_note =
+                Some("--no-net: started from the spectrum and image statistics alone".into());
             None
         }
     };
     if let Some(p) = net {
         let (whole, crop) = photo.net_views(&p.meta.dataset.views, p.view_size() as u32);
-        for c in p.candidates(&whole, &crop)?.into_iter().take(plan.candidates.max(2)) {
+        for c in p
+            .candidates(&whole, &crop)?
+            .into_iter()
+            .take(plan.candidates.max(2))
+        {
             starts.push((c.params, Some(c.probability)));
         }
     } else {
@@ -354,7 +370,11 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             };
             p.warp.density = p.warp.density.clamp(45.0, 335.0);
             p.weft.density = p.weft.density.clamp(45.0, 335.0);
-            let range = if net.is_some() { (0.6, 1.0 / 0.6) } else { (0.4, 3.5) };
+            let range = if net.is_some() {
+                (0.6, 1.0 / 0.6)
+            } else {
+                (0.4, 3.5)
+            };
             if let Some(e) = estimate_densities(p, &ps, g, m, range) {
                 apply(p, &e);
                 est = Some(e);
@@ -418,7 +438,15 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         let mut r = if opts.no_refine {
             refine(&objective, &layout, start, gain0, opts.method, 0, None)?
         } else {
-            refine(&objective, &layout, start, gain0, opts.method, plan.iterations, Some(&cb))?
+            refine(
+                &objective,
+                &layout,
+                start,
+                gain0,
+                opts.method,
+                plan.iterations,
+                Some(&cb),
+            )?
         };
         timings.refine_s += t.elapsed().as_secs_f64();
         if !opts.no_refine {
@@ -442,7 +470,15 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             p.noise_level = best.1;
             let before = r.iterations;
             let evals = r.evaluations;
-            r = refine(&objective, &layout, &p, r.gain, opts.method, plan.polish_iterations, Some(&cb))?;
+            r = refine(
+                &objective,
+                &layout,
+                &p,
+                r.gain,
+                opts.method,
+                plan.polish_iterations,
+                Some(&cb),
+            )?;
             r.iterations += before;
             r.evaluations += evals;
             timings.refine_s += t.elapsed().as_secs_f64();
@@ -479,7 +515,12 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         if layout.gain {
             values.push(chosen.gain);
         }
-        let u = laplace(&layout, &values, &ev.residuals, ev.jacobian.as_deref().unwrap_or(&[]));
+        let u = laplace(
+            &layout,
+            &values,
+            &ev.residuals,
+            ev.jacobian.as_deref().unwrap_or(&[]),
+        );
         let hold = to_hold(&u);
         if !hold.is_empty() {
             let mut p = chosen.params.clone();
@@ -513,7 +554,15 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
                 .map(|(_, &i)| i)
                 .collect();
             free.gain = layout.gain && !hold.iter().any(|h| h.0 == layout.free.len());
-            let polished = refine(&objective, &free, &p, gain, opts.method, plan.polish_iterations, None)?;
+            let polished = refine(
+                &objective,
+                &free,
+                &p,
+                gain,
+                opts.method,
+                plan.polish_iterations,
+                None,
+            )?;
             let (iters, evals) = (chosen.iterations, chosen.evaluations);
             chosen = polished;
             chosen.iterations += iters;
@@ -527,7 +576,14 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     let t = Instant::now();
     let mut out_scene = fit_scene.clone();
     out_scene.image.exposure *= chosen.gain;
-    let quality = quality(photo, &out_scene.prepare()?, &chosen.params, &objective, chosen.gain, opts.seed)?;
+    let quality = quality(
+        photo,
+        &out_scene.prepare()?,
+        &chosen.params,
+        &objective,
+        chosen.gain,
+        opts.seed,
+    )?;
     if let Some(w) = &quality.warning {
         warnings.push(w.clone());
     }
@@ -537,7 +593,10 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     params.validate().map_err(|e| {
         FitError::Invalid(format!(
             "internal error: the fit left the valid range ({})",
-            e.iter().map(|f| f.to_string()).collect::<Vec<_>>().join("; ")
+            e.iter()
+                .map(|f| f.to_string())
+                .collect::<Vec<_>>()
+                .join("; ")
         ))
     })?;
     Ok(FitResult {
@@ -549,7 +608,11 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             registration,
             rotation,
             start: StartInfo {
-                source: if net.is_some() { "fabricnet".into() } else { "spectrum and image statistics".into() },
+                source: if net.is_some() {
+                    "fabricnet".into()
+                } else {
+                    "spectrum and image statistics".into()
+                },
                 note: start_note,
             },
             candidates,
@@ -575,7 +638,11 @@ fn colour_from_photo(objective: &Objective, layout: &Layout, p: &mut FabricParam
             return;
         };
         for c in 0..3 {
-            let ratio = if model[c] > 1e-6 { photo[c] / model[c] } else { 1.0 };
+            let ratio = if model[c] > 1e-6 {
+                photo[c] / model[c]
+            } else {
+                1.0
+            };
             for y in [&mut p.warp, &mut p.weft] {
                 y.diffuse[c] = (y.diffuse[c] * ratio).clamp(0.02, 0.98);
             }
@@ -646,7 +713,11 @@ fn quality(
         f64::NAN
     };
     let rel = objective.low_frequency_relative_rms(params, gain)?;
-    let poor = !(rel <= POOR_RELATIVE_RMS) || !(spectrum_correlation >= POOR_SPECTRUM_CORRELATION);
+    // NaN counts as poor.
+    let poor = rel.is_nan()
+        || rel > POOR_RELATIVE_RMS
+        || spectrum_correlation.is_nan()
+        || spectrum_correlation < POOR_SPECTRUM_CORRELATION;
     let warning = poor.then(|| {
         format!(
             "poor fit: the render differs from the photo by {:.0} % RMS at low frequency (threshold {:.0} %) and its texture spectrum correlates {:.2} with the photo's (threshold {:.2}); is this a photo of a woven fabric under this scene?",

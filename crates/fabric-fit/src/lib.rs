@@ -9,13 +9,17 @@
 //! Gauss–Newton trust region), [`uncertainty`] (Laplace standard errors, held parameters) and
 //! [`fit`] (the pipeline and its report).
 
+// Numerical code indexes colour channels, bands and matrix entries by number; iterator
+// chains there would hide which index is which.
+#![allow(clippy::needless_range_loop)]
+
 pub mod error;
-pub mod objective;
-pub mod optimise;
-pub mod photo;
 pub mod fft;
 pub mod fit;
 pub mod metrics;
+pub mod objective;
+pub mod optimise;
+pub mod photo;
 pub mod register;
 pub mod reparam;
 pub mod spectrum;

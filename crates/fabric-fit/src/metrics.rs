@@ -13,7 +13,9 @@ const C2: f64 = 0.03 * 0.03;
 /// Mean SSIM of two w×h images with an 11×11 Gaussian window (σ = 1.5), averaged over the
 /// pixels where `mask` is true (all pixels when `None`).
 pub fn ssim(a: &[f64], b: &[f64], w: usize, h: usize, mask: Option<&[bool]>) -> f64 {
-    let k: Vec<f64> = (-5i32..=5).map(|i| (-(i * i) as f64 / (2.0 * 1.5 * 1.5)).exp()).collect();
+    let k: Vec<f64> = (-5i32..=5)
+        .map(|i| (-(i * i) as f64 / (2.0 * 1.5 * 1.5)).exp())
+        .collect();
     let ks: f64 = k.iter().sum();
     let k: Vec<f64> = k.iter().map(|v| v / ks).collect();
     let blur = |x: &[f64]| -> Vec<f64> {
@@ -80,7 +82,10 @@ pub fn best_shift_ssim(a: &[f64], b: &[f64], n: usize, reach: usize) -> f64 {
     let reach = reach.min(n / 4);
     let m = n - 2 * reach;
     let cut = |x: &[f64], dx: usize, dy: usize| -> Vec<f64> {
-        (0..m).flat_map(|y| (0..m).map(move |xx| (xx, y))).map(|(xx, y)| x[(y + dy) * n + xx + dx]).collect()
+        (0..m)
+            .flat_map(|y| (0..m).map(move |xx| (xx, y)))
+            .map(|(xx, y)| x[(y + dy) * n + xx + dx])
+            .collect()
     };
     let a0 = cut(a, reach, reach);
     let mut best = f64::MIN;
@@ -120,7 +125,9 @@ mod tests {
     #[test]
     fn ssim_is_one_for_equal_images_and_shift_recovers_it() {
         let n = 64;
-        let a: Vec<f64> = (0..n * n).map(|i| 0.5 + 0.4 * ((i % n) as f64 * 0.8).sin() * ((i / n) as f64 * 0.5).cos()).collect();
+        let a: Vec<f64> = (0..n * n)
+            .map(|i| 0.5 + 0.4 * ((i % n) as f64 * 0.8).sin() * ((i / n) as f64 * 0.5).cos())
+            .collect();
         assert!((ssim(&a, &a, n, n, None) - 1.0).abs() < 1e-9);
         // b is a shifted by (3, 2).
         let b: Vec<f64> = (0..n * n)

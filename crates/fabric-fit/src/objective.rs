@@ -16,14 +16,17 @@ use crate::error::Result;
 use crate::photo::Photo;
 use crate::reparam::Layout;
 use crate::texture::Bands;
+use fabric_model::param_table::{Quantity, CONTINUOUS};
 use fabric_model::render::{render_jacobian_f64, RenderSettings, Window};
 use fabric_model::{render, render_jacobian, FabricParams, PreparedScene, CONTINUOUS_COUNT};
-use fabric_model::param_table::{Quantity, CONTINUOUS};
 use serde::Serialize;
 
 /// Relative step of the densities' finite differences: a small fraction of a yarn's width
 /// across the crop, large enough to average over many cell boundaries.
 pub const DENSITY_STEP: f64 = 2e-3;
+
+/// ∂pixel/∂θ of a view, per pixel and channel.
+type PixelJacobians = Vec<[[f64; CONTINUOUS_COUNT]; 3]>;
 
 /// How the loss is sampled: view sizes and samples per pixel.
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -243,7 +246,7 @@ impl Objective {
         p: &FabricParams,
         st: &RenderSettings,
         jac: bool,
-    ) -> Result<(Vec<[f64; 3]>, Option<Vec<[[f64; CONTINUOUS_COUNT]; 3]>>)> {
+    ) -> Result<(Vec<[f64; 3]>, Option<PixelJacobians>)> {
         Ok(match (jac, self.settings.precise) {
             (false, false) => {
                 let img = render(p, &self.scene, st, None)?;
@@ -253,7 +256,12 @@ impl Objective {
                 let img = render_jacobian(p, &self.scene, st, None)?;
                 (
                     img.image.rgb.iter().map(|v| v.map(|x| x as f64)).collect(),
-                    Some(img.jacobian.iter().map(|d| d.map(|r| r.map(|x| x as f64))).collect()),
+                    Some(
+                        img.jacobian
+                            .iter()
+                            .map(|d| d.map(|r| r.map(|x| x as f64)))
+                            .collect(),
+                    ),
                 )
             }
             (_, true) => {
@@ -305,7 +313,9 @@ impl Objective {
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         let mut out = Vec::with_capacity(3 * nb);
         for c in 0..3 {
-            let e = self.bands.energies(&v.iter().map(|q| q[c]).collect::<Vec<_>>());
+            let e = self
+                .bands
+                .energies(&v.iter().map(|q| q[c]).collect::<Vec<_>>());
             let eps = self.crop_eps[c];
             for b in 0..nb {
                 let model = gain * gain * e[b] + eps;
@@ -315,7 +325,11 @@ impl Objective {
         let stats = colour_stats(&v);
         let wc = (self.settings.texture_weight / 9.0).sqrt();
         for k in 0..9 {
-            let (pow, scale) = if k < 3 { (1, self.colour_scale[0]) } else { (2, self.colour_scale[1]) };
+            let (pow, scale) = if k < 3 {
+                (1, self.colour_scale[0])
+            } else {
+                (2, self.colour_scale[1])
+            };
             out.push((gain.powi(pow) * stats[k] - self.colour_target[k]) / scale * wc);
         }
         Ok(out)
@@ -403,7 +417,11 @@ impl Objective {
             .map(|d| colour_stats_jacobian(&v, d, &layout.free));
         let wc = (self.settings.texture_weight / 9.0).sqrt();
         for k in 0..9 {
-            let (pow, scale) = if k < 3 { (1, self.colour_scale[0]) } else { (2, self.colour_scale[1]) };
+            let (pow, scale) = if k < 3 {
+                (1, self.colour_scale[0])
+            } else {
+                (2, self.colour_scale[1])
+            };
             let g = gain.powi(pow);
             let r = (g * stats[k] - self.colour_target[k]) / scale * wc;
             res.push(r);
@@ -507,7 +525,8 @@ mod tests {
         let grad: Vec<f64> = (0..layout.dim())
             .map(|k| j.iter().zip(&ev.residuals).map(|(row, r)| row[k] * r).sum())
             .collect();
-        let cost = |p: &FabricParams, g: f64| obj.evaluate(&layout, p, g, false).unwrap().terms.total;
+        let cost =
+            |p: &FabricParams, g: f64| obj.evaluate(&layout, p, g, false).unwrap().terms.total;
         let lf_rows = obj.mask_len() * 3;
         let v0 = start.continuous();
         for k in 0..layout.dim() {
@@ -516,9 +535,16 @@ mod tests {
                 // a step too small to cross any; texture: the objective's own step.
                 let term = |p: &FabricParams, tex: bool| {
                     let t = obj.evaluate(&layout, p, gain, false).unwrap().terms;
-                    if tex { t.texture } else { t.low_frequency }
+                    if tex {
+                        t.texture
+                    } else {
+                        t.low_frequency
+                    }
                 };
-                for (tex, rel, range) in [(false, 1e-8, 0..lf_rows), (true, DENSITY_STEP, lf_rows..j.len() - 1)] {
+                for (tex, rel, range) in [
+                    (false, 1e-8, 0..lf_rows),
+                    (true, DENSITY_STEP, lf_rows..j.len() - 1),
+                ] {
                     let h = rel * v0[k];
                     let (mut a, mut b) = (v0, v0);
                     a[k] += h;
@@ -552,7 +578,10 @@ mod tests {
                 ((cost(&pa, gain) - cost(&pb, gain)) / (2.0 * h), h)
             } else {
                 let h = 1e-6;
-                ((cost(&start, gain + h) - cost(&start, gain - h)) / (2.0 * h), h)
+                (
+                    (cost(&start, gain + h) - cost(&start, gain - h)) / (2.0 * h),
+                    h,
+                )
             };
             let scale = grad.iter().map(|g| g.abs()).fold(0.0, f64::max);
             let tol = 1e-6 * scale + 1e-5 * fd.abs();

@@ -35,12 +35,15 @@ struct Problem<'a> {
     state: &'a Mutex<Track>,
 }
 
+/// (coordinates, gradient, JᵀJ).
+type Derivatives = (Vec<f64>, Vec<f64>, Vec<Vec<f64>>);
+
 #[derive(Default)]
 struct Track {
     evaluations: usize,
     best: Option<(f64, Vec<f64>, Terms)>,
     /// The last point whose gradient and JᵀJ were computed.
-    derivs: Option<(Vec<f64>, Vec<f64>, Vec<Vec<f64>>)>,
+    derivs: Option<Derivatives>,
 }
 
 impl Problem<'_> {

@@ -7,8 +7,8 @@
 use crate::error::{FitError, Result};
 use fabric_data::image_io::decode;
 use fabric_data::ViewSpec;
-use fabric_model::scene::Encoding;
 use fabric_model::limits::MAX_IMAGE_SIDE;
+use fabric_model::scene::Encoding;
 use fabric_model::Scene;
 use image::ImageDecoder;
 use std::path::Path;
@@ -54,7 +54,9 @@ impl Photo {
         if side < MIN_PHOTO_SIDE {
             return Err(photo_error(
                 path,
-                format!("is {w}×{h} pixels; a fit needs at least {MIN_PHOTO_SIDE}×{MIN_PHOTO_SIDE}"),
+                format!(
+                    "is {w}×{h} pixels; a fit needs at least {MIN_PHOTO_SIDE}×{MIN_PHOTO_SIDE}"
+                ),
             ));
         }
         // Centred square; 16-bit sources keep their precision through f32.
@@ -71,9 +73,16 @@ impl Photo {
         let rgb = img.to_rgb32f();
         let side = rgb.width();
         let mut lut = None;
-        if matches!(img.color().bytes_per_pixel() / img.color().channel_count(), 1) {
+        if matches!(
+            img.color().bytes_per_pixel() / img.color().channel_count(),
+            1
+        ) {
             // 8-bit: decode through a table.
-            lut = Some((0..256).map(|v| decode(v as f32 / 255.0, encoding)).collect::<Vec<_>>());
+            lut = Some(
+                (0..256)
+                    .map(|v| decode(v as f32 / 255.0, encoding))
+                    .collect::<Vec<_>>(),
+            );
         }
         let rgb = rgb
             .pixels()
@@ -105,7 +114,12 @@ impl Photo {
         let (x0, y0) = (x.floor() as u32, y.floor() as u32);
         let (x1, y1) = ((x0 + 1).min(self.side - 1), (y0 + 1).min(self.side - 1));
         let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-        let (a, b, c, d) = (self.at(x0, y0), self.at(x1, y0), self.at(x0, y1), self.at(x1, y1));
+        let (a, b, c, d) = (
+            self.at(x0, y0),
+            self.at(x1, y0),
+            self.at(x0, y1),
+            self.at(x1, y1),
+        );
         std::array::from_fn(|k| {
             (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy
         })
@@ -119,7 +133,10 @@ impl Photo {
         let (sx, sy) = ((x1 - x0) / n as f64, (y1 - y0) / n as f64);
         let spans = |lo: f64, step: f64, i: u32| -> Vec<(u32, f64)> {
             let (a, b) = (lo + i as f64 * step, lo + (i + 1) as f64 * step);
-            let (first, last) = (a.floor().max(0.0) as i64, (b.ceil() as i64).min(self.side as i64));
+            let (first, last) = (
+                a.floor().max(0.0) as i64,
+                (b.ceil() as i64).min(self.side as i64),
+            );
             (first..last)
                 .filter_map(|p| {
                     let w = (b.min(p as f64 + 1.0) - a.max(p as f64)).max(0.0);
@@ -227,8 +244,16 @@ mod tests {
         let photos: Vec<Photo> = [
             write(dir.path(), "g.png", image::DynamicImage::ImageLuma8(grey)),
             write(dir.path(), "rgb.png", image::DynamicImage::ImageRgb8(rgb8)),
-            write(dir.path(), "rgba.png", image::DynamicImage::ImageRgba8(rgba8)),
-            write(dir.path(), "rgb16.png", image::DynamicImage::ImageRgb16(rgb16)),
+            write(
+                dir.path(),
+                "rgba.png",
+                image::DynamicImage::ImageRgba8(rgba8),
+            ),
+            write(
+                dir.path(),
+                "rgb16.png",
+                image::DynamicImage::ImageRgb16(rgb16),
+            ),
         ]
         .iter()
         .map(|p| Photo::load(p, Encoding::Srgb).unwrap())
@@ -249,7 +274,10 @@ mod tests {
         let text = dir.path().join("t.png");
         std::fs::write(&text, "hello").unwrap();
         let e = Photo::load(&text, Encoding::Srgb).unwrap_err().to_string();
-        assert!(e.contains("not a PNG or JPEG") || e.contains("cannot decode"), "{e}");
+        assert!(
+            e.contains("not a PNG or JPEG") || e.contains("cannot decode"),
+            "{e}"
+        );
         let small = write(
             dir.path(),
             "s.png",
@@ -262,7 +290,9 @@ mod tests {
     #[test]
     fn area_resample_preserves_the_mean() {
         let side = 300;
-        let rgb: Vec<[f32; 3]> = (0..side * side).map(|i| [(i % 7) as f32, 1.0, 0.0]).collect();
+        let rgb: Vec<[f32; 3]> = (0..side * side)
+            .map(|i| [(i % 7) as f32, 1.0, 0.0])
+            .collect();
         let p = Photo::from_linear(side, rgb);
         let v = p.area_resample([0.0, 0.0, 300.0, 300.0], 128);
         let mean = v.iter().map(|q| q[0] as f64).sum::<f64>() / v.len() as f64;

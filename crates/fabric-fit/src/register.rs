@@ -162,7 +162,14 @@ fn template_params() -> fabric_model::FabricParams {
 /// The shift δ (fine pixels) that best maps the template's edge at `edge` onto the photo's
 /// edge found near `x`: least squares of photo ≈ a + A·template(· − δ) over a window that
 /// starts on the background side and ends inside the fabric.
-fn match_shift(photo: &[f64], tpl: &[f64], x: f64, edge: f64, reach: f64, left: bool) -> Option<f64> {
+fn match_shift(
+    photo: &[f64],
+    tpl: &[f64],
+    x: f64,
+    edge: f64,
+    reach: f64,
+    left: bool,
+) -> Option<f64> {
     let n = photo.len() as i64;
     let tat = |v: f64| {
         let i = v.floor() as i64;
@@ -252,7 +259,10 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
     let n = side as f64;
     let k = n / coarse as f64;
     let full = [0.0, 0.0, photo.side as f64, photo.side as f64];
-    let (fine_img, coarse_img) = (photo.area_resample(full, side), photo.area_resample(full, coarse));
+    let (fine_img, coarse_img) = (
+        photo.area_resample(full, side),
+        photo.area_resample(full, coarse),
+    );
     // Band rows over the middle 70 % of the height (the sample's ends may enter the frame).
     let rows: Vec<f64> = (0..BANDS)
         .map(|b| n * (0.15 + 0.7 * (b as f64 + 0.5) / BANDS as f64))
@@ -274,7 +284,10 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
         p
     };
     let mut coarse_points: Vec<(usize, usize, f64)> = Vec::new(); // (row, side, x at `side`)
-    let fine_profiles: Vec<Vec<f64>> = rows.iter().map(|&y| profile(&fine_img, side, y / n)).collect();
+    let fine_profiles: Vec<Vec<f64>> = rows
+        .iter()
+        .map(|&y| profile(&fine_img, side, y / n))
+        .collect();
     for (b, &y) in rows.iter().enumerate() {
         let pc = profile(&coarse_img, coarse, y / n);
         for s in 0..2 {
@@ -289,14 +302,24 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
     // Place each edge by matching the photo's profile around it with the profile of a
     // render under the current camera (a grey fabric): the dim ramp of a grazing fabric then
     // biases nothing, since the template has it too.
-    let template = |sc: &Scene| -> Option<(Vec<Vec<f64>>, Vec<[Option<f64>; 2]>)> {
+    type Templates = (Vec<Vec<f64>>, Vec<[Option<f64>; 2]>);
+    let template = |sc: &Scene| -> Option<Templates> {
         let mut t = sc.clone();
         t.camera.width = side;
         t.camera.height = side;
         t.image.background = [0.0; 3];
         let ps = t.prepare().ok()?;
-        let img = render(&template_params(), &ps, &RenderSettings::full(&ps, 1, 5), None).ok()?;
-        let profiles = rows.iter().map(|&y| profile(&img.rgb, side, y / n)).collect();
+        let img = render(
+            &template_params(),
+            &ps,
+            &RenderSettings::full(&ps, 1, 5),
+            None,
+        )
+        .ok()?;
+        let profiles = rows
+            .iter()
+            .map(|&y| profile(&img.rgb, side, y / n))
+            .collect();
         Some((profiles, model_edges(sc, &rows, side)?))
     };
     let place = |sc: &Scene| -> Option<Vec<(usize, usize, f64)>> {
@@ -316,7 +339,9 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
         return fail("the scene cannot be traced");
     };
     if per_side(&points, 0) < 6 || per_side(&points, 1) < 6 {
-        return fail("no cylinder silhouette was found in the photo; the scene's camera is used as given");
+        return fail(
+            "no cylinder silhouette was found in the photo; the scene's camera is used as given",
+        );
     }
     // Gauss–Newton on (dz, dx, roll) with numeric derivatives; outliers dropped once.
     let residuals = |q: &[f64; 3], pts: &[(usize, usize, f64)]| -> Option<Vec<f64>> {
@@ -412,7 +437,10 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
             let Some(again) = place(&moved_camera(scene, q[0], q[1], q[2])) else {
                 return fail("the silhouette solve left the scene");
             };
-            points = again.into_iter().filter(|p| keep.contains(&(p.0, p.1))).collect();
+            points = again
+                .into_iter()
+                .filter(|p| keep.contains(&(p.0, p.1)))
+                .collect();
         }
     }
     let Some(r) = residuals(&q, &points) else {
@@ -438,7 +466,9 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
         warning: None,
     };
     if !plausible {
-        let (s, mut r) = fail("the silhouette found does not fit the cylinder; the scene's camera is used as given");
+        let (s, mut r) = fail(
+            "the silhouette found does not fit the cylinder; the scene's camera is used as given",
+        );
         r.edge_rms_px = rms;
         return (s, r);
     }
@@ -456,7 +486,7 @@ fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
             + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
     };
     let d = det(&a);
-    if !(d.abs() > 1e-300) {
+    if d.is_nan() || d.abs() <= 1e-300 {
         return None;
     }
     let mut x = [0.0; 3];

@@ -79,7 +79,11 @@ pub fn from_u(i: usize, u: f64) -> (f64, f64) {
 
 pub fn to_u(i: usize, theta: f64) -> f64 {
     let (off, lo, hi, log) = transform(i);
-    let v = if log { (theta + off).max(1e-300).ln() } else { theta };
+    let v = if log {
+        (theta + off).max(1e-300).ln()
+    } else {
+        theta
+    };
     let s = ((v - lo) / (hi - lo)).clamp(1e-9, 1.0 - 1e-9);
     (s / (1.0 - s)).ln()
 }
@@ -145,7 +149,10 @@ mod tests {
             assert!((fd - d).abs() <= 1e-5 * (1.0 + d.abs()), "{i}: {fd} {d}");
             for far in [-1e6, -50.0, 50.0, 1e6, f64::MAX] {
                 let (t, d) = from_u(i, far);
-                assert!(CONTINUOUS[i].valid.contains(t) && (lo..=hi).contains(&t) && d.is_finite(), "{i} {far}: {t}");
+                assert!(
+                    CONTINUOUS[i].valid.contains(t) && (lo..=hi).contains(&t) && d.is_finite(),
+                    "{i} {far}: {t}"
+                );
             }
         }
     }

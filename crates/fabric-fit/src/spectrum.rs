@@ -269,7 +269,11 @@ pub fn match_axis(
         }
         let c = sxy / (sxx * syy).sqrt().max(1e-300);
         let ln_r = s as f64 * du;
-        let score = if prior { c - 0.05 * (ln_r / 0.35).powi(2) } else { c };
+        let score = if prior {
+            c - 0.05 * (ln_r / 0.35).powi(2)
+        } else {
+            c
+        };
         if score > best.0 {
             best = (score, s, c);
         }
@@ -283,7 +287,10 @@ pub fn match_axis(
     for &k in peaks(model).iter().take(4) {
         let km = refine_peak(model, k);
         let want = km * coarse;
-        let (lo, hi) = ((want * 0.96).floor() as usize, (want * 1.04).ceil() as usize);
+        let (lo, hi) = (
+            (want * 0.96).floor() as usize,
+            (want * 1.04).ceil() as usize,
+        );
         if hi + 1 >= photo.len() || lo < 2 {
             continue;
         }
@@ -315,9 +322,8 @@ pub fn estimate_rotation(m: &Marginals) -> (f64, f64) {
                 continue;
             }
             let v = at(kx, ky);
-            let is_max = (-1..=1).all(|dy| {
-                (-1..=1).all(|dx| (dx == 0 && dy == 0) || at(kx + dx, ky + dy) < v)
-            });
+            let is_max = (-1..=1)
+                .all(|dy| (-1..=1).all(|dx| (dx == 0 && dy == 0) || at(kx + dx, ky + dy) < v));
             if is_max {
                 pk.push((kx as f64, ky as f64, v));
             }
@@ -392,7 +398,11 @@ pub fn render_raster(
         y0: window.y0,
         width: w as usize,
         height: h as usize,
-        lum: img.rgb.iter().map(|p| crate::photo::luminance(*p)).collect(),
+        lum: img
+            .rgb
+            .iter()
+            .map(|p| crate::photo::luminance(*p))
+            .collect(),
     })
 }
 
@@ -475,7 +485,12 @@ mod tests {
             start.weft.density = weft * 1.2;
             let e = estimate_densities(&start, &ps, &g, &m, (0.6, 1.6)).unwrap();
             let (ew, et) = (e.warp_density / warp - 1.0, e.weft_density / weft - 1.0);
-            eprintln!("{pattern:?}: warp {:+.3}% weft {:+.3}% {:?}", ew * 100.0, et * 100.0, e.correlation);
+            eprintln!(
+                "{pattern:?}: warp {:+.3}% weft {:+.3}% {:?}",
+                ew * 100.0,
+                et * 100.0,
+                e.correlation
+            );
             assert!(ew.abs() < 0.005 && et.abs() < 0.005, "{pattern:?} {e:?}");
         }
     }
@@ -486,8 +501,13 @@ mod tests {
             let ps = scene(3072, rot);
             let nominal = scene(3072, 0.0);
             let g = patch_geometry(&nominal, 0.0).unwrap();
-            let photo = render_raster(&truth(BuiltinPattern::Twill, 140.0, 120.0), &ps, g.window, 3)
-                .unwrap();
+            let photo = render_raster(
+                &truth(BuiltinPattern::Twill, 140.0, 120.0),
+                &ps,
+                g.window,
+                3,
+            )
+            .unwrap();
             let m = measure(&nominal, &g, &|x, y| photo.bilinear(x, y)).unwrap();
             let (est, gain) = estimate_rotation(&m);
             eprintln!("rotation {rot}: {est:.3} (score ×{gain:.2})");

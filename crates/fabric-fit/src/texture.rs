@@ -35,8 +35,16 @@ impl Bands {
         let mut taps = vec![Vec::new(); RADIAL * ORIENT];
         for ky in 0..n {
             for kx in 0..n {
-                let fx = if kx <= n / 2 { kx as f64 } else { kx as f64 - n as f64 };
-                let fy = if ky <= n / 2 { ky as f64 } else { ky as f64 - n as f64 };
+                let fx = if kx <= n / 2 {
+                    kx as f64
+                } else {
+                    kx as f64 - n as f64
+                };
+                let fy = if ky <= n / 2 {
+                    ky as f64
+                } else {
+                    ky as f64 - n as f64
+                };
                 let f = (fx * fx + fy * fy).sqrt();
                 if f < 1.5 {
                     continue; // DC and the window's leakage around it
@@ -86,7 +94,12 @@ impl Bands {
         let norm = 1.0 / (self.n * self.n) as f64;
         self.taps
             .iter()
-            .map(|t| t.iter().map(|&(k, w)| w * (re[k] * re[k] + im[k] * im[k])).sum::<f64>() * norm)
+            .map(|t| {
+                t.iter()
+                    .map(|&(k, w)| w * (re[k] * re[k] + im[k] * im[k]))
+                    .sum::<f64>()
+                    * norm
+            })
             .collect()
     }
 
@@ -107,7 +120,12 @@ impl Bands {
         let e = self
             .taps
             .iter()
-            .map(|t| t.iter().map(|&(k, w)| w * (re[k] * re[k] + im[k] * im[k])).sum::<f64>() * norm)
+            .map(|t| {
+                t.iter()
+                    .map(|&(k, w)| w * (re[k] * re[k] + im[k] * im[k]))
+                    .sum::<f64>()
+                    * norm
+            })
             .collect();
         let de = self
             .taps
@@ -150,10 +168,17 @@ mod tests {
         // ∂E/∂a against a central difference.
         let d: Vec<f64> = (0..n * n).map(|k| (((k % n) as f64) * 0.7).sin()).collect();
         let (e, de) = b.energies_with_jacobian(&img(0, 1.0), &[d]);
-        let (ep, em) = (b.energies(&img(0, 1.0 + 1e-4)), b.energies(&img(0, 1.0 - 1e-4)));
+        let (ep, em) = (
+            b.energies(&img(0, 1.0 + 1e-4)),
+            b.energies(&img(0, 1.0 - 1e-4)),
+        );
         for i in 0..e.len() {
             let fd = (ep[i] - em[i]) / 2e-4;
-            assert!((fd - de[i][0]).abs() <= 1e-6 * (1.0 + fd.abs()) + 1e-4 * e[i].abs(), "{i}: {fd} {}", de[i][0]);
+            assert!(
+                (fd - de[i][0]).abs() <= 1e-6 * (1.0 + fd.abs()) + 1e-4 * e[i].abs(),
+                "{i}: {fd} {}",
+                de[i][0]
+            );
         }
     }
 }

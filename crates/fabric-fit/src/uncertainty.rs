@@ -133,7 +133,7 @@ pub fn laplace(
     let mut cov = vec![vec![0.0; n]; n];
     let mut blind = vec![false; n];
     for k in 0..n {
-        let weak = !(ev[k] > 1e-12 * top) || ev[k] <= 0.0;
+        let weak = ev[k].is_nan() || ev[k] <= 1e-12 * top || ev[k] <= 0.0;
         for i in 0..n {
             if weak {
                 if vecs[i][k].abs() > 0.3 {
@@ -183,7 +183,7 @@ pub fn to_hold(u: &Uncertainty) -> Vec<(usize, String, bool)> {
     let mut out: Vec<(usize, String, bool)> = Vec::new();
     for (i, p) in u.params.iter().enumerate() {
         let frac = p.std_error / p.span;
-        if !(frac <= UNCONSTRAINED_FRACTION) {
+        if frac.is_nan() || frac > UNCONSTRAINED_FRACTION {
             out.push((
                 i,
                 if p.std_error.is_finite() {

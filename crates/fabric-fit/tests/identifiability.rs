@@ -40,7 +40,12 @@ fn a_hidden_weft_is_held_and_the_warp_is_not() {
     // At the truth the residual is only sampling noise; Laplace needs a residual scale, so
     // use a realistic one (1 % of the photo level per residual).
     let residuals: Vec<f64> = ev.residuals.iter().map(|_| 0.01).collect();
-    let u = laplace(&layout, &values, &residuals, ev.jacobian.as_deref().unwrap());
+    let u = laplace(
+        &layout,
+        &values,
+        &residuals,
+        ev.jacobian.as_deref().unwrap(),
+    );
     let held: Vec<String> = to_hold(&u)
         .into_iter()
         .map(|h| layout.names()[h.0].to_string())
@@ -50,8 +55,16 @@ fn a_hidden_weft_is_held_and_the_warp_is_not() {
         eprintln!("{}: ±{:.4} of {:.3}", p.name, p.std_error, p.span);
     }
     let weft_held = held.iter().filter(|n| n.starts_with("weft.")).count();
-    assert!(weft_held >= 3, "the hidden weft's parameters were not held: {held:?}");
-    for keep in ["warp.density", "warp.diffuse[0]", "warp.diffuse[1]", "warp.diffuse[2]"] {
+    assert!(
+        weft_held >= 3,
+        "the hidden weft's parameters were not held: {held:?}"
+    );
+    for keep in [
+        "warp.density",
+        "warp.diffuse[0]",
+        "warp.diffuse[1]",
+        "warp.diffuse[2]",
+    ] {
         assert!(!held.iter().any(|h| h == keep), "{keep} held: {held:?}");
     }
 }

@@ -324,7 +324,10 @@ mod tests {
                 seen += 1;
                 let (qx, qy) = ps.pixel_at(hit.x_mm, hit.y_mm).unwrap();
                 // The hit uses an f32 atan2 (see cylinder.rs): 1e-4 px is 3 nm here.
-                assert!((qx - px).abs() < 1e-4 && (qy - py).abs() < 1e-4, "{px},{py} -> {qx},{qy}");
+                assert!(
+                    (qx - px).abs() < 1e-4 && (qy - py).abs() < 1e-4,
+                    "{px},{py} -> {qx},{qy}"
+                );
             }
             assert!(seen >= 3);
             // Outside the sample.

@@ -137,4 +137,3 @@ impl PreparedCylinder {
         self.radius
     }
 }
-
