@@ -11,7 +11,7 @@ use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, Registration};
 use crate::reparam::Layout;
 use crate::spectrum::{
-    estimate_densities, estimate_rotation, measure, patch_geometry, DensityEstimate,
+    estimate_densities, estimate_rotation, lattice_match, measure, patch_geometry, DensityEstimate,
 };
 use crate::uncertainty::{laplace, to_hold, Held, Uncertainty};
 use fabric_data::image_io::encode;
@@ -380,10 +380,11 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
                 est = Some(e);
             }
             // The octave check: a comb at twice the pitch hits every other true peak, so
-            // the spectral match alone can land an octave off. The loss decides among the
-            // nine combinations of ×½, ×1, ×2 per axis.
+            // the per-axis match can land an octave off (FabricNet's estimate does not settle
+            // it: at the ends of Table 2's range it is off by more than ×1.6). The 2-D
+            // lattice decides among ×½, ×1, ×2 per axis (`spectrum::lattice_match`).
             let base = p.clone();
-            let mut best = (f64::MAX, base.clone());
+            let mut best = (f64::MIN, base.clone());
             for fw in [1.0, 0.5, 2.0] {
                 for ft in [1.0, 0.5, 2.0] {
                     let mut q = base.clone();
@@ -392,9 +393,9 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
                     if !valid(q.warp.density) || !valid(q.weft.density) {
                         continue;
                     }
-                    if let Ok(ev) = objective.evaluate(&layout, &q, gain0, false) {
-                        if ev.terms.total < best.0 {
-                            best = (ev.terms.total, q);
+                    if let Some(c) = lattice_match(&q, &ps, g, m) {
+                        if c > best.0 + 1e-9 {
+                            best = (c, q);
                         }
                     }
                 }

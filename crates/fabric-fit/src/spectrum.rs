@@ -443,6 +443,72 @@ pub fn estimate_densities(
     })
 }
 
+/// The 2-D log power spectrum with its smooth part removed (a 7×7 box blur subtracted): what
+/// is left are the lattice's peaks, wherever the colours and the shading put their energy.
+fn peak_map(m: &Marginals) -> Vec<f64> {
+    let n = m.n;
+    let floor = m.power.iter().cloned().fold(0.0, f64::max) * 1e-10 + 1e-300;
+    let lp: Vec<f64> = m.power.iter().map(|v| (v + floor).ln()).collect();
+    let r = 3i64;
+    let at = |x: i64, y: i64| {
+        lp[(y.rem_euclid(n as i64) as usize) * n + x.rem_euclid(n as i64) as usize]
+    };
+    let mut out = vec![0.0; n * n];
+    for y in 0..n as i64 {
+        for x in 0..n as i64 {
+            let mut s = 0.0;
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    s += at(x + dx, y + dy);
+                }
+            }
+            out[y as usize * n + x as usize] = at(x, y) - s / ((2 * r + 1) * (2 * r + 1)) as f64;
+        }
+    }
+    out
+}
+
+/// How well the candidate's 2-D spectral lattice lines up with the photo's: the correlation
+/// of their peak maps away from the origin. A density an octave off keeps the peaks on the
+/// axis it doubles, but moves every oblique one (a twill's diagonal turns), so this settles
+/// the octave where the per-axis marginals cannot.
+pub fn lattice_match(
+    params: &FabricParams,
+    ps: &PreparedScene,
+    g: &PatchGeometry,
+    photo: &Marginals,
+) -> Option<f64> {
+    let mut scene: Scene = ps.scene.clone();
+    let (fabric_model::scene::Surface::Cylinder { rotation_deg, .. }
+    | fabric_model::scene::Surface::Plane { rotation_deg, .. }) = &mut scene.surface;
+    *rotation_deg += g.rotation_deg;
+    let rotated = scene.prepare().ok()?;
+    let mut g0 = *g;
+    g0.rotation_deg = 0.0;
+    let raster = render_raster(params, &rotated, g.window, 7)?;
+    let model = measure(&rotated, &g0, &|x, y| raster.bilinear(x, y))?;
+    let (a, b) = (peak_map(photo), peak_map(&model));
+    let n = photo.n as i64;
+    let (lo, hi) = (3.0, n as f64 * 0.45);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for y in 0..n {
+        for x in 0..n {
+            let (fx, fy) = (x.min(n - x) as f64, y.min(n - y) as f64);
+            let f = (fx * fx + fy * fy).sqrt();
+            if f < lo || f > hi {
+                continue;
+            }
+            let k = (y * n + x) as usize;
+            // Only peaks count: a valley is where neither spectrum has a lattice point.
+            let (pa, pb) = (a[k].max(0.0), b[k].max(0.0));
+            sab += pa * pb;
+            saa += pa * pa;
+            sbb += pb * pb;
+        }
+    }
+    (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
