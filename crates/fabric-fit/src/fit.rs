@@ -504,11 +504,14 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     }
     // The pattern: the loss as a negative log-likelihood at temperature PATTERN_TEMPERATURE,
     // FabricNet's probability as the prior.
+    // Without refinement (`--no-refine`, "FabricNet alone") the network's own choice stands.
     let score = |r: &(Refined, CandidateReport)| {
-        r.0.terms.total
-            - r.1
-                .probability
-                .map_or(0.0, |p| PATTERN_TEMPERATURE * p.max(1e-6).ln())
+        let prior = r.1.probability.map_or(0.0, |p| p.max(1e-6).ln());
+        if opts.no_refine && r.1.probability.is_some() {
+            -prior
+        } else {
+            r.0.terms.total - PATTERN_TEMPERATURE * prior
+        }
     };
     let best = results
         .iter()
