@@ -406,6 +406,24 @@ pub fn render_raster(
     })
 }
 
+/// The candidate's own spectrum over the same patch: rendered under the scene turned by the
+/// patch's rotation, and read through the same geometry as the photo.
+fn model_marginals(
+    params: &FabricParams,
+    ps: &PreparedScene,
+    g: &PatchGeometry,
+) -> Option<Marginals> {
+    let mut scene: Scene = ps.scene.clone();
+    let (fabric_model::scene::Surface::Cylinder { rotation_deg, .. }
+    | fabric_model::scene::Surface::Plane { rotation_deg, .. }) = &mut scene.surface;
+    *rotation_deg += g.rotation_deg;
+    let rotated = scene.prepare().ok()?;
+    let mut g0 = *g;
+    g0.rotation_deg = 0.0;
+    let raster = render_raster(params, &rotated, g.window, 7)?;
+    measure(&rotated, &g0, &|x, y| raster.bilinear(x, y))
+}
+
 /// What the spectrum said about one candidate.
 #[derive(Clone, Debug, Serialize)]
 pub struct DensityEstimate {
@@ -424,15 +442,7 @@ pub fn estimate_densities(
     photo: &Marginals,
     ratio_range: (f64, f64),
 ) -> Option<DensityEstimate> {
-    let mut scene: Scene = ps.scene.clone();
-    let (fabric_model::scene::Surface::Cylinder { rotation_deg, .. }
-    | fabric_model::scene::Surface::Plane { rotation_deg, .. }) = &mut scene.surface;
-    *rotation_deg += g.rotation_deg;
-    let rotated = scene.prepare().ok()?;
-    let mut g0 = *g;
-    g0.rotation_deg = 0.0;
-    let raster = render_raster(params, &rotated, g.window, 7)?;
-    let model = measure(&rotated, &g0, &|x, y| raster.bilinear(x, y))?;
+    let model = model_marginals(params, ps, g)?;
     let prior = ratio_range.0 * ratio_range.1 > 0.9 && ratio_range.0 * ratio_range.1 < 1.1;
     let (rs, cs) = match_axis(&photo.axes[0], &model.axes[0], ratio_range, prior)?;
     let (rt, ct) = match_axis(&photo.axes[1], &model.axes[1], ratio_range, prior)?;
@@ -478,15 +488,7 @@ pub fn lattice_match(
     g: &PatchGeometry,
     photo: &Marginals,
 ) -> Option<f64> {
-    let mut scene: Scene = ps.scene.clone();
-    let (fabric_model::scene::Surface::Cylinder { rotation_deg, .. }
-    | fabric_model::scene::Surface::Plane { rotation_deg, .. }) = &mut scene.surface;
-    *rotation_deg += g.rotation_deg;
-    let rotated = scene.prepare().ok()?;
-    let mut g0 = *g;
-    g0.rotation_deg = 0.0;
-    let raster = render_raster(params, &rotated, g.window, 7)?;
-    let model = measure(&rotated, &g0, &|x, y| raster.bilinear(x, y))?;
+    let model = model_marginals(params, ps, g)?;
     let (a, b) = (peak_map(photo), peak_map(&model));
     let n = photo.n as i64;
     let (lo, hi) = (3.0, n as f64 * 0.45);
