@@ -306,6 +306,17 @@ impl Objective {
         Ok(s.sqrt() / self.lf_scale)
     }
 
+    /// Colour statistic `k`: the power of the gain it scales with (means 1, covariances 2)
+    /// and its residual weight (its normaliser and the texture weight, split nine ways).
+    fn colour_weight(&self, k: usize) -> (i32, f64) {
+        let wc = (self.settings.texture_weight / 9.0).sqrt();
+        if k < 3 {
+            (1, wc / self.colour_scale[0])
+        } else {
+            (2, wc / self.colour_scale[1])
+        }
+    }
+
     /// The texture residuals alone, values only.
     fn texture_residuals(&self, p: &FabricParams, gain: f64) -> Result<Vec<f64>> {
         let (v, _) = self.view(p, &self.crop, false)?;
@@ -323,14 +334,9 @@ impl Objective {
             }
         }
         let stats = colour_stats(&v);
-        let wc = (self.settings.texture_weight / 9.0).sqrt();
         for k in 0..9 {
-            let (pow, scale) = if k < 3 {
-                (1, self.colour_scale[0])
-            } else {
-                (2, self.colour_scale[1])
-            };
-            out.push((gain.powi(pow) * stats[k] - self.colour_target[k]) / scale * wc);
+            let (pow, w) = self.colour_weight(k);
+            out.push((gain.powi(pow) * stats[k] - self.colour_target[k]) * w);
         }
         Ok(out)
     }
@@ -415,24 +421,19 @@ impl Objective {
         let dstats = d
             .as_ref()
             .map(|d| colour_stats_jacobian(&v, d, &layout.free));
-        let wc = (self.settings.texture_weight / 9.0).sqrt();
         for k in 0..9 {
-            let (pow, scale) = if k < 3 {
-                (1, self.colour_scale[0])
-            } else {
-                (2, self.colour_scale[1])
-            };
+            let (pow, w) = self.colour_weight(k);
             let g = gain.powi(pow);
-            let r = (g * stats[k] - self.colour_target[k]) / scale * wc;
+            let r = (g * stats[k] - self.colour_target[k]) * w;
             res.push(r);
             terms.texture += 0.5 * r * r;
             if let Some(ds) = &dstats {
                 let mut row = vec![0.0; cols];
                 for (j, dj) in ds.iter().enumerate() {
-                    row[j] = g * dj[k] / scale * wc;
+                    row[j] = g * dj[k] * w;
                 }
                 if let Some(gc) = gcol {
-                    row[gc] = pow as f64 * gain.powi(pow - 1) * stats[k] / scale * wc;
+                    row[gc] = pow as f64 * gain.powi(pow - 1) * stats[k] * w;
                 }
                 rows.push(row);
             }
