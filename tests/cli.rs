@@ -1,23 +1,9 @@
 //! End-to-end tests of the `fabricfit` binary: outputs, the BRDF tool, and bad input.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_fabricfit"))
-}
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
-}
-
-fn run(args: &[&str]) -> Output {
-    bin().args(args).output().expect("binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use common::{listing, repo, run, stderr};
+use std::path::Path;
 
 /// `fabricfit render PARAMS -o OUT EXTRA... -q`, which must succeed.
 fn render_ok(params: &Path, out: &Path, extra: &[&str]) {
@@ -31,16 +17,6 @@ fn render_ok(params: &Path, out: &Path, extra: &[&str]) {
     args.extend_from_slice(extra);
     let o = run(&args);
     assert!(o.status.success(), "{args:?}: {}", stderr(&o));
-}
-
-/// Files in a folder (to check nothing, not even a temporary file, was left behind).
-fn listing(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
 }
 
 const TWILL: &str = r#"{"schema_version": 1, "pattern": "twill",

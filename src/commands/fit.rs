@@ -87,18 +87,8 @@ fn fit_one(
     photo_path: &Path,
     out: &Path,
 ) -> Result<()> {
-    let parent = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    if !parent.is_dir() {
-        bail!(
-            "cannot write {}: folder {} does not exist",
-            out.display(),
-            parent.display()
-        );
-    }
-    remove_stale_temps(&parent);
+    io::check_output_dir(out)?;
+    remove_stale_temps(&io::parent_dir(out));
     let photo = Photo::load(photo_path, scene.image.encoding)?;
 
     let bar = ui::progress(100, "fit", args.quiet);
@@ -186,10 +176,7 @@ fn write_outputs(
     out: &Path,
     seed: u64,
 ) -> Result<()> {
-    let parent = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
+    let parent = io::parent_dir(out);
     let name = out.file_name().and_then(|n| n.to_str()).unwrap_or("fit");
     let tmp = parent.join(format!("{TEMP_PREFIX}{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
