@@ -18,39 +18,26 @@ pub fn ssim(a: &[f64], b: &[f64], w: usize, h: usize, mask: Option<&[bool]>) -> 
         .collect();
     let ks: f64 = k.iter().sum();
     let k: Vec<f64> = k.iter().map(|v| v / ks).collect();
-    let blur = |x: &[f64]| -> Vec<f64> {
-        let mut t = vec![0.0; w * h];
-        for y in 0..h {
-            for xx in 0..w {
-                let mut s = 0.0;
-                let mut ws = 0.0;
+    // One pass of the separable window along x (step 1) or y (step w), renormalised where the
+    // window leaves the image.
+    let pass = |x: &[f64], along_x: bool| -> Vec<f64> {
+        let (len, step) = if along_x { (w, 1) } else { (h, w) };
+        (0..w * h)
+            .map(|i| {
+                let pos = if along_x { i % w } else { i / w } as i64;
+                let (mut s, mut ws) = (0.0, 0.0);
                 for (j, kv) in k.iter().enumerate() {
-                    let xi = xx as i64 + j as i64 - 5;
-                    if xi >= 0 && (xi as usize) < w {
-                        s += kv * x[y * w + xi as usize];
+                    let q = pos + j as i64 - 5;
+                    if q >= 0 && (q as usize) < len {
+                        s += kv * x[(i as i64 + (q - pos) * step as i64) as usize];
                         ws += kv;
                     }
                 }
-                t[y * w + xx] = s / ws;
-            }
-        }
-        let mut o = vec![0.0; w * h];
-        for y in 0..h {
-            for xx in 0..w {
-                let mut s = 0.0;
-                let mut ws = 0.0;
-                for (j, kv) in k.iter().enumerate() {
-                    let yi = y as i64 + j as i64 - 5;
-                    if yi >= 0 && (yi as usize) < h {
-                        s += kv * t[yi as usize * w + xx];
-                        ws += kv;
-                    }
-                }
-                o[y * w + xx] = s / ws;
-            }
-        }
-        o
+                s / ws
+            })
+            .collect()
     };
+    let blur = |x: &[f64]| pass(&pass(x, true), false);
     let prod = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(p, q)| p * q).collect::<Vec<_>>();
     let (ma, mb) = (blur(a), blur(b));
     let (saa, sbb, sab) = (blur(&prod(a, a)), blur(&prod(b, b)), blur(&prod(a, b)));
