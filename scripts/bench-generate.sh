@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Dataset generation speed at the default view sizes: times `fabricfit generate` for COUNT
 # samples (default 10000) into a scratch folder and rewrites the "Generation" section of
-# docs/results.md. Usage: scripts/bench-generate.sh [COUNT] [SCRATCH_DIR]
+# docs/results.md (or $RESULTS). Usage: scripts/bench-generate.sh [COUNT] [SCRATCH_DIR]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 count=${1:-10000}
@@ -29,15 +29,11 @@ Measured $(date -u +%Y-%m-%d) on ${machine} with \`scripts/bench-generate.sh ${c
 <!-- bench-generate:end -->
 MD
 )
-python3 - "$section" <<'PY'
-import sys, re, pathlib
-p = pathlib.Path("docs/results.md")
-text = p.read_text() if p.exists() else "# Measured results\n"
-new = sys.argv[1]
-if "<!-- bench-generate:start -->" in text:
-    text = re.sub(r"<!-- bench-generate:start -->.*?<!-- bench-generate:end -->", lambda m: new, text, flags=re.S)
-else:
-    text = text.rstrip() + "\n\n" + new + "\n"
-p.write_text(text)
+python3 - "${RESULTS:-docs/results.md}" "$section" <<'PY'
+import sys
+sys.path.insert(0, "scripts")
+from fitlib import replace_section
+body = sys.argv[2].split("\n", 1)[1].rsplit("\n", 1)[0]
+replace_section(sys.argv[1], "bench-generate", body)
 PY
 echo "${count} samples in ${secs} s (${rate}/s), ${size} -> $scratch"

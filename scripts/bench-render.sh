@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Renderer speed versus error: value-only and value+Jacobian renders at 128² and 512² with
 # 1, 4, 16 spp against a 256-spp reference. Rewrites the "Renderer" section of
-# docs/results.md. Usage: scripts/bench-render.sh [PARAMS.json]
+# docs/results.md (or $RESULTS) and redraws its plot (in docs/images, or $IMAGES).
+# Usage: scripts/bench-render.sh [PARAMS.json]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -p fabric-model --example bench_render >/dev/null
@@ -19,16 +20,13 @@ ${table}
 <!-- bench-render:end -->
 MD
 )
-touch docs/results.md
-python3 - "$section" <<'PY'
-import sys, re, pathlib
-p = pathlib.Path("docs/results.md")
-text = p.read_text()
-new = sys.argv[1]
-if "<!-- bench-render:start -->" in text:
-    text = re.sub(r"<!-- bench-render:start -->.*?<!-- bench-render:end -->", lambda m: new, text, flags=re.S)
-else:
-    text = (text.rstrip() + "\n\n" + new + "\n").lstrip()
-p.write_text(text)
+RESULTS=${RESULTS:-docs/results.md}
+python3 - "$RESULTS" "$section" <<'PY'
+import sys
+sys.path.insert(0, "scripts")
+from fitlib import replace_section
+body = sys.argv[2].split("\n", 1)[1].rsplit("\n", 1)[0]
+replace_section(sys.argv[1], "bench-render", body)
 PY
+RESULTS=$RESULTS IMAGES=${IMAGES:-docs/images} ${PYTHON:-python3} scripts/plot-render-bench.py >/dev/null
 echo "$table"

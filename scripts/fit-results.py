@@ -10,10 +10,8 @@ import os
 import statistics
 import sys
 
-NAMES = [
-    "density", "roughness", "diffuse[0]", "diffuse[1]", "diffuse[2]",
-    "specular[0]", "specular[1]", "specular[2]", "heightfield_scale",
-]
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from fitlib import QUANTITIES, UNITS, errors, pct  # noqa: E402
 
 
 def truth(work, index):
@@ -25,29 +23,6 @@ def truth(work, index):
 def fitted(report_line):
     with open(os.path.join(report_line["output"], "params.json")) as f:
         return json.load(f)
-
-
-def flat(p):
-    out = {}
-    for y in ("warp", "weft"):
-        for k in ("density", "roughness", "heightfield_scale"):
-            out[f"{y}.{k}"] = p[y][k]
-        for k in ("diffuse", "specular"):
-            for c in range(3):
-                out[f"{y}.{k}[{c}]"] = p[y][k][c]
-    out["diffuse_blend"] = p["diffuse_blend"]
-    out["noise_level"] = p["noise_level"]
-    return out
-
-
-def pct(xs, q):
-    xs = sorted(xs)
-    if not xs:
-        return float("nan")
-    k = (len(xs) - 1) * q
-    lo = int(k)
-    hi = min(lo + 1, len(xs) - 1)
-    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
 
 
 def summarise(work, mode):
@@ -65,19 +40,8 @@ def summarise(work, mode):
         i = int(os.path.basename(r["photo"]).split(".")[0])
         t, f = truth(work, i), fitted(r)
         hits += t["pattern"] == f["pattern"]
-        ft, ff = flat(t), flat(f)
-        for k in ft:
-            if k.endswith("density"):
-                e = abs(ff[k] / ft[k] - 1) * 100
-            else:
-                e = abs(ff[k] - ft[k])
-            # Warp and weft pooled per quantity.
-            q = k.split(".", 1)[-1]
-            if q.startswith("diffuse") and "[" in q:
-                q = "diffuse"
-            elif q.startswith("specular"):
-                q = "specular"
-            errs.setdefault(q, []).append(e)
+        for q, e in errors(t, f)[0].items():
+            errs.setdefault(q, []).extend(e)
         times.append(r["timings"]["total_s"])
         ssim_w.append(r["quality"]["ssim_whole"])
         ssim_c.append(r["quality"]["ssim_crop"])
@@ -101,9 +65,7 @@ def main():
     for s in res:
         print(f"| {s['mode']} | {s['n']} | {s['time']:.1f} | {s['accuracy']*100:.1f} % | {s['ssim_whole']:.3f} | {s['ssim_crop']:.3f} | {s['ssim_shift']:.3f} | {s['spectrum']:.3f} | {s['poor']} |")
     print()
-    qs = ["density", "roughness", "diffuse", "specular", "heightfield_scale", "diffuse_blend", "noise_level"]
-    units = {"density": "%", "roughness": "α", "diffuse": "albedo", "specular": "albedo",
-             "heightfield_scale": "β", "diffuse_blend": "w", "noise_level": "Q"}
+    qs, units = QUANTITIES, UNITS
     print("Median / 90th-percentile absolute error (warp and weft pooled; colour channels pooled):")
     print()
     print("| mode | " + " | ".join(f"{q} ({units[q]})" for q in qs) + " |")

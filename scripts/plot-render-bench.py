@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
 """Plot the renderer's speed versus error from docs/results.md (written by bench-render.sh)
-into docs/images/render-speed-vs-error.png. Needs matplotlib (pip install matplotlib)."""
-import pathlib, re
+into docs/images/render-speed-vs-error.png ($RESULTS and $IMAGES override the two).
+Needs matplotlib (pip install matplotlib)."""
+import os, pathlib, re
 import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 root = pathlib.Path(__file__).resolve().parent.parent
-text = (root / "docs/results.md").read_text()
+text = pathlib.Path(os.environ.get("RESULTS", root / "docs/results.md")).read_text()
 section = re.search(r"<!-- bench-render:start -->(.*?)<!-- bench-render:end -->", text, re.S).group(1)
 rows = []
 for line in section.splitlines():
@@ -29,7 +30,7 @@ ax.set_ylabel("relative RMSE vs 256 spp")
 ax.set_title("fabricfit renderer: speed versus error (default cylinder scene)")
 ax.grid(True, which="both", alpha=0.3)
 ax.legend(fontsize=8)
-out = root / "docs/images/render-speed-vs-error.png"
+out = pathlib.Path(os.environ.get("IMAGES", root / "docs/images")) / "render-speed-vs-error.png"
 fig.tight_layout()
 fig.savefig(out)
 print(out)

@@ -65,6 +65,15 @@ pub struct FitArgs {
     /// FabricNet's estimate only (or the spectrum start with --no-net): no refinement.
     #[arg(long)]
     pub no_refine: bool,
+    /// The sample's in-plane rotation relative to the scene, degrees, instead of estimating
+    /// it from the photo's spectrum (0: the sample lies as the scene says).
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true,
+          value_parser = parse_rotation)]
+    pub rotation: Option<f64>,
+    /// Hold a parameter at a known value instead of fitting it (repeatable), e.g.
+    /// --hold warp.density=120; names as in params.json (docs/params.md).
+    #[arg(long = "hold", value_name = "NAME=VALUE", value_parser = parse_hold)]
+    pub hold: Vec<(usize, f64)>,
     /// Refinement iterations per candidate (default: the budget's).
     #[arg(long, hide = true)]
     pub iterations: Option<u64>,
@@ -96,7 +105,7 @@ pub enum BudgetArg {
 pub enum MethodArg {
     /// Trust region with JᵀJ as the Hessian (Steihaug CG).
     GaussNewton,
-    /// L-BFGS with a Moré–Thuente line search.
+    /// L-BFGS with a backtracking (Armijo) line search.
     Lbfgs,
 }
 
@@ -268,6 +277,39 @@ pub struct BrdfArgs {
     /// Macroscopic surface normal ω_m.
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, default_value = "0,0,1")]
     pub macro_normal: [f64; 3],
+}
+
+fn parse_rotation(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(d) if d.is_finite() && d.abs() <= 180.0 => Ok(d),
+        _ => Err(format!("\"{s}\" is not an angle in degrees within ±180")),
+    }
+}
+
+/// `NAME=VALUE` for one continuous parameter, checked against its valid range.
+fn parse_hold(s: &str) -> Result<(usize, f64), String> {
+    use fabric_model::param_table::CONTINUOUS;
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("\"{s}\" is not NAME=VALUE (e.g. warp.density=120)"))?;
+    let name = name.trim();
+    let i = CONTINUOUS
+        .iter()
+        .position(|c| c.name == name)
+        .ok_or_else(|| {
+            let names: Vec<&str> = CONTINUOUS.iter().map(|c| c.name).collect();
+            format!("no parameter \"{name}\"; one of {}", names.join(", "))
+        })?;
+    let spec = &CONTINUOUS[i];
+    match value.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && (spec.valid.min..=spec.valid.max).contains(&v) => Ok((i, v)),
+        _ => Err(format!(
+            "{name} must be a number in {}..={}, not \"{}\"",
+            spec.valid.min,
+            spec.valid.max,
+            value.trim()
+        )),
+    }
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {

@@ -285,3 +285,71 @@ fn an_interrupted_fit_leaves_no_output() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
+
+/// `--hold NAME=VALUE` keeps a known parameter exactly, and `--rotation` replaces the
+/// spectrum's rotation estimate; both are stated in the report.
+#[test]
+fn known_parameters_and_rotation_are_held() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("fit");
+    let o = run(&[
+        "fit",
+        repo("assets/samples/twill.jpg").to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--budget",
+        "fast",
+        "--hold",
+        "warp.density=70",
+        "--hold",
+        "weft.roughness=0.5",
+        "--rotation",
+        "0",
+        "--json",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let fitted = read_json(&out.join("params.json"));
+    assert_eq!(fitted["warp"]["density"].as_f64(), Some(70.0));
+    assert_eq!(fitted["weft"]["roughness"].as_f64(), Some(0.5));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let held = report["held"].as_array().unwrap();
+    for name in ["warp.density", "weft.roughness"] {
+        assert!(
+            held.iter()
+                .any(|h| h["name"] == name && h["reason"] == "given"),
+            "{held:?}"
+        );
+    }
+    assert_eq!(report["rotation"]["given"], true);
+    assert_eq!(report["rotation"]["estimated_deg"].as_f64(), Some(0.0));
+
+    // A name that is not a parameter, or a value out of its range: a usage error naming it,
+    // before any work.
+    for (arg, needle) in [
+        ("warp.densty=70", "no parameter"),
+        ("warp.density=5000", "warp.density must be"),
+        ("warp.density", "NAME=VALUE"),
+    ] {
+        let bad = dir.path().join("bad");
+        let o = run(&[
+            "fit",
+            repo("assets/samples/twill.jpg").to_str().unwrap(),
+            "-o",
+            bad.to_str().unwrap(),
+            "--hold",
+            arg,
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{arg}");
+        assert!(stderr(&o).contains(needle), "{arg}: {}", stderr(&o));
+        assert!(!bad.exists());
+    }
+    let o = run(&[
+        "fit",
+        repo("assets/samples/twill.jpg").to_str().unwrap(),
+        "--rotation",
+        "400",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("±180"), "{}", stderr(&o));
+}

@@ -124,6 +124,8 @@ fn fit_one(
         iterations: args.iterations,
         texture_weight: args.texture_weight,
         no_refine: args.no_refine,
+        rotation_deg: args.rotation,
+        hold: args.hold.clone(),
         progress: Some(&on_progress),
     };
     let result = fit(&photo, scene, &opts)?;

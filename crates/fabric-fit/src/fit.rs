@@ -109,6 +109,11 @@ pub struct FitOptions<'a> {
     pub texture_weight: Option<f64>,
     /// Skip the refinement: FabricNet (or the spectrum start) alone.
     pub no_refine: bool,
+    /// The sample's in-plane rotation relative to the scene, degrees, instead of the
+    /// spectrum's estimate (`Some(0.0)`: trust the scene as it is).
+    pub rotation_deg: Option<f64>,
+    /// Continuous parameters known in advance: (index into `CONTINUOUS`, value), held there.
+    pub hold: Vec<(usize, f64)>,
     pub progress: Option<OnProgress<'a>>,
 }
 
@@ -121,10 +126,14 @@ pub struct StartInfo {
 
 #[derive(Clone, Debug, Serialize)]
 pub struct RotationInfo {
+    /// The spectrum's estimate, or the rotation given with the options.
     pub estimated_deg: f64,
-    /// Lattice alignment score at the estimate over the score at the scene's rotation.
-    pub score_ratio: f64,
+    /// Lattice alignment score at the estimate over the score at the scene's rotation
+    /// (`None` when the rotation was given).
+    pub score_ratio: Option<f64>,
     pub applied: bool,
+    /// The rotation was given, not estimated.
+    pub given: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -284,7 +293,15 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     let ps0 = registered.prepare()?;
     let mut rotation = None;
     let mut fit_scene = registered.clone();
-    if let Some(g) = patch_geometry(&ps0, 0.0) {
+    if let Some(deg) = opts.rotation_deg {
+        fit_scene = with_rotation(&registered, deg);
+        rotation = Some(RotationInfo {
+            estimated_deg: deg,
+            score_ratio: None,
+            applied: deg != 0.0,
+            given: true,
+        });
+    } else if let Some(g) = patch_geometry(&ps0, 0.0) {
         if let Some(m) = measure(&ps0, &g, &|x, y| luminance(photo.bilinear(x, y)) as f64) {
             let (deg, ratio) = estimate_rotation(&m);
             // Apply only a clear, non-trivial estimate: a lattice that lines up much better.
@@ -294,8 +311,9 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             }
             rotation = Some(RotationInfo {
                 estimated_deg: deg,
-                score_ratio: ratio,
+                score_ratio: Some(ratio),
                 applied,
+                given: false,
             });
         }
     }
@@ -344,13 +362,20 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             "the scene shows almost no fabric at this photo's framing".into(),
         ));
     }
-    let layout = default_layout(opts.fit_gain);
+    let mut layout = default_layout(opts.fit_gain);
+    layout.free.retain(|i| !opts.hold.iter().any(|h| h.0 == *i));
+    let apply_hold = |p: &mut FabricParams| {
+        for &(i, v) in &opts.hold {
+            CONTINUOUS[i].set(p, v);
+        }
+    };
     let gain0 = 1.0;
     // Without FabricNet: diffuse colour from the photo's mean.
-    if net.is_none() {
-        for (p, _) in starts.iter_mut() {
+    for (p, _) in starts.iter_mut() {
+        if net.is_none() {
             colour_from_photo(&objective, &layout, p);
         }
+        apply_hold(p);
     }
 
     // 4. Densities from the spectrum, per candidate: a wide match, the octave check (a
@@ -414,6 +439,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
                 }
             }
         }
+        apply_hold(p);
         spectra.push(est);
     }
     timings.spectrum_s += t.elapsed().as_secs_f64();
@@ -524,7 +550,15 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
 
     // 6. What the photo can tell.
     let t = Instant::now();
-    let mut held = Vec::new();
+    let mut held: Vec<Held> = opts
+        .hold
+        .iter()
+        .map(|&(i, value)| Held {
+            name: CONTINUOUS[i].name.to_string(),
+            value,
+            reason: "given".into(),
+        })
+        .collect();
     let mut uncertainty = None;
     if !opts.no_refine {
         let ev = objective.evaluate(&layout, &chosen.params, chosen.gain, true)?;

@@ -6,7 +6,8 @@ use crate::error::{FitError, Result};
 use crate::objective::{Objective, Terms};
 use crate::reparam::{apply, Layout};
 use argmin::core::{CostFunction, Error, Executor, Gradient, Hessian, State};
-use argmin::solver::linesearch::MoreThuenteLineSearch;
+use argmin::solver::linesearch::condition::ArmijoCondition;
+use argmin::solver::linesearch::BacktrackingLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 use argmin::solver::trustregion::{Steihaug, TrustRegion};
 use fabric_model::FabricParams;
@@ -16,7 +17,7 @@ use std::sync::Mutex;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
-    /// L-BFGS (memory 7) with a Moré–Thuente line search.
+    /// L-BFGS (memory 7) with a backtracking (Armijo) line search.
     Lbfgs,
     /// Trust region with JᵀJ as the Hessian (Gauss–Newton), Steihaug's CG subproblem.
     GaussNewton,
@@ -166,19 +167,27 @@ pub fn refine(
     };
     let words = |e: Error| FitError::Optimiser(e.to_string());
     // Evaluate the start so that "best" is never worse than it.
-    let c0 = problem.cost(&u0).map_err(words)?;
+    problem.cost(&u0).map_err(words)?;
     let iters = if iterations == 0 || u0.is_empty() {
         0
     } else {
         let run = match method {
             Method::Lbfgs => {
-                let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
+                // Backtracking (Armijo) rather than Moré–Thuente: the sampled loss jumps where a
+                // sample crosses a yarn boundary, and Moré–Thuente then stops on "not a descent
+                // direction" with 2-3x the evaluations (docs/results.md).
+                let ls = BacktrackingLineSearch::new(ArmijoCondition::new(1e-4).map_err(words)?)
+                    .rho(0.5)
+                    .map_err(words)?;
+                let solver = LBFGS::new(ls, 7)
                     .with_tolerance_grad(1e-12)
                     .map_err(words)?
                     .with_tolerance_cost(1e-12)
                     .map_err(words)?;
+                // No `.cost(...)` of the start here: L-BFGS would take it as the previous cost
+                // too and stop at once on a zero cost change.
                 Executor::new(problem, solver)
-                    .configure(|s| s.param(u0.clone()).cost(c0).max_iters(iterations))
+                    .configure(|s| s.param(u0.clone()).max_iters(iterations))
                     .run()
                     .map(|r| r.state().get_iter())
             }

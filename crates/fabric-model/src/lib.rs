@@ -2,13 +2,15 @@
 //!
 //! Parameters ([`params`]), weave patterns from drafts ([`pattern`]), yarn geometry
 //! ([`yarn`]), the BRDF ([`brdf`]), deterministic noise ([`noise`]), scenes as data
-//! ([`scene`]) and a parallel renderer with forward-mode derivatives ([`render`]). This crate
+//! ([`scene`]), a parallel renderer with forward-mode derivatives ([`render`]) and a sampler
+//! of its whole accepted domain for finiteness checks ([`domain`]). This crate
 //! knows nothing of files, images, candle or argmin.
 
 // Per-channel loops index several arrays at once; iterators would hide that.
 #![allow(clippy::needless_range_loop)]
 
 pub mod brdf;
+pub mod domain;
 pub mod error;
 pub mod json;
 pub mod limits;

@@ -558,23 +558,9 @@ mod tests {
     /// the hard cases: values and derivatives must be finite, values non-negative.
     #[test]
     fn finite_over_the_whole_parameter_domain() {
-        use crate::params::*;
-        let mut state = 12345u64;
-        let mut rnd = || {
-            state = crate::noise::splitmix64(state);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
-        // Half the draws at a bound, half uniform inside the range.
-        let mut pick = |r: Range| {
-            let u = rnd();
-            if u < 0.25 {
-                r.min
-            } else if u < 0.5 {
-                r.max
-            } else {
-                r.min + (r.max - r.min) * rnd()
-            }
-        };
+        let mut sampler = crate::domain::DomainSampler::new(12345);
+        // Density kept moderate so the 12² image still resolves something.
+        sampler.density = crate::params::Range::new(5.0, 400.0);
         let sc = Scene::default_cylinder().prepare().unwrap();
         // A window over the cylinder's limb too: grazing view and light.
         let st = RenderSettings {
@@ -590,29 +576,7 @@ mod tests {
             seed: 5,
         };
         for trial in 0..60 {
-            let mut p = FabricParams::example_twill();
-            p.pattern =
-                crate::params::PatternSpec::Builtin(crate::pattern::BuiltinPattern::ALL[trial % 5]);
-            for y in [&mut p.warp, &mut p.weft] {
-                // Density is kept moderate so the 12² image still resolves something.
-                y.density = pick(Range::new(5.0, 400.0));
-                y.roughness = pick(ROUGHNESS_RANGE);
-                y.diffuse = [pick(ALBEDO_RANGE), pick(ALBEDO_RANGE), pick(ALBEDO_RANGE)];
-                y.specular = [pick(ALBEDO_RANGE), pick(ALBEDO_RANGE), pick(ALBEDO_RANGE)];
-                y.heightfield_scale = pick(HEIGHTFIELD_RANGE);
-                y.max_inclination = pick(INCLINATION_RANGE);
-            }
-            p.diffuse_blend = pick(BLEND_RANGE);
-            p.optical_thickness = pick(OPTICAL_THICKNESS_RANGE);
-            p.noise_level = if trial % 2 == 0 {
-                10
-            } else {
-                (trial % 11) as i64
-            };
-            if trial % 3 == 0 {
-                p.warp.heightfield_scale = 0.0; // k < 0 with Q = 10
-                p.optical_thickness = 0.0;
-            }
+            let p = sampler.draw(trial);
             let j = render_jacobian_f64(&p, &sc, &st).unwrap();
             for (v, d) in &j {
                 for c in 0..3 {
