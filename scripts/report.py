@@ -184,6 +184,7 @@ def summary(rows):
         "n": len(rows), "failed": len(rows) - len(ok),
         "pattern": sum(r["pattern_ok"] for r in ok) / max(len(rows), 1),
         "seconds": med(lambda r: r["wall_s"]), "rss": med(lambda r: r["rss_mib"]),
+        "fit_seconds": med(lambda r: r.get("seconds", float("nan"))),
         "normalised": med(lambda r: r["normalised"]),
         "ssim_whole": med(lambda r: r["quality"]["ssim_whole"]),
         "ssim_crop": med(lambda r: r["quality"]["ssim_crop"]),
@@ -227,8 +228,9 @@ def step_pareto(ctx):
         ("--budget default (20 iterations)", []),
         ("--budget best", ["--budget", "best"]),
         ("--no-net", ["--no-net"]),
+        ("--method lbfgs", ["--method", "lbfgs"]),
     ]
-    photos = list(range(ctx.n(8, 2)))
+    photos = list(range(ctx.n(5, 2)))
     for i in photos:
         for name, flags in configs:
             fit_case(ctx, log, f"{i:04d}-{name}", eval_photo(ctx, i), eval_truth(ctx, i), flags,
@@ -236,10 +238,10 @@ def step_pareto(ctx):
     rows = []
     for name, _ in configs:
         rows.append((name, summary(log.where(config=name))))
-    lines = ["| setting | photos | median s/fit | pattern accuracy | parameter error | density (%) | roughness | diffuse | median SSIM whole | median SSIM crop |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| setting | photos | median s/command | median s/fit | pattern accuracy | parameter error | density (%) | roughness | diffuse | median SSIM whole | median SSIM crop |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in rows:
-        lines.append(f"| {name} | {s['n']} | {s['seconds']:.1f} | {100 * s['pattern']:.0f} % | "
+        lines.append(f"| {name} | {s['n']} | {s['seconds']:.1f} | {s['fit_seconds']:.1f} | {100 * s['pattern']:.0f} % | "
                      f"{fmt(s['normalised'])} | {fmt(s['err']['density'], '.2f')} | "
                      f"{fmt(s['err']['roughness'])} | {fmt(s['err']['diffuse'])} | "
                      f"{fmt(s['ssim_whole'])} | {fmt(s['ssim_crop'])} |")
@@ -249,14 +251,15 @@ def step_pareto(ctx):
     for ax, k, label in [(axes[0], 1, "parameter error (median, normalised)"),
                          (axes[1], 2, "1 − SSIM of the whole view (median)")]:
         for x in pts:
-            ax.scatter(x[0], x[k], color="tab:red" if "no-net" in x[3] else "tab:blue")
+            colour = "tab:red" if "no-net" in x[3] else "tab:green" if "lbfgs" in x[3] else "tab:blue"
+            ax.scatter(x[0], x[k], color=colour)
             ax.annotate(x[3], (x[0], x[k]), textcoords="offset points", xytext=(4, 3), fontsize=7)
         # The Pareto front: no other setting is both faster and better.
         front = sorted((x for x in pts if not any(y[0] <= x[0] and y[k] < x[k] and y != x
                                                   for y in pts)), key=lambda x: x[0])
         ax.plot([x[0] for x in front], [x[k] for x in front], "--", color="gray", lw=1)
         ax.set_xscale("log")
-        ax.set_xlabel("median seconds per fit (3072² photo)")
+        ax.set_xlabel("median wall seconds per `fabricfit fit` (3072² photo, 2 cores)")
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)
     fig.suptitle("fabricfit fit: time against error (dashed: Pareto front)")
@@ -265,8 +268,10 @@ def step_pareto(ctx):
     body = f"""## Fit: time against error (Pareto)
 
 {ctx.header("pareto", time.time() - t0, log=log)} The same {len(photos)} held-out photos (seed 5005,
-3072², 4 spp) fitted with each setting; seconds are wall time of the whole command, one fit
-at a time. {ERROR_NOTE}
+3072², 4 spp) fitted with each setting, one fit at a time. "s/command" is the wall time of
+the whole `fabricfit fit` command (decoding the 3072² photo and writing the 3072² render and
+comparison images included, about 5 s); "s/fit" is the report's own `timings.total_s`
+(registration to the quality measures), the figure the other tables use. {ERROR_NOTE}
 
 {chr(10).join(lines)}
 
@@ -726,39 +731,44 @@ def step_scaling(ctx):
         for i in range(ctx.n(2, 1)):
             fit_case(ctx, log, f"threads-{nt}-{i}", eval_photo(ctx, i), eval_truth(ctx, i),
                      env=env, threads=nt)
-        # Generation throughput.
         count = ctx.n(200, 20)
-        d = os.path.join(work, f"generate-{nt}")
-        if os.path.exists(d):
+        cache = os.path.join(work, f"threads-{nt}.json")
+        if not os.path.exists(cache):
+            # Generation throughput.
+            d = os.path.join(work, f"generate-{nt}")
+            if os.path.exists(d):
+                shutil.rmtree(d)
+            _, wall, rss = run_measured([ctx.bin, "generate", d, "--count", str(count), "--seed",
+                                         "3", "--quiet"], env)
             shutil.rmtree(d)
-        _, wall, rss = run_measured([ctx.bin, "generate", d, "--count", str(count), "--seed", "3",
-                                     "--quiet"], env)
-        shutil.rmtree(d)
-        # Training throughput: FabricNet's training step at batch 32 (examples/bench_net.rs).
-        exe = os.path.join(ROOT, "target", "release", "examples", "bench_net")
-        out, _, _ = run_measured([exe], env)
-        step_ms = next((l.split()[1] for l in out.splitlines()
-                        if l.startswith("train_step_b32_ms")), "")
-        threads.append((nt, count / wall, rss, f"{step_ms} ms" if step_ms else ""))
-    res = ["| photo side | median s/fit | peak memory (MiB) | parameter error | pattern |",
-           "|---|---|---|---|---|"]
+            # Training throughput: FabricNet's training step at batch 32 (bench_net.rs).
+            exe = os.path.join(ROOT, "target", "release", "examples", "bench_net")
+            out, _, _ = run_measured([exe], env)
+            step_ms = next((l.split()[1] for l in out.splitlines()
+                            if l.startswith("train_step_b32_ms")), "")
+            with open(cache, "w") as f:
+                json.dump({"rate": count / wall, "rss": rss, "step_ms": step_ms}, f)
+        c = load(cache)
+        threads.append((nt, c["rate"], c["rss"], f"{c['step_ms']} ms" if c["step_ms"] else ""))
+    res = ["| photo side | median s/command | median s/fit | peak memory (MiB) | parameter error | pattern |",
+           "|---|---|---|---|---|---|"]
     pts = []
     for size in sizes:
         s = summary(log.where(size=size))
         pts.append((size, s["seconds"], s["rss"]))
-        res.append(f"| {size}² | {s['seconds']:.1f} | {s['rss']:.0f} | {fmt(s['normalised'])} | {100 * s['pattern']:.0f} % |")
-    hol = ["| free parameters | held at the truth | median s/fit | peak memory (MiB) | evaluations |",
-           "|---|---|---|---|---|"]
+        res.append(f"| {size}² | {s['seconds']:.1f} | {s['fit_seconds']:.1f} | {s['rss']:.0f} | {fmt(s['normalised'])} | {100 * s['pattern']:.0f} % |")
+    hol = ["| free parameters | held at the truth | median s/command | median s/fit | peak memory (MiB) | evaluations |",
+           "|---|---|---|---|---|---|"]
     for k in holds:
         rows = [r for r in log.where(held_count=k) if not r.get("failed")]
         s = summary(rows)
         ev = median([r["evaluations"] for r in rows])
-        hol.append(f"| {22 - k} | {k} | {s['seconds']:.1f} | {s['rss']:.0f} | {ev:.0f} |")
-    thr = ["| threads | fit: median s | generation: samples/s | generation: peak MiB | FabricNet training step (batch 32) |",
+        hol.append(f"| {22 - k} | {k} | {s['seconds']:.1f} | {s['fit_seconds']:.1f} | {s['rss']:.0f} | {ev:.0f} |")
+    thr = ["| threads | fit: median s/fit | generation: samples/s | generation: peak MiB | FabricNet training step (batch 32) |",
            "|---|---|---|---|---|"]
     for nt, rate, rss, step in threads:
         s = summary(log.where(threads=nt))
-        thr.append(f"| {nt} | {s['seconds']:.1f} | {rate:.1f} | {rss:.0f} | {step or '–'} |")
+        thr.append(f"| {nt} | {s['fit_seconds']:.1f} | {rate:.1f} | {rss:.0f} | {step or '–'} |")
     p = plt()
     fig, ax = p.subplots(figsize=(6, 3.8), dpi=110)
     ax.plot([x[0] for x in pts], [x[1] for x in pts], "o-", label="seconds per fit")
