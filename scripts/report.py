@@ -124,6 +124,13 @@ class Log:
         return [r for r in self.rows.values() if all(r.get(k) == v for k, v in kw.items())]
 
 
+def open_step(ctx, name):
+    """A step's start time, folder and fit log."""
+    work = os.path.join(ctx.work, name)
+    os.makedirs(work, exist_ok=True)
+    return time.time(), work, Log(os.path.join(work, "fits.jsonl"))
+
+
 def fit_case(ctx, log, key, photo, truth, flags=(), scene=None, env=None, **tags):
     """Fit one photo (unless the log has it) and record errors, quality and cost."""
     if log.has(key):
@@ -215,10 +222,7 @@ ERROR_NOTE = ("Parameter error: for each fit, the mean over the 21 continuous pa
 
 def step_pareto(ctx):
     """Budgets and iteration counts against parameter error and time."""
-    t0 = time.time()
-    work = os.path.join(ctx.work, "pareto")
-    os.makedirs(work, exist_ok=True)
-    log = Log(os.path.join(work, "fits.jsonl"))
+    t0, work, log = open_step(ctx, "pareto")
     configs = [
         ("FabricNet alone (--no-refine)", ["--no-refine"]),
         ("--budget fast", ["--budget", "fast"]),
@@ -337,10 +341,7 @@ def failure(r):
 
 
 def step_hard(ctx):
-    t0 = time.time()
-    work = os.path.join(ctx.work, "hard")
-    os.makedirs(work, exist_ok=True)
-    log = Log(os.path.join(work, "fits.jsonl"))
+    t0, work, log = open_step(ctx, "hard")
     per = ctx.n(4, 1)
     for ci, (name, sampler) in enumerate(HARD):
         d = os.path.join(work, f"case{ci:02d}")
@@ -361,25 +362,17 @@ def step_hard(ctx):
     ordinary = ordinary_rows(ctx)
     lines = ["| set | fits | failure rate | pattern accuracy | parameter error | density (%) | roughness | diffuse | specular | median SSIM whole | flagged poor |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    allhard = []
-    for name, _ in HARD + [("ordinary (held-out set)", None)]:
-        rows = log.where(case=name) if _ is not None else ordinary
-        if _ is not None:
-            allhard += rows
+    def row(name, rows):
         s = summary(rows)
         fails = sum(failure(r) for r in rows)
-        lines.append(f"| {name} | {s['n']} | {100 * fails / max(s['n'], 1):.0f} % | "
-                     f"{100 * s['pattern']:.0f} % | {fmt(s['normalised'])} | "
-                     f"{fmt(s['err']['density'], '.2f')} | {fmt(s['err']['roughness'])} | "
-                     f"{fmt(s['err']['diffuse'])} | {fmt(s['err']['specular'])} | "
-                     f"{fmt(s['ssim_whole'])} | {s['poor']} |")
-    s = summary(allhard)
-    fails = sum(failure(r) for r in allhard)
-    lines.insert(len(lines) - 1, f"| **all hard cases** | {s['n']} | {100 * fails / max(s['n'], 1):.0f} % | "
-                 f"{100 * s['pattern']:.0f} % | {fmt(s['normalised'])} | "
-                 f"{fmt(s['err']['density'], '.2f')} | {fmt(s['err']['roughness'])} | "
-                 f"{fmt(s['err']['diffuse'])} | {fmt(s['err']['specular'])} | "
-                 f"{fmt(s['ssim_whole'])} | {s['poor']} |")
+        return (f"| {name} | {s['n']} | {100 * fails / max(s['n'], 1):.0f} % | "
+                f"{100 * s['pattern']:.0f} % | {fmt(s['normalised'])} | "
+                f"{fmt(s['err']['density'], '.2f')} | {fmt(s['err']['roughness'])} | "
+                f"{fmt(s['err']['diffuse'])} | {fmt(s['err']['specular'])} | "
+                f"{fmt(s['ssim_whole'])} | {s['poor']} |")
+    lines += [row(name, log.where(case=name)) for name, _ in HARD]
+    lines.append(row("**all hard cases**", [r for r in log.rows.values() if "case" in r]))
+    lines.append(row("ordinary (held-out set)", ordinary))
     body = f"""## Fit: hard cases
 
 {ctx.header("hard", time.time() - t0, log=log)} {per} fabrics per case, drawn by `fabricfit generate
@@ -437,10 +430,7 @@ numbers: {bad} had any. The same sampler, at 60 sets, is the test
 # ---------------------------------------------------------------- cylinder against plane
 
 def step_plane(ctx):
-    t0 = time.time()
-    work = os.path.join(ctx.work, "plane")
-    os.makedirs(work, exist_ok=True)
-    log = Log(os.path.join(work, "fits.jsonl"))
+    t0, work, log = open_step(ctx, "plane")
     scenes = {"cylinder": os.path.join(ROOT, "assets/scenes/cylinder.json"),
               "plane": os.path.join(ROOT, "assets/scenes/plane.json")}
     n = ctx.n(6, 1)
@@ -497,10 +487,7 @@ the photo it was fitted to, at 768² (whole) and 256² (centre crop). {ERROR_NOT
 # ---------------------------------------------------------------- rotation
 
 def step_rotation(ctx):
-    t0 = time.time()
-    work = os.path.join(ctx.work, "rotation")
-    os.makedirs(work, exist_ok=True)
-    log = Log(os.path.join(work, "fits.jsonl"))
+    t0, work, log = open_step(ctx, "rotation")
     base = load(os.path.join(ROOT, "assets/scenes/cylinder.json"))
     angles = [0, 5, 10, 20, 30, 45] if not ctx.quick else [0, 20, 45]
     n = ctx.n(3, 1)
@@ -540,6 +527,8 @@ def step_rotation(ctx):
         axes[1].plot([x[0] for x in pts], [x[2] for x in pts], "o-", label=mode)
     axes[0].set_ylabel("parameter error (median, normalised)")
     axes[1].set_ylabel("SSIM of the whole view (median)")
+    axes[0].set_ylim(0, 0.4)
+    axes[1].set_ylim(0, 1)
     for ax in axes:
         ax.set_xlabel("in-plane rotation of the sample on the cylinder (°)")
         ax.grid(True, alpha=0.3)
@@ -618,10 +607,7 @@ def degrade(src, dst, kind, strength, seed):
 
 
 def step_degrade(ctx):
-    t0 = time.time()
-    work = os.path.join(ctx.work, "degrade")
-    os.makedirs(work, exist_ok=True)
-    log = Log(os.path.join(work, "fits.jsonl"))
+    t0, work, log = open_step(ctx, "degrade")
     idx = png_indices(ctx, ctx.n(4, 1))
     for i in idx:
         fit_case(ctx, log, f"clean-{i}", eval_photo(ctx, i), eval_truth(ctx, i), kind="clean",
@@ -658,12 +644,15 @@ def step_degrade(ctx):
         ax2.plot([xs[k] for k in order], [ds[k] for k in order], "s--", color="tab:orange",
                  label="density error (%)")
         ax2.set_ylabel("median density error (%)", fontsize=8, color="tab:orange")
+        # From zero: with a few photos per point, small wiggles are noise, not trends.
+        ax.set_ylim(0, 1.15 * max(y for y in ys if y == y))
+        ax2.set_ylim(0, 1.15 * max(max(d for d in ds if d == d), 1.0))
         ax.set_title(label, fontsize=9)
         ax.set_ylabel("parameter error", fontsize=8)
         ax.grid(True, alpha=0.3)
         if kind == "jpeg":
             ax.invert_xaxis()
-    fig.suptitle("fit error against each phone degradation's strength (leftmost point: the clean photo)")
+    fig.suptitle("fit error against each degradation's strength (the clean photo: 0 / quality 100 / gain 1)")
     fig.tight_layout()
     fig.savefig(ctx.image("fit-degradations.png"))
     body = f"""## Fit: robustness to a real camera
@@ -704,10 +693,7 @@ def truth_value(t, name):
 
 
 def step_scaling(ctx):
-    t0 = time.time()
-    work = os.path.join(ctx.work, "scaling")
-    os.makedirs(work, exist_ok=True)
-    log = Log(os.path.join(work, "fits.jsonl"))
+    t0, work, log = open_step(ctx, "scaling")
     n = ctx.n(3, 1)
     sizes = [512, 1024, 2048, 3072] if not ctx.quick else [512, 1024]
     for size in sizes:
