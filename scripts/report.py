@@ -234,7 +234,7 @@ def step_pareto(ctx):
         ("--no-net", ["--no-net"]),
         ("--method lbfgs", ["--method", "lbfgs"]),
     ]
-    photos = list(range(ctx.n(5, 2)))
+    photos = list(range(ctx.n(5, 1)))
     for i in photos:
         for name, flags in configs:
             fit_case(ctx, log, f"{i:04d}-{name}", eval_photo(ctx, i), eval_truth(ctx, i), flags,
@@ -263,6 +263,10 @@ def step_pareto(ctx):
                                                   for y in pts)), key=lambda x: x[0])
         ax.plot([x[0] for x in front], [x[k] for x in front], "--", color="gray", lw=1)
         ax.set_xscale("log")
+        ticks = [t for t in (5, 8, 10, 15, 20, 30, 45, 60, 90, 120)
+                 if min(x[0] for x in pts) / 1.3 <= t <= max(x[0] for x in pts) * 1.3]
+        ax.set_xticks(ticks, [str(t) for t in ticks])
+        ax.minorticks_off()
         ax.set_xlabel("median wall seconds per `fabricfit fit` (3072² photo, 2 cores)")
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)
@@ -489,7 +493,7 @@ the photo it was fitted to, at 768² (whole) and 256² (centre crop). {ERROR_NOT
 def step_rotation(ctx):
     t0, work, log = open_step(ctx, "rotation")
     base = load(os.path.join(ROOT, "assets/scenes/cylinder.json"))
-    angles = [0, 5, 10, 20, 30, 45] if not ctx.quick else [0, 20, 45]
+    angles = [0, 5, 10, 20, 30, 45] if not ctx.quick else [0, 45]
     n = ctx.n(3, 1)
     for a in angles:
         scene = os.path.join(work, f"cylinder-{a}.json")
@@ -613,7 +617,7 @@ def step_degrade(ctx):
         fit_case(ctx, log, f"clean-{i}", eval_photo(ctx, i), eval_truth(ctx, i), kind="clean",
                  strength=0)
     for label, kind, strengths in DEGRADATIONS:
-        for s in strengths:
+        for s in (strengths if not ctx.quick else strengths[-1:]):
             for i in idx:
                 ext = "jpg" if kind == "jpeg" else "png"
                 photo = os.path.join(work, kind, f"{s}", f"{i:04d}.{ext}")
@@ -630,7 +634,7 @@ def step_degrade(ctx):
     fig, axes = p.subplots(2, 3, figsize=(12, 6.5), dpi=100)
     for ax, (label, kind, strengths) in zip(axes.flat, DEGRADATIONS):
         xs, ys, ds = [0 if kind not in ("jpeg", "white") else (100 if kind == "jpeg" else 1.0)], [clean["normalised"]], [clean["err"]["density"]]
-        for st in strengths:
+        for st in (strengths if not ctx.quick else strengths[-1:]):
             s = summary(log.where(kind=kind, strength=st))
             lines.append(f"| {label} | {st} | {100 * s['pattern']:.0f} % | {fmt(s['normalised'])} | "
                          f"{fmt(s['err']['density'], '.2f')} | {fmt(s['err']['roughness'])} | "
@@ -804,7 +808,7 @@ def step_real(ctx):
     work = os.path.join(ctx.work, "real")
     os.makedirs(work, exist_ok=True)
     scene = os.path.join(ctx.real, "scene.json")
-    lines = ["| photo | size | pattern (FabricNet) | SSIM whole | SSIM crop | crop, best shift | spectrum corr. | low-freq. rel. RMS | s | densities (/inch) | held by the uncertainty report | least certain (σ / span) |",
+    lines = ["| photo | size | pattern (start) | SSIM whole (4× down) | SSIM crop | crop, best shift | spectrum corr. | low-freq. rel. RMS | s | densities (/inch) | held by the uncertainty report | least certain (σ / span) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for f in sorted(os.listdir(ctx.real)):
         if not f.lower().endswith((".png", ".jpg", ".jpeg")):

@@ -3,7 +3,7 @@
 #
 #   scripts/report.sh [--quick] [--real DIR] [--retrain] [--work DIR] [STEP...]
 #
-#   --quick      a smaller run (about 25 minutes on 2 cores instead of about 5 hours); its
+#   --quick      a smaller run (about 20 minutes on 2 cores instead of about 3 hours); its
 #                numbers go to WORK/results.md and WORK/images/, docs/ is left alone
 #   --real DIR   also fit the real photos in DIR (with DIR/scene.json); nothing from them is
 #                written into the project but numbers
@@ -94,8 +94,8 @@ for step in "${steps[@]}"; do
       "$py" scripts/report.py "$work" "$results" "$images" $( ((quick)) && echo --quick) net-section ;;
     eval)
       if ((quick)); then
-        COUNT=8 MODES="default no-refine fast no-net best lbfgs" LIMIT_best=2 LIMIT_no_net=3 \
-          LIMIT_lbfgs=3 scripts/eval-fit.sh "$work/eval-fit" >/dev/null
+        COUNT=4 MODES="default no-refine fast no-net best lbfgs" LIMIT_fast=2 LIMIT_best=1 \
+          LIMIT_no_net=1 LIMIT_lbfgs=1 scripts/eval-fit.sh "$work/eval-fit" >/dev/null
       else
         COUNT=100 MODES="default no-refine fast no-net best lbfgs" LIMIT_fast=40 LIMIT_best=12 \
           LIMIT_no_net=15 LIMIT_lbfgs=15 scripts/eval-fit.sh "$work/eval-fit" >/dev/null
@@ -107,7 +107,7 @@ for step in "${steps[@]}"; do
     *)
       # The held-out set the fitting steps share.
       if [ ! -f "$work/eval-fit/set/dataset.json" ]; then
-        COUNT=$( ((quick)) && echo 8 || echo 100) MODES=default LIMIT_default=0 \
+        COUNT=$( ((quick)) && echo 4 || echo 100) MODES=default LIMIT_default=0 \
           scripts/eval-fit.sh "$work/eval-fit" >/dev/null
       fi
       "$py" scripts/report.py "$work" "$results" "$images" $( ((quick)) && echo --quick) "$step" ;;

@@ -62,41 +62,38 @@ fn main() {
                 cases += 1;
                 let f32_render = render_jacobian(&p, scene, &st, None).expect("valid parameters");
                 let f64_render = render_jacobian_f64(&p, scene, &st).expect("valid parameters");
-                let mut fail = |what: &str| {
-                    if first_failure.is_none() {
-                        first_failure = Some(format!("trial {trial}, {name}: {what}: {p:?}"));
-                    }
-                };
-                for (k, v) in f32_render.image.rgb.iter().enumerate() {
-                    pixels += 1;
-                    if v.iter().any(|x| !x.is_finite()) {
-                        bad_value += 1;
-                        fail("f32 value");
-                    } else if v.iter().any(|x| *x < 0.0) {
-                        negative += 1;
-                        fail("f32 negative value");
-                    }
-                    if f32_render.jacobian[k]
+                // (precision, value, all derivatives finite) for every pixel of both renders.
+                let f32_pixels =
+                    f32_render
+                        .image
+                        .rgb
                         .iter()
-                        .flatten()
-                        .any(|x| !x.is_finite())
-                    {
-                        bad_derivative += 1;
-                        fail("f32 derivative");
-                    }
-                }
-                for (v, d) in &f64_render {
+                        .zip(&f32_render.jacobian)
+                        .map(|(v, d)| {
+                            let finite = d.iter().flatten().all(|x| x.is_finite());
+                            ("f32", v.map(f64::from), finite)
+                        });
+                let f64_pixels = f64_render
+                    .iter()
+                    .map(|(v, d)| ("f64", *v, d.iter().flatten().all(|x| x.is_finite())));
+                for (precision, v, derivatives_finite) in f32_pixels.chain(f64_pixels) {
                     pixels += 1;
+                    let mut fail = |what: &str| {
+                        if first_failure.is_none() {
+                            first_failure =
+                                Some(format!("trial {trial}, {name}, {precision} {what}: {p:?}"));
+                        }
+                    };
                     if v.iter().any(|x| !x.is_finite()) {
                         bad_value += 1;
-                        fail("f64 value");
+                        fail("value");
                     } else if v.iter().any(|x| *x < 0.0) {
                         negative += 1;
-                        fail("f64 negative value");
+                        fail("negative value");
                     }
-                    if d.iter().flatten().any(|x| !x.is_finite()) {
+                    if !derivatives_finite {
                         bad_derivative += 1;
-                        fail("f64 derivative");
+                        fail("derivative");
                     }
                 }
             }

@@ -18,7 +18,7 @@ pub enum YarnKind {
 }
 
 impl YarnKind {
-    pub fn index(self) -> usize {
+    pub const fn index(self) -> usize {
         match self {
             YarnKind::Warp => 0,
             YarnKind::Weft => 1,

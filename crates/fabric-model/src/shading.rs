@@ -49,7 +49,22 @@ const LOCAL_VARIABLES: [(LocalSystem, Quantity); LOCAL_COUNT] = [
 pub const LOCAL_COUNT: usize = 13;
 
 /// The local variable `l` as a column of the global parameter vector, for each top yarn.
-pub const fn local_to_global(kind: YarnKind) -> [usize; LOCAL_COUNT] {
+/// A table lookup: the renderer calls it for every sample, and the search through the
+/// parameter table behind it cost a third of a Jacobian render (docs/results.md).
+#[inline]
+pub fn local_to_global(kind: YarnKind) -> [usize; LOCAL_COUNT] {
+    LOCAL_TO_GLOBAL[kind.index()]
+}
+
+/// [`local_to_global`] for both top yarns, evaluated at compile time.
+const LOCAL_TO_GLOBAL: [[usize; LOCAL_COUNT]; 2] = {
+    let mut t = [[0; LOCAL_COUNT]; 2];
+    t[YarnKind::Warp.index()] = columns_for(YarnKind::Warp);
+    t[YarnKind::Weft.index()] = columns_for(YarnKind::Weft);
+    t
+};
+
+const fn columns_for(kind: YarnKind) -> [usize; LOCAL_COUNT] {
     let mut g = [0; LOCAL_COUNT];
     let mut l = 0;
     while l < LOCAL_COUNT {
