@@ -58,10 +58,11 @@ class Ctx:
             rows = list(log.rows.values())
             seconds = sum(r.get("wall_s", 0) for r in rows)
             cost = f"{len(rows)} fits, {seconds / 60:.1f} min of fitting"
-        else:
+        elif seconds is not None:
             cost = f"{seconds / 60:.1f} min"
         return (f"Measured {time.strftime('%Y-%m-%d', time.gmtime())} on {machine()} with "
-                f"`scripts/report.sh{mode}` (step `{step}`: {cost}){extra}.")
+                f"`scripts/report.sh{mode}` (step `{step}`" + (f": {cost}" if log is not None or seconds is not None else "")
+                + f"){extra}.")
 
     def image(self, name):
         return os.path.join(self.images, name)
@@ -857,7 +858,7 @@ def step_net_section(ctx):
     clean = load(os.path.join(ctx.work, "net-clean.json"))
     body = f"""### The bundled weights, scored again
 
-{ctx.header("net", 0)[:-1]}: `fabricfit train --evaluate` on a freshly generated test set of
+{ctx.header("net", None)[:-1]}: `fabricfit train --evaluate` on a freshly generated test set of
 {clean['samples']} samples (seed 1001, never trained on), clean and `--degraded`; the training
 history is the bundled weights' own metadata (`assets/fabricnet/default.json`, rerun with
 `scripts/report.sh --retrain`). Speed: `scripts/bench-net.sh`.
@@ -878,7 +879,7 @@ def step_eval_section(ctx):
     tables = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "fit-results.py"),
                              ctx.eval_dir, *modes], check=True, capture_output=True,
                             text=True).stdout
-    body = f"""{ctx.header("eval", 0)[:-1]} (`scripts/eval-fit.sh`, modes {", ".join(modes)}).
+    body = f"""{ctx.header("eval", None)[:-1]} (`scripts/eval-fit.sh`, modes {", ".join(modes)}).
 
 {tables}"""
     replace_section(ctx.results, "report-eval", body)
