@@ -383,7 +383,7 @@ def step_hard(ctx):
 {ctx.header("hard", time.time() - t0, log=log)} {per} fabrics per case, drawn by `fabricfit generate
 --sampler` with the case's distribution narrowed to the edge of Table 2 (everything else as
 Table 2), rendered at 3072², 4 spp, fitted with the default settings; the ordinary set is
-the first fits of the held-out set (seed 5005). Contrasting warp and weft: drawn as Table 2,
+the default fits of the held-out set (seed 5005, the `eval` step). Contrasting warp and weft: drawn as Table 2,
 then the two yarns' diffuse colours set to opposite saturated colours (red/blue,
 yellow/purple, green/pink, white/black) with k_s = k_d^0.5. A failure is a fit a user would
 redo: the command failed, the fit is flagged poor, the pattern is wrong, or a density is off
@@ -805,10 +805,10 @@ def step_real(ctx):
     if not ctx.real or not os.path.isdir(ctx.real):
         print("report: real: no --real DIR given; the section is left as it is")
         return
-    t0 = time.time()
     work = os.path.join(ctx.work, "real")
     os.makedirs(work, exist_ok=True)
     scene = os.path.join(ctx.real, "scene.json")
+    fitting = 0.0
     lines = ["| photo | size | pattern (start) | SSIM whole (4× down) | SSIM crop | crop, best shift | spectrum corr. | low-freq. rel. RMS | s | densities (/inch) | held by the uncertainty report | least certain (σ / span) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for f in sorted(os.listdir(ctx.real)):
@@ -825,6 +825,7 @@ def step_real(ctx):
             with open(rep, "w") as fh:
                 fh.write(stdout.strip().splitlines()[-1])
         r = load(rep)
+        fitting += r["timings"]["total_s"]
         q = r["quality"]
         params = load(os.path.join(out, "params.json"))
         held = ", ".join(h["name"] for h in r["held"]) or "none"
@@ -835,9 +836,9 @@ def step_real(ctx):
                      f"{q['ssim_crop']:.3f} | {q['ssim_crop_best_shift']:.3f} | "
                      f"{q['spectrum_correlation']:.3f} | {q['low_frequency_relative_rms']:.3f} | "
                      f"{r['timings']['total_s']:.1f} | {params['warp']['density']:.0f} × {params['weft']['density']:.0f} | {held} | {least} |")
-    body = f"""## Fit: real photos (numbers only)
+    body = f"""### The fits (numbers only)
 
-{ctx.header("real", time.time() - t0, " with `--real` pointing at the photos and their scene")}
+{ctx.header("real", fitting, " with `--real` pointing at the photos and their scene")}
 Each photo is fitted with the scene it was taken with and the default settings. The photos'
 licence does not allow copying them, so neither they nor any image made from them is in the
 project.
