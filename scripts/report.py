@@ -18,7 +18,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from fitlib import QUANTITIES, UNITS, errors, load, median, pct, replace_section  # noqa: E402
+from fitlib import QUANTITIES, errors, load, median, pct, replace_section  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PATTERNS = ["plain", "twill", "twill-90", "satin", "satin-90"]
