@@ -3,7 +3,7 @@
 #
 #   scripts/report.sh [--quick] [--real DIR] [--retrain] [--work DIR] [STEP...]
 #
-#   --quick      a smaller run (about 20 minutes on 2 cores instead of about 3 hours); its
+#   --quick      a smaller run (17 minutes on 2 cores instead of about 3 hours); its
 #                numbers go to WORK/results.md and WORK/images/, docs/ is left alone
 #   --real DIR   also fit the real photos in DIR (with DIR/scene.json); nothing from them is
 #                written into the project but numbers
