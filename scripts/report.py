@@ -279,7 +279,7 @@ def step_pareto(ctx):
 {ctx.header("pareto", time.time() - t0, log=log)} The same {len(photos)} held-out photos (seed 5005,
 3072², 4 spp) fitted with each setting, one fit at a time. "s/command" is the wall time of
 the whole `fabricfit fit` command (decoding the 3072² photo and writing the 3072² render and
-comparison images included, about 5 s); "s/fit" is the report's own `timings.total_s`
+comparison images included, about 3 s); "s/fit" is the report's own `timings.total_s`
 (registration to the quality measures), the figure the other tables use. {ERROR_NOTE}
 
 {chr(10).join(lines)}
