@@ -19,10 +19,13 @@ SEED=5005
 cargo build --release --locked -q
 mkdir -p "$WORK/photos"
 # A copy of the binary: rebuilding the checkout mid-run must not change what is measured.
-[ -x "$WORK/fabricfit" ] || cp target/release/fabricfit "$WORK/fabricfit"
+# Its commit is recorded when it is copied (a resumed run keeps both).
+if [ ! -x "$WORK/fabricfit" ]; then
+  cp target/release/fabricfit "$WORK/fabricfit"
+  git rev-parse --short HEAD > "$WORK/commit" 2>/dev/null || true
+fi
 BIN=$PWD/$WORK/fabricfit
 case $WORK in /*) BIN=$WORK/fabricfit ;; esac
-git rev-parse --short HEAD > "$WORK/commit" 2>/dev/null || true
 start=$(date +%s)
 $BIN generate "$WORK/set" --count "$COUNT" --seed $SEED --quiet
 # Photos.

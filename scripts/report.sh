@@ -63,8 +63,11 @@ cargo build --release --locked -q
 cargo build --release --locked -q -p fabric-model --example sweep_finite --example bench_render
 cargo build --release --locked -q -p fabric-net --example bench_net
 # A copy of the binary: rebuilding the checkout mid-run must not change what is measured.
-[ -x "$work/fabricfit" ] || cp target/release/fabricfit "$work/fabricfit"
-git rev-parse --short HEAD > "$work/commit" 2>/dev/null || true
+# Its commit is recorded when it is copied (a resumed run keeps both).
+if [ ! -x "$work/fabricfit" ]; then
+  cp target/release/fabricfit "$work/fabricfit"
+  git rev-parse --short HEAD > "$work/commit" 2>/dev/null || true
+fi
 
 if ((retrain)); then
   log "retraining the bundled FabricNet weights"
