@@ -15,7 +15,7 @@ use crate::spectrum::{
 };
 use crate::uncertainty::{laplace, to_hold, Held, Uncertainty};
 use fabric_data::image_io::encode;
-use fabric_model::param_table::{Quantity, CONTINUOUS};
+use fabric_model::param_table::{index_of, Quantity, System, CONTINUOUS};
 use fabric_model::params::PatternSpec;
 use fabric_model::params::MAX_NOISE_LEVEL;
 use fabric_model::scene::Surface;
@@ -387,20 +387,30 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         .as_ref()
         .and_then(|g| measure(&ps, g, &|x, y| luminance(photo.bilinear(x, y)) as f64));
     let mut spectra: Vec<Option<DensityEstimate>> = Vec::new();
+    let density_held = [System::Warp, System::Weft].map(|y| {
+        opts.hold
+            .iter()
+            .any(|h| h.0 == index_of(y, Quantity::Density))
+    });
     for (p, _) in starts.iter_mut() {
         let mut est = None;
         if let (Some(g), Some(m)) = (&geometry, &photo_marginals) {
             let valid = |d: f64| d.is_finite() && (30.0..=500.0).contains(&d);
+            // A density given with --hold is neither measured nor octave-checked.
             let apply = |p: &mut FabricParams, e: &DensityEstimate| {
-                if e.correlation[0] > 0.3 && valid(e.warp_density) {
+                if !density_held[0] && e.correlation[0] > 0.3 && valid(e.warp_density) {
                     p.warp.density = e.warp_density;
                 }
-                if e.correlation[1] > 0.3 && valid(e.weft_density) {
+                if !density_held[1] && e.correlation[1] > 0.3 && valid(e.weft_density) {
                     p.weft.density = e.weft_density;
                 }
             };
-            p.warp.density = p.warp.density.clamp(45.0, 335.0);
-            p.weft.density = p.weft.density.clamp(45.0, 335.0);
+            if !density_held[0] {
+                p.warp.density = p.warp.density.clamp(45.0, 335.0);
+            }
+            if !density_held[1] {
+                p.weft.density = p.weft.density.clamp(45.0, 335.0);
+            }
             let range = if net.is_some() {
                 (0.6, 1.0 / 0.6)
             } else {
@@ -416,8 +426,15 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             // lattice decides among ×½, ×1, ×2 per axis (`spectrum::lattice_match`).
             let base = p.clone();
             let mut best = (f64::MIN, base.clone());
-            for fw in [1.0, 0.5, 2.0] {
-                for ft in [1.0, 0.5, 2.0] {
+            let factors = |held: bool| {
+                if held {
+                    &[1.0][..]
+                } else {
+                    &[1.0, 0.5, 2.0][..]
+                }
+            };
+            for &fw in factors(density_held[0]) {
+                for &ft in factors(density_held[1]) {
                     let mut q = base.clone();
                     q.warp.density *= fw;
                     q.weft.density *= ft;
@@ -439,7 +456,6 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
                 }
             }
         }
-        apply_hold(p);
         spectra.push(est);
     }
     timings.spectrum_s += t.elapsed().as_secs_f64();
