@@ -8,8 +8,9 @@
 #   COUNT=100 MODES="default no-refine fast no-net best lbfgs" scripts/eval-fit.sh
 #   LIMIT_best=40 ...                           (fit only the first 40 photos in mode best)
 #
-# Writes WORK_DIR/MODE.jsonl (one report per photo) and WORK_DIR/summary.md (the tables of
-# docs/results.md, by scripts/fit-results.py).
+# Writes WORK_DIR/MODE.jsonl (one report per photo, each with its "truth" check: the loss
+# at the true parameters, the novel-view error and the verdict) and WORK_DIR/summary.md (the
+# tables of docs/results.md, by scripts/fit-results.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK=${1:-data/eval-fit}
@@ -55,8 +56,10 @@ for mode in $MODES; do
   for ((i = 0; i < limit && i < COUNT; i++)); do
     ext=png; if (( i % 4 == 3 )); then ext=jpg; fi
     photo=$(printf "%s/photos/%04d.%s" "$WORK" "$i" "$ext")
+    params=$(printf "%s/set/samples/%05d/%08d.json" "$WORK" $((i / 1000)) "$i")
     grep -q "\"photo\":\"$photo\"" "$out" && continue
-    line=$($BIN fit "$photo" -o "$WORK/fits/$mode/$i" --json --quiet "${flags[@]}") || { echo "eval-fit: $mode $photo failed" >&2; continue; }
+    # --truth: the report judges the objective and the search at the true parameters.
+    line=$($BIN fit "$photo" -o "$WORK/fits/$mode" --truth "$params" --json --quiet "${flags[@]}") || { echo "eval-fit: $mode $photo failed" >&2; continue; }
     echo "$line" >> "$out"
     echo "eval-fit: $mode $i done"
   done

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Tables of scripts/eval-fit.sh: per mode, the median seconds per fit, the pattern accuracy,
 the median and 90th-percentile error of each parameter in natural units (densities in
-percent), and the median SSIMs. Standard library only.
+percent), the median SSIMs, and the truth check (verdicts, novel-view error, the loss at the
+truth over the fit's). Standard library only.
 
     scripts/fit-results.py WORK_DIR MODE...
 """
@@ -36,7 +37,15 @@ def summarise(work, mode):
     hits = 0
     times, ssim_w, ssim_c, ssim_s, spec = [], [], [], [], []
     poor = 0
+    verdicts, novel, novel_spec, ratio, norm_err = {}, [], [], [], []
     for r in rows:
+        t_check = r.get("truth")
+        if t_check:
+            verdicts[t_check["verdict"]] = verdicts.get(t_check["verdict"], 0) + 1
+            novel.append(t_check["novel_view"]["relative_rms"])
+            novel_spec.append(t_check["novel_view"]["spectrum_correlation"])
+            ratio.append(t_check["loss"] / max(t_check["fit_loss"], 1e-12))
+            norm_err.append(t_check["normalised_error"])
         i = int(os.path.basename(r["photo"]).split(".")[0])
         t, f = truth(work, i), fitted(r)
         hits += t["pattern"] == f["pattern"]
@@ -53,7 +62,8 @@ def summarise(work, mode):
         "accuracy": hits / len(rows), "errs": errs,
         "ssim_whole": statistics.median(ssim_w), "ssim_crop": statistics.median(ssim_c),
         "ssim_shift": statistics.median(ssim_s), "spectrum": statistics.median(spec),
-        "poor": poor,
+        "poor": poor, "verdicts": verdicts, "novel": novel, "novel_spec": novel_spec,
+        "ratio": ratio, "norm_err": norm_err,
     }
 
 
@@ -65,6 +75,24 @@ def main():
     for s in res:
         print(f"| {s['mode']} | {s['n']} | {s['time']:.1f} | {s['accuracy']*100:.1f} % | {s['ssim_whole']:.3f} | {s['ssim_crop']:.3f} | {s['ssim_shift']:.3f} | {s['spectrum']:.3f} | {s['poor']} |")
     print()
+    if any(s["novel"] for s in res):
+        print("The truth check (report.json \"truth\"): verdicts, the novel-view error (8×8-averaged "
+              "linear relative RMS; median / 90th percentile), its log-spectrum correlation, the loss "
+              "at the truth over the fit's loss, and the normalised parameter error:")
+        print()
+        print("| mode | agree | search | objective | novel-view error | novel-view spectrum corr. | truth / fit loss (median) | normalised parameter error |")
+        print("|---|---|---|---|---|---|---|---|")
+        for s in res:
+            if not s["novel"]:
+                continue
+            n = len(s["novel"])
+            v = s["verdicts"]
+            cell = lambda k: f"{v.get(k, 0)} ({v.get(k, 0) / n * 100:.0f} %)"
+            print(f"| {s['mode']} | {cell('agree')} | {cell('search')} | {cell('objective')} | "
+                  f"{pct(s['novel'], 0.5) * 100:.1f} % / {pct(s['novel'], 0.9) * 100:.1f} % | "
+                  f"{statistics.median(s['novel_spec']):.3f} | {statistics.median(s['ratio']):.2f} | "
+                  f"{statistics.median(s['norm_err']):.3f} |")
+        print()
     qs, units = QUANTITIES, UNITS
     print("Median / 90th-percentile absolute error (warp and weft pooled; colour channels pooled):")
     print()

@@ -71,16 +71,22 @@ pub struct FitArgs {
           value_parser = parse_rotation)]
     pub rotation: Option<f64>,
     /// Hold a parameter at a known value instead of fitting it (repeatable), e.g.
-    /// --hold warp.density=120; names as in params.json (docs/params.md).
+    /// --hold warp.density=120 or --hold noise_level=3; names as in params.json
+    /// (docs/params.md).
     #[arg(long = "hold", value_name = "NAME=VALUE", value_parser = parse_hold)]
-    pub hold: Vec<(usize, f64)>,
+    pub hold: Vec<Hold>,
+    /// Hold the weave: a built-in pattern name (plain, twill, twill-90, satin, satin-90) or a
+    /// JSON file with a draft ({"draft": [[1, 0], [0, 1]]}, rows = wefts, 1 = warp on top).
+    #[arg(long, value_name = "NAME|DRAFT.json")]
+    pub pattern: Option<String>,
     /// Refinement iterations per candidate (default: the budget's).
     #[arg(long, hide = true)]
     pub iterations: Option<u64>,
     /// Weight of the texture term (default 0.3).
     #[arg(long, hide = true)]
     pub texture_weight: Option<f64>,
-    /// Known parameters to print beside the recovered ones (a synthetic photo's truth).
+    /// The true parameters of a synthetic photo: printed beside the recovered ones, and the
+    /// report judges the fit at them (report.json's "truth": loss, errors, verdict).
     #[arg(long)]
     pub truth: Option<PathBuf>,
     /// Seed of the render sample patterns.
@@ -286,23 +292,47 @@ fn parse_rotation(s: &str) -> Result<f64, String> {
     }
 }
 
-/// `NAME=VALUE` for one continuous parameter, checked against its valid range.
-fn parse_hold(s: &str) -> Result<(usize, f64), String> {
+/// A parameter given with `--hold`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Hold {
+    /// (index into `CONTINUOUS`, value).
+    Continuous(usize, f64),
+    NoiseLevel(i64),
+}
+
+/// `NAME=VALUE` for one continuous parameter or the noise level, checked against its valid
+/// range.
+fn parse_hold(s: &str) -> Result<Hold, String> {
     use fabric_model::param_table::CONTINUOUS;
+    use fabric_model::params::MAX_NOISE_LEVEL;
     let (name, value) = s
         .split_once('=')
         .ok_or_else(|| format!("\"{s}\" is not NAME=VALUE (e.g. warp.density=120)"))?;
     let name = name.trim();
+    if name == "noise_level" {
+        return match value.trim().parse::<i64>() {
+            Ok(q) if (0..=MAX_NOISE_LEVEL as i64).contains(&q) => Ok(Hold::NoiseLevel(q)),
+            _ => Err(format!(
+                "noise_level must be a whole number in 0..={MAX_NOISE_LEVEL}, not \"{}\"",
+                value.trim()
+            )),
+        };
+    }
     let i = CONTINUOUS
         .iter()
         .position(|c| c.name == name)
         .ok_or_else(|| {
             let names: Vec<&str> = CONTINUOUS.iter().map(|c| c.name).collect();
-            format!("no parameter \"{name}\"; one of {}", names.join(", "))
+            format!(
+                "no parameter \"{name}\"; one of noise_level, {}",
+                names.join(", ")
+            )
         })?;
     let spec = &CONTINUOUS[i];
     match value.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() && (spec.valid.min..=spec.valid.max).contains(&v) => Ok((i, v)),
+        Ok(v) if v.is_finite() && (spec.valid.min..=spec.valid.max).contains(&v) => {
+            Ok(Hold::Continuous(i, v))
+        }
         _ => Err(format!(
             "{name} must be a number in {}..={}, not \"{}\"",
             spec.valid.min,

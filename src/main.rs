@@ -4,6 +4,7 @@ mod cli;
 mod commands;
 mod io;
 mod plot;
+mod results_dir;
 mod ui;
 
 use clap::Parser;
@@ -45,17 +46,10 @@ fn main() -> ExitCode {
 }
 
 /// The code version recorded with trained weights: the crate version and, when built from
-/// a git checkout, its commit.
+/// a git checkout, its commit (read by build.rs at build time, never at run time).
 pub fn code_version() -> String {
-    let commit = std::process::Command::new("git")
-        .args(["rev-parse", "--short", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
-    match commit {
-        Some(c) => format!("{} ({c})", env!("CARGO_PKG_VERSION")),
-        None => env!("CARGO_PKG_VERSION").to_string(),
+    match option_env!("FABRICFIT_COMMIT") {
+        Some(c) if !c.is_empty() => format!("{} ({c})", env!("CARGO_PKG_VERSION")),
+        _ => env!("CARGO_PKG_VERSION").to_string(),
     }
 }

@@ -1,17 +1,19 @@
 //! `fabricfit fit`: photos in, a folder of results per photo out (params.json, scene.json,
 //! render.png, compare.png, report.json), written whole or not at all.
 
-use crate::cli::{BudgetArg, FitArgs, MethodArg};
-use crate::commands::train::default_weights;
+use crate::cli::{BudgetArg, FitArgs, Hold, MethodArg};
+use crate::commands::train::bundled_weights;
 use crate::io;
+use crate::results_dir;
 use crate::ui;
 use anyhow::{bail, Context, Result};
-use fabric_data::image_io::{encode, TEMP_PREFIX};
+use fabric_data::image_io::encode;
 use fabric_fit::fit::Progress as FitProgress;
 
-use fabric_fit::{fit, Budget, FitOptions, FitResult, Method, Photo};
+use fabric_fit::{fit, Budget, FitOptions, FitResult, Method, Photo, Verdict};
 use fabric_model::param_table::CONTINUOUS;
-use fabric_model::{render, FabricParams, RenderSettings, Scene};
+use fabric_model::params::PatternSpec;
+use fabric_model::{render, BuiltinPattern, FabricParams, RenderSettings, Scene};
 use fabric_net::Predictor;
 use std::path::{Path, PathBuf};
 
@@ -22,16 +24,28 @@ pub fn run(args: &FitArgs) -> Result<()> {
         Some(p) => Some(io::read_params(p)?),
         None => None,
     };
+    let pattern = match &args.pattern {
+        Some(p) => Some(read_pattern(p)?),
+        None => None,
+    };
     let predictor = if args.no_net {
         None
     } else {
-        let w = args.weights.clone().unwrap_or_else(default_weights);
-        Some(Predictor::load(&w).with_context(|| format!("FabricNet weights {}", w.display()))?)
+        Some(match &args.weights {
+            Some(w) => Predictor::load(w)
+                .with_context(|| format!("FabricNet weights {}", w.display()))?,
+            None => bundled_weights()?,
+        })
     };
     let outputs = output_dirs(args)?;
     let mut failed = 0;
     for (photo, out) in args.photos.iter().zip(&outputs) {
-        if let Err(e) = fit_one(args, &scene, predictor.as_ref(), truth.as_ref(), photo, out) {
+        let given = Given {
+            predictor: predictor.as_ref(),
+            truth: truth.as_ref(),
+            pattern: pattern.as_ref(),
+        };
+        if let Err(e) = fit_one(args, &scene, &given, photo, out) {
             if args.photos.len() == 1 {
                 return Err(e);
             }
@@ -48,23 +62,58 @@ pub fn run(args: &FitArgs) -> Result<()> {
     Ok(())
 }
 
-/// One output folder per photo, decided (and checked) before any work.
+/// What every photo's fit shares.
+struct Given<'a> {
+    predictor: Option<&'a Predictor>,
+    truth: Option<&'a FabricParams>,
+    pattern: Option<&'a PatternSpec>,
+}
+
+/// `--pattern`: a built-in name, or a JSON file with {"draft": [[…]]} (or the bare array).
+fn read_pattern(arg: &str) -> Result<PatternSpec> {
+    if let Some(b) = BuiltinPattern::from_name(arg) {
+        return Ok(PatternSpec::Builtin(b));
+    }
+    let path = Path::new(arg);
+    if !path.exists() {
+        let names: Vec<&str> = BuiltinPattern::ALL.iter().map(|b| b.name()).collect();
+        bail!(
+            "--pattern {arg}: neither a built-in pattern ({}) nor a draft file",
+            names.join(", ")
+        );
+    }
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read the draft file {}", path.display()))?;
+    let value: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("{}: not JSON ({e})", path.display()))?;
+    let value = if value.is_array() {
+        serde_json::json!({ "draft": value })
+    } else {
+        value
+    };
+    let spec: PatternSpec = serde_json::from_value(value).map_err(|e| {
+        anyhow::anyhow!("{}: not a draft ({e}); write {{\"draft\": [[1, 0], [0, 1]]}}", path.display())
+    })?;
+    spec.compile()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(spec)
+}
+
+/// One results folder per photo, decided (and checked) before any work: PHOTO.fit/ beside
+/// the photo, or inside the folder given with -o (created if needed, never removed).
 fn output_dirs(args: &FitArgs) -> Result<Vec<PathBuf>> {
-    let stem = |p: &Path| -> String {
-        p.file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or("photo")
-            .to_string()
+    let name = |p: &Path| -> String {
+        let stem = p.file_stem().and_then(|s| s.to_str()).unwrap_or("photo");
+        format!("{stem}.fit")
     };
-    let dirs: Vec<PathBuf> = match (&args.output, args.photos.len()) {
-        (Some(o), 1) => vec![o.clone()],
-        (Some(o), _) => args.photos.iter().map(|p| o.join(stem(p))).collect(),
-        (None, _) => args
-            .photos
-            .iter()
-            .map(|p| p.with_file_name(format!("{}.fit", stem(p))))
-            .collect(),
-    };
+    let dirs: Vec<PathBuf> = args
+        .photos
+        .iter()
+        .map(|p| match &args.output {
+            Some(o) => o.join(name(p)),
+            None => p.with_file_name(name(p)),
+        })
+        .collect();
     for (i, d) in dirs.iter().enumerate() {
         if dirs[..i].contains(d) {
             bail!(
@@ -73,7 +122,17 @@ fn output_dirs(args: &FitArgs) -> Result<Vec<PathBuf>> {
             );
         }
     }
-    if let (Some(o), true) = (&args.output, args.photos.len() > 1) {
+    if let Some(o) = &args.output {
+        if o.exists() && !o.is_dir() {
+            bail!("-o {}: a file of that name exists; give a folder", o.display());
+        }
+    }
+    for d in &dirs {
+        if d.parent().is_none_or(|p| p.is_dir()) {
+            results_dir::check_destination(d)?;
+        }
+    }
+    if let Some(o) = &args.output {
         std::fs::create_dir_all(o).with_context(|| format!("cannot create {}", o.display()))?;
     }
     Ok(dirs)
@@ -82,13 +141,11 @@ fn output_dirs(args: &FitArgs) -> Result<Vec<PathBuf>> {
 fn fit_one(
     args: &FitArgs,
     scene: &Scene,
-    predictor: Option<&Predictor>,
-    truth: Option<&FabricParams>,
+    given: &Given,
     photo_path: &Path,
     out: &Path,
 ) -> Result<()> {
-    io::check_output_dir(out)?;
-    remove_stale_temps(&io::parent_dir(out));
+    results_dir::check_destination(out)?;
     let photo = Photo::load(photo_path, scene.image.encoding)?;
 
     let bar = ui::progress(100, "fit", args.quiet);
@@ -108,6 +165,7 @@ fn fit_one(
         };
         bar.set_detail(format!("{} {cand} {} {loss}", p.stage, p.evaluations));
     };
+    let (hold, noise_level) = split_holds(&args.hold);
     let opts = FitOptions {
         budget: match args.budget {
             BudgetArg::Fast => Budget::Fast,
@@ -119,19 +177,22 @@ fn fit_one(
             MethodArg::Lbfgs => Method::Lbfgs,
         },
         seed: args.seed,
-        predictor,
+        predictor: given.predictor,
         fit_gain: !args.fixed_gain,
         iterations: args.iterations,
         texture_weight: args.texture_weight,
         no_refine: args.no_refine,
         rotation_deg: args.rotation,
-        hold: args.hold.clone(),
+        hold,
+        pattern: given.pattern.cloned(),
+        noise_level,
+        truth: given.truth,
         progress: Some(&on_progress),
     };
     let result = fit(&photo, scene, &opts)?;
     bar.set_position(96);
     bar.set_detail("writing".into());
-    write_outputs(&result, &photo, photo_path, out, args.seed)?;
+    results_dir::write(out, |dir| write_results(&result, &photo, photo_path, dir, args.seed))?;
     bar.finish_and_clear();
 
     let r = &result.report;
@@ -139,7 +200,7 @@ fn fit_one(
         ui::note(args.quiet, &format!("warning: {w}"));
     }
     if !args.quiet {
-        eprintln!("{}", summary(&result, truth, photo_path, out));
+        eprintln!("{}", summary(&result, given.truth, photo_path, out));
     }
     if args.json {
         let mut v = serde_json::to_value(r)?;
@@ -150,73 +211,41 @@ fn fit_one(
     Ok(())
 }
 
-/// Leftover temporary folders of interrupted fits (their process is gone).
-fn remove_stale_temps(dir: &Path) {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().to_string();
-        let Some(rest) = name.strip_prefix(TEMP_PREFIX) else {
-            continue;
-        };
-        let pid = rest.split('-').next().and_then(|p| p.parse::<u32>().ok());
-        if let Some(pid) = pid {
-            if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
-                let _ = std::fs::remove_dir_all(e.path());
-            }
+/// `--hold` values: the continuous ones, and the noise level.
+fn split_holds(holds: &[Hold]) -> (Vec<(usize, f64)>, Option<i64>) {
+    let mut continuous = Vec::new();
+    let mut noise = None;
+    for h in holds {
+        match *h {
+            Hold::Continuous(i, v) => continuous.push((i, v)),
+            Hold::NoiseLevel(q) => noise = Some(q),
         }
     }
+    (continuous, noise)
 }
 
-/// Everything into a temporary folder beside the output, then one rename: an interrupted
-/// fit leaves no half-written results under the output's name.
-fn write_outputs(
+/// The results, into the (temporary) folder `dir`.
+fn write_results(
     res: &FitResult,
     photo: &Photo,
     photo_path: &Path,
-    out: &Path,
+    dir: &Path,
     seed: u64,
 ) -> Result<()> {
-    let parent = io::parent_dir(out);
-    let name = out.file_name().and_then(|n| n.to_str()).unwrap_or("fit");
-    let tmp = parent.join(format!("{TEMP_PREFIX}{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-    let written = (|| -> Result<()> {
-        std::fs::write(tmp.join("params.json"), res.params.to_json_pretty() + "\n")?;
-        std::fs::write(tmp.join("scene.json"), res.scene.to_json_pretty() + "\n")?;
-        let mut report = serde_json::to_value(&res.report)?;
-        report["photo"] = photo_path.display().to_string().into();
-        std::fs::write(
-            tmp.join("report.json"),
-            serde_json::to_string_pretty(&report)? + "\n",
-        )?;
-        let ps = res.scene.prepare()?;
-        let st = RenderSettings::full(&ps, 2, seed);
-        let img = render(&res.params, &ps, &st, None)?;
-        io::write_png(
-            &img,
-            ps.scene.image.encoding,
-            false,
-            &tmp.join("render.png"),
-        )?;
-        let cmp = comparison(photo, &img, ps.scene.image.encoding);
-        io::write_rgb_png(&cmp, &tmp.join("compare.png"))?;
-        Ok(())
-    })();
-    if let Err(e) = written {
-        let _ = std::fs::remove_dir_all(&tmp);
-        return Err(e.context(format!("cannot write the results to {}", out.display())));
-    }
-    if out.exists() {
-        let old = parent.join(format!("{TEMP_PREFIX}{}-old-{name}", std::process::id()));
-        std::fs::rename(out, &old).with_context(|| format!("cannot replace {}", out.display()))?;
-        std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
-        let _ = std::fs::remove_dir_all(&old);
-    } else {
-        std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
-    }
+    std::fs::write(dir.join("params.json"), res.params.to_json_pretty() + "\n")?;
+    std::fs::write(dir.join("scene.json"), res.scene.to_json_pretty() + "\n")?;
+    let mut report = serde_json::to_value(&res.report)?;
+    report["photo"] = photo_path.display().to_string().into();
+    std::fs::write(
+        dir.join("report.json"),
+        serde_json::to_string_pretty(&report)? + "\n",
+    )?;
+    let ps = res.scene.prepare()?;
+    let st = RenderSettings::full(&ps, 2, seed);
+    let img = render(&res.params, &ps, &st, None)?;
+    io::write_png(&img, ps.scene.image.encoding, false, &dir.join("render.png"))?;
+    let cmp = comparison(photo, &img, ps.scene.image.encoding);
+    io::write_rgb_png(&cmp, &dir.join("compare.png"))?;
     Ok(())
 }
 
@@ -331,5 +360,19 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
         }
     }
     s += &format!("\n  {:<24} {:>10.4}", "gain", r.gain);
+    if let Some(t) = &r.truth {
+        s += &format!(
+            "\n  at the truth: loss {:.4} against the fit's {:.4}; novel view differs by {:.1} % (spectrum correlation {:.3}): {}",
+            t.loss,
+            t.fit_loss,
+            t.novel_view.relative_rms * 100.0,
+            t.novel_view.spectrum_correlation,
+            match t.verdict {
+                Verdict::Agree => "the fit agrees with the truth",
+                Verdict::Search => "the search missed the truth (its loss is lower)",
+                Verdict::Objective => "the objective prefers the fit's wrong fabric",
+            }
+        );
+    }
     s
 }

@@ -8,12 +8,21 @@ use fabric_net::augment::Degradation;
 use fabric_net::checkpoint::EpochRecord;
 use fabric_net::train::{train, Observer, StepInfo, TrainOptions};
 use fabric_net::{NetConfig, Predictor};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 
-/// The bundled default weights, relative to the checkout (see assets/fabricnet/).
-pub fn default_weights() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/fabricnet/default.safetensors")
+/// The default weights (assets/fabricnet/default.*), built into the binary so that an
+/// installed `fabricfit` finds them from any folder.
+const BUNDLED_WEIGHTS: &[u8] = include_bytes!("../../assets/fabricnet/default.safetensors");
+const BUNDLED_META: &str = include_str!("../../assets/fabricnet/default.json");
+
+pub fn bundled_weights() -> Result<Predictor> {
+    Predictor::from_bytes(
+        BUNDLED_WEIGHTS,
+        BUNDLED_META,
+        Path::new("the bundled FabricNet weights"),
+    )
+    .context("the bundled FabricNet weights")
 }
 
 struct Progress {
@@ -154,8 +163,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
 }
 
 fn evaluate(args: &TrainArgs, dataset: &Path) -> Result<()> {
-    let weights = args.weights.clone().unwrap_or_else(default_weights);
-    let predictor = Predictor::load(&weights).context("cannot load FabricNet weights")?;
+    let predictor = match &args.weights {
+        Some(w) => Predictor::load(w).context("cannot load FabricNet weights")?,
+        None => bundled_weights()?,
+    };
     let bar = Mutex::new(None::<ui::Progress>);
     let degrade = Degradation::default();
     let eval = fabric_net::evaluate::evaluate(

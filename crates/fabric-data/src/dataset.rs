@@ -129,6 +129,7 @@ impl ViewSpec {
                 height: self.whole.size,
                 spp: self.whole.spp,
                 seed: render_seed,
+                clamp: None,
             },
             View::Crop => {
                 let h = self.crop.size as f64 * 0.5;
@@ -143,6 +144,7 @@ impl ViewSpec {
                     height: self.crop.size,
                     spp: self.crop.spp,
                     seed: render_seed ^ 0x00c0_ffee,
+                    clamp: None,
                 }
             }
         }

@@ -1,53 +1,44 @@
-//! The pipeline of `fabricfit fit`: register the camera, start from FabricNet's candidates
-//! (or from the spectrum and image statistics), measure the densities and the rotation from
-//! the spectrum, refine each candidate through the differentiable renderer, search the noise
-//! level, and hold what the photo cannot tell (docs/fit.md).
+//! The pipeline of `fabricfit fit` (docs/fit.md), as named stages:
+//!
+//! 1. [`register_camera`]: the camera from the cylinder's silhouette;
+//! 2. [`sample_rotation`]: the sample's in-plane rotation from the spectrum;
+//! 3. [`starts`]: FabricNet's candidates (or every pattern at its defaults);
+//! 4. [`measure_densities`]: the yarn densities of each start from the spectrum;
+//! 5. [`keep_candidates`]: the starts worth refining;
+//! 6. [`refine_candidate`]: Gauss–Newton (or L-BFGS), the noise level, a polish;
+//! 7. [`choose`]: the pattern, the loss against FabricNet's prior;
+//! 8. [`hold_unconstrained`]: hold what the photo cannot tell, if that costs no fit;
+//! 9. [`check_truth`]: on a synthetic photo, the objective at the truth;
+//! 10. [`quality`]: how the answer compares with the photo.
 
 use crate::error::{FitError, Result};
 use crate::metrics::{best_shift_ssim, spectrum_correlation, ssim};
-use crate::objective::{crop_window, LossSettings, Objective, Terms};
+use crate::novel::novel_view_error;
+use crate::objective::{crop_window, Objective};
 use crate::optimise::{refine, Method, Refined};
 use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, Registration};
 use crate::reparam::Layout;
-use crate::spectrum::{
-    estimate_densities, estimate_rotation, lattice_match, measure, patch_geometry, DensityEstimate,
+pub use crate::report::{
+    Budget, CandidateReport, Plan, Quality, Report, RotationInfo, StartInfo, Timings, TruthCheck,
+    Verdict,
 };
-use crate::uncertainty::{laplace, to_hold, Held, Uncertainty};
+use crate::spectrum::{estimate_rotation, fit_densities, measure, patch_geometry};
+use crate::spectrum::{DensityEstimate, Marginals, PatchGeometry};
+use crate::uncertainty::{apply_holds, laplace, to_hold, Held, Uncertainty};
 use fabric_data::image_io::encode;
-use fabric_model::param_table::{index_of, Quantity, System, CONTINUOUS};
-use fabric_model::params::PatternSpec;
-use fabric_model::params::MAX_NOISE_LEVEL;
+use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS};
+use fabric_model::params::{PatternSpec, MAX_NOISE_LEVEL};
 use fabric_model::scene::Surface;
-use fabric_model::CONTINUOUS_COUNT;
-use fabric_model::{
-    render, BuiltinPattern, FabricParams, PreparedScene, RenderSettings, Scene, Window,
-};
+use fabric_model::{render, FabricParams, PreparedScene, RenderSettings, Scene, SensorClamp};
+use fabric_model::{BuiltinPattern, Window, CONTINUOUS_COUNT};
 use fabric_net::Predictor;
-use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::time::Instant;
-
-/// How much time a fit may take (docs/results.md measures each).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Budget {
-    Fast,
-    Default,
-    Best,
-}
-
-/// What a budget buys.
-#[derive(Clone, Debug, Serialize)]
-pub struct Plan {
-    pub loss: LossSettings,
-    pub candidates: usize,
-    pub iterations: u64,
-    pub noise_levels: Vec<u32>,
-    pub polish_iterations: u64,
-}
 
 impl Budget {
     pub fn plan(self) -> Plan {
+        use crate::objective::LossSettings;
         let base = LossSettings::default();
         match self {
             Budget::Fast => Plan {
@@ -114,84 +105,14 @@ pub struct FitOptions<'a> {
     pub rotation_deg: Option<f64>,
     /// Continuous parameters known in advance: (index into `CONTINUOUS`, value), held there.
     pub hold: Vec<(usize, f64)>,
+    /// The weave, known in advance (`--pattern`).
+    pub pattern: Option<PatternSpec>,
+    /// The noise level Q, known in advance (`--hold noise_level=Q`).
+    pub noise_level: Option<i64>,
+    /// The true parameters of a synthetic photo: the report then judges the objective and
+    /// the search at them ([`check_truth`]).
+    pub truth: Option<&'a FabricParams>,
     pub progress: Option<OnProgress<'a>>,
-}
-
-#[derive(Clone, Debug, Serialize)]
-pub struct StartInfo {
-    pub source: String,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub note: Option<String>,
-}
-
-#[derive(Clone, Debug, Serialize)]
-pub struct RotationInfo {
-    /// The spectrum's estimate, or the rotation given with the options.
-    pub estimated_deg: f64,
-    /// Lattice alignment score at the estimate over the score at the scene's rotation
-    /// (`None` when the rotation was given).
-    pub score_ratio: Option<f64>,
-    pub applied: bool,
-    /// The rotation was given, not estimated.
-    pub given: bool,
-}
-
-#[derive(Clone, Debug, Serialize)]
-pub struct CandidateReport {
-    pub pattern: String,
-    pub probability: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub spectrum: Option<DensityEstimate>,
-    pub start_loss: f64,
-    pub final_loss: Terms,
-    pub noise_level: i64,
-    pub iterations: u64,
-    pub evaluations: usize,
-}
-
-#[derive(Clone, Debug, Serialize)]
-pub struct Quality {
-    pub ssim_whole: f64,
-    pub ssim_crop: f64,
-    pub ssim_crop_best_shift: f64,
-    pub spectrum_correlation: f64,
-    /// RMS of the low-frequency residual relative to the photo's level.
-    pub low_frequency_relative_rms: f64,
-    pub poor: bool,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub warning: Option<String>,
-}
-
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct Timings {
-    pub register_s: f64,
-    pub start_s: f64,
-    pub spectrum_s: f64,
-    pub refine_s: f64,
-    pub noise_search_s: f64,
-    pub uncertainty_s: f64,
-    pub quality_s: f64,
-    pub total_s: f64,
-}
-
-#[derive(Clone, Debug, Serialize)]
-pub struct Report {
-    pub photo_side: u32,
-    pub budget: Budget,
-    pub method: Method,
-    pub plan: Plan,
-    pub registration: Registration,
-    pub rotation: Option<RotationInfo>,
-    pub start: StartInfo,
-    pub candidates: Vec<CandidateReport>,
-    pub pattern: String,
-    pub gain: f64,
-    pub loss: Terms,
-    pub quality: Quality,
-    pub uncertainty: Option<Uncertainty>,
-    pub held: Vec<Held>,
-    pub timings: Timings,
-    pub warnings: Vec<String>,
 }
 
 pub struct FitResult {
@@ -208,9 +129,18 @@ pub struct FitResult {
 /// against small loss differences and still lets a clearly better loss overrule it.
 pub const PATTERN_TEMPERATURE: f64 = 0.02;
 
-/// Thresholds of a poor fit (stated in docs/fit.md).
-pub const POOR_RELATIVE_RMS: f64 = 0.25;
+/// Thresholds of a poor fit (stated in docs/fit.md): the whole view's residual against the
+/// photo's own contrast, and the crop's texture spectrum.
+pub const POOR_RESIDUAL_OVER_CONTRAST: f64 = 0.5;
 pub const POOR_SPECTRUM_CORRELATION: f64 = 0.5;
+
+/// Holding what the photo cannot tell may raise the loss by at most this fraction; beyond,
+/// the photo did tell, and the free fit stands.
+pub const HOLD_LOSS_TOLERANCE: f64 = 0.02;
+
+/// A novel-view difference above this is visible: the same fabric rendered with another
+/// sample seed differs by 0.5–2.4 % (docs/results.md).
+pub const VISIBLE_NOVEL_VIEW_ERROR: f64 = 0.03;
 
 /// The continuous parameters the refinement moves: all but the yarns' maximum inclination,
 /// which the paper's Table 2 leaves fixed.
@@ -223,33 +153,89 @@ pub fn default_layout(fit_gain: bool) -> Layout {
     }
 }
 
-/// Whether weights were trained for this scene (the camera's pixel count aside).
+/// Whether weights were trained for this scene, the camera's pixel count aside (the
+/// vignette's σ scales with it). Numbers are compared to a relative 1e-9: a scene written
+/// back through JSON is the same scene.
 pub fn same_scene(a: &Scene, b: &Scene) -> bool {
     let norm = |s: &Scene| {
         let mut s = s.clone();
+        let h = s.camera.height as f64;
         s.camera.width = 1;
         s.camera.height = 1;
-        s.image.vignette_sigma_px = s
-            .image
-            .vignette_sigma_px
-            .map(|v| v / b.camera.height as f64);
-        s
+        s.image.vignette_sigma_px = s.image.vignette_sigma_px.map(|v| v / h);
+        serde_json::to_value(&s).expect("scene serialises")
     };
-    let mut na = norm(a);
-    na.image.vignette_sigma_px = a
-        .image
-        .vignette_sigma_px
-        .map(|v| v / a.camera.height as f64);
-    let nb = norm(b);
-    na == nb
+    json_close(&norm(a), &norm(b))
 }
 
-fn with_rotation(scene: &Scene, extra_deg: f64) -> Scene {
+fn json_close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap_or(f64::NAN), y.as_f64().unwrap_or(f64::NAN));
+            (x - y).abs() <= 1e-9 * x.abs().max(y.abs()).max(1e-12)
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            x.len() == y.len() && x.iter().zip(y).all(|(a, b)| json_close(a, b))
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            x.len() == y.len()
+                && x.iter()
+                    .all(|(k, v)| y.get(k).is_some_and(|w| json_close(v, w)))
+        }
+        _ => a == b,
+    }
+}
+
+/// The scene with the sample turned by `extra_deg` more.
+pub fn with_rotation(scene: &Scene, extra_deg: f64) -> Scene {
     let mut s = scene.clone();
     let (Surface::Cylinder { rotation_deg, .. } | Surface::Plane { rotation_deg, .. }) =
         &mut s.surface;
     *rotation_deg += extra_deg;
     s
+}
+
+/// Timings, warnings and progress of one fit, shared by the stages.
+struct Log<'a> {
+    progress: Option<OnProgress<'a>>,
+    timings: Timings,
+    warnings: Vec<String>,
+}
+
+impl Log<'_> {
+    fn say(&self, stage: &'static str, candidate: Option<&str>, evaluations: usize, loss: f64) {
+        if let Some(f) = self.progress {
+            f(&Progress {
+                stage,
+                candidate: candidate.map(str::to_string),
+                evaluations,
+                loss,
+            });
+        }
+    }
+    fn warn(&mut self, w: impl Into<String>) {
+        let w = w.into();
+        if !self.warnings.contains(&w) {
+            self.warnings.push(w);
+        }
+    }
+}
+
+/// Time `f` into one of the report's timing slots.
+fn timed<T>(log: &mut Log, slot: fn(&mut Timings) -> &mut f64, f: impl FnOnce(&mut Log) -> T) -> T {
+    let t = Instant::now();
+    let out = f(log);
+    *slot(&mut log.timings) += t.elapsed().as_secs_f64();
+    out
+}
+
+/// A start of the refinement: parameters, and FabricNet's probability for their pattern.
+#[derive(Clone)]
+struct Start {
+    params: FabricParams,
+    probability: Option<f64>,
+    spectrum: Option<DensityEstimate>,
 }
 
 /// Fit one photo under `scene` (the scene as the user gave it).
@@ -262,101 +248,22 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     if let Some(w) = opts.texture_weight {
         plan.loss.texture_weight = w;
     }
-    let mut timings = Timings::default();
-    let mut warnings = Vec::new();
-    let say = |stage: &'static str, candidate: Option<String>, evaluations: usize, loss: f64| {
-        if let Some(f) = opts.progress {
-            f(&Progress {
-                stage,
-                candidate,
-                evaluations,
-                loss,
-            });
-        }
+    let mut log = Log {
+        progress: opts.progress,
+        timings: Timings::default(),
+        warnings: Vec::new(),
     };
 
-    // 1. The camera.
-    say("register", None, 0, f64::NAN);
-    let t = Instant::now();
-    let nominal = photo_scene(scene, photo.side);
-    nominal.prepare()?;
-    let (registered, registration) = register(photo, &nominal);
-    if let Some(w) = &registration.warning {
-        if matches!(scene.surface, Surface::Cylinder { .. }) {
-            warnings.push(w.clone());
-        }
-    }
-    timings.register_s = t.elapsed().as_secs_f64();
-
-    // 2. The rotation, from the spectrum of the centre.
-    let t = Instant::now();
-    let ps0 = registered.prepare()?;
-    let mut rotation = None;
-    let mut fit_scene = registered.clone();
-    if let Some(deg) = opts.rotation_deg {
-        fit_scene = with_rotation(&registered, deg);
-        rotation = Some(RotationInfo {
-            estimated_deg: deg,
-            score_ratio: None,
-            applied: deg != 0.0,
-            given: true,
-        });
-    } else if let Some(g) = patch_geometry(&ps0, 0.0) {
-        if let Some(m) = measure(&ps0, &g, &|x, y| luminance(photo.bilinear(x, y)) as f64) {
-            let (deg, ratio) = estimate_rotation(&m);
-            // Apply only a clear, non-trivial estimate: a lattice that lines up much better.
-            let applied = deg.abs() >= 0.5 && ratio > 1.5;
-            if applied {
-                fit_scene = with_rotation(&registered, deg);
-            }
-            rotation = Some(RotationInfo {
-                estimated_deg: deg,
-                score_ratio: Some(ratio),
-                applied,
-                given: false,
-            });
-        }
-    }
+    let (registered, registration) =
+        timed(&mut log, |t| &mut t.register_s, |log| register_camera(photo, scene, log))?;
+    let (fit_scene, rotation) = timed(&mut log, |t| &mut t.spectrum_s, |_| {
+        sample_rotation(photo, &registered, opts.rotation_deg)
+    })?;
     let ps = fit_scene.prepare()?;
-    timings.spectrum_s += t.elapsed().as_secs_f64();
+    let (mut starts, start_info) =
+        timed(&mut log, |t| &mut t.start_s, |log| make_starts(photo, scene, opts, &plan, log))?;
 
-    // 3. The start.
-    say("start", None, 0, f64::NAN);
-    let t = Instant::now();
-    let mut starts: Vec<(FabricParams, Option<f64>)> = Vec::new();
-    let mut start_note = None;
-    let net = match opts.predictor {
-        Some(p) if same_scene(&p.meta.dataset.scene, scene) => Some(p),
-        Some(_) => {
-            start_note = Some(
-                "the weights were trained for another scene: started from the spectrum and image statistics alone".to_string(),
-            );
-            warnings.push(start_note.clone().unwrap());
-            None
-        }
-        None => {
-            start_note =
-                Some("--no-net: started from the spectrum and image statistics alone".into());
-            None
-        }
-    };
-    if let Some(p) = net {
-        let (whole, crop) = photo.net_views(&p.meta.dataset.views, p.view_size() as u32);
-        for c in p
-            .candidates(&whole, &crop)?
-            .into_iter()
-            .take(plan.candidates.max(2))
-        {
-            starts.push((c.params, Some(c.probability)));
-        }
-    } else {
-        for pat in BuiltinPattern::ALL {
-            starts.push((FabricParams::defaults(PatternSpec::Builtin(pat)), None));
-        }
-    }
-    timings.start_s = t.elapsed().as_secs_f64();
-
-    let objective = Objective::new(photo, &ps, plan.loss, &starts[0].0, opts.seed)?;
+    let objective = Objective::new(photo, &ps, plan.loss, &starts[0].params, opts.seed)?;
     if objective.mask_len() < 16 {
         return Err(FitError::Invalid(
             "the scene shows almost no fabric at this photo's framing".into(),
@@ -364,209 +271,30 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     }
     let mut layout = default_layout(opts.fit_gain);
     layout.free.retain(|i| !opts.hold.iter().any(|h| h.0 == *i));
-    let apply_hold = |p: &mut FabricParams| {
+    let from_net = start_info.source == "fabricnet";
+    for s in starts.iter_mut() {
+        if !from_net {
+            colour_from_photo(&objective, &mut s.params);
+        }
         for &(i, v) in &opts.hold {
-            CONTINUOUS[i].set(p, v);
+            CONTINUOUS[i].set(&mut s.params, v);
         }
-    };
-    let gain0 = 1.0;
-    // Without FabricNet: diffuse colour from the photo's mean.
-    for (p, _) in starts.iter_mut() {
-        if net.is_none() {
-            colour_from_photo(&objective, &layout, p);
-        }
-        apply_hold(p);
     }
 
-    // 4. Densities from the spectrum, per candidate: a wide match, the octave check (a
-    // pattern's harmonics also line up at twice or half the pitch), then two narrow matches
-    // at the chosen densities, where the model's and the photo's peaks coincide.
-    let t = Instant::now();
-    let geometry = patch_geometry(&ps, 0.0);
-    let photo_marginals = geometry
-        .as_ref()
-        .and_then(|g| measure(&ps, g, &|x, y| luminance(photo.bilinear(x, y)) as f64));
-    let mut spectra: Vec<Option<DensityEstimate>> = Vec::new();
-    let density_held = [System::Warp, System::Weft].map(|y| {
-        opts.hold
-            .iter()
-            .any(|h| h.0 == index_of(y, Quantity::Density))
+    timed(&mut log, |t| &mut t.spectrum_s, |log| {
+        measure_densities(photo, &ps, &mut starts, &opts.hold, from_net, log)
     });
-    for (p, _) in starts.iter_mut() {
-        let mut est = None;
-        if let (Some(g), Some(m)) = (&geometry, &photo_marginals) {
-            let valid = |d: f64| d.is_finite() && (30.0..=500.0).contains(&d);
-            // A density given with --hold is neither measured nor octave-checked.
-            let apply = |p: &mut FabricParams, e: &DensityEstimate| {
-                if !density_held[0] && e.correlation[0] > 0.3 && valid(e.warp_density) {
-                    p.warp.density = e.warp_density;
-                }
-                if !density_held[1] && e.correlation[1] > 0.3 && valid(e.weft_density) {
-                    p.weft.density = e.weft_density;
-                }
-            };
-            if !density_held[0] {
-                p.warp.density = p.warp.density.clamp(45.0, 335.0);
-            }
-            if !density_held[1] {
-                p.weft.density = p.weft.density.clamp(45.0, 335.0);
-            }
-            let range = if net.is_some() {
-                (0.6, 1.0 / 0.6)
-            } else {
-                (0.4, 3.5)
-            };
-            if let Some(e) = estimate_densities(p, &ps, g, m, range) {
-                apply(p, &e);
-                est = Some(e);
-            }
-            // The octave check: a comb at twice the pitch hits every other true peak, so
-            // the per-axis match can land an octave off (FabricNet's estimate does not settle
-            // it: at the ends of Table 2's range it is off by more than ×1.6). The 2-D
-            // lattice decides among ×½, ×1, ×2 per axis (`spectrum::lattice_match`).
-            let base = p.clone();
-            let mut best = (f64::MIN, base.clone());
-            let factors = |held: bool| {
-                if held {
-                    &[1.0][..]
-                } else {
-                    &[1.0, 0.5, 2.0][..]
-                }
-            };
-            for &fw in factors(density_held[0]) {
-                for &ft in factors(density_held[1]) {
-                    let mut q = base.clone();
-                    q.warp.density *= fw;
-                    q.weft.density *= ft;
-                    if !valid(q.warp.density) || !valid(q.weft.density) {
-                        continue;
-                    }
-                    if let Some(c) = lattice_match(&q, &ps, g, m) {
-                        if c > best.0 + 1e-9 {
-                            best = (c, q);
-                        }
-                    }
-                }
-            }
-            *p = best.1;
-            for _ in 0..2 {
-                if let Some(e) = estimate_densities(p, &ps, g, m, (0.9, 1.1)) {
-                    apply(p, &e);
-                    est = Some(e);
-                }
-            }
-        }
-        spectra.push(est);
-    }
-    timings.spectrum_s += t.elapsed().as_secs_f64();
+    let kept = keep_candidates(&objective, &layout, &starts, from_net, plan.candidates);
 
-    // Without FabricNet, keep the starts that explain the photo best.
-    let mut scored: Vec<(usize, f64)> = starts
-        .iter()
-        .enumerate()
-        .map(|(i, (p, _))| {
-            let l = objective
-                .evaluate(&layout, p, gain0, false)
-                .map(|e| e.terms.total)
-                .unwrap_or(f64::MAX);
-            (i, l)
-        })
-        .collect();
-    if net.is_none() {
-        scored.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let mut results = Vec::new();
+    for (i, start_loss) in kept {
+        results.push(refine_candidate(
+            &objective, &layout, &starts[i], start_loss, opts, &plan, &mut log,
+        )?);
     }
-    scored.truncate(plan.candidates.max(2).min(scored.len()));
+    let (chosen, candidates) = choose(results, opts.no_refine);
 
-    // 5. Refine each candidate, search Q, polish.
-    let mut results: Vec<(Refined, CandidateReport)> = Vec::new();
-    for &(i, start_loss) in &scored {
-        let (start, prob) = &starts[i];
-        let name = start.pattern.name().to_string();
-        let t = Instant::now();
-        let cb = |n: usize, l: f64| say("refine", Some(name.clone()), n, l);
-        let mut r = if opts.no_refine {
-            refine(&objective, &layout, start, gain0, opts.method, 0, None)?
-        } else {
-            refine(
-                &objective,
-                &layout,
-                start,
-                gain0,
-                opts.method,
-                plan.iterations,
-                Some(&cb),
-            )?
-        };
-        timings.refine_s += t.elapsed().as_secs_f64();
-        if !opts.no_refine {
-            let t = Instant::now();
-            let mut best = (r.terms.total, r.params.noise_level);
-            for &q in &plan.noise_levels {
-                let mut p = r.params.clone();
-                p.noise_level = q as i64;
-                if p.noise_level == r.params.noise_level {
-                    continue;
-                }
-                let l = objective.evaluate(&layout, &p, r.gain, false)?.terms.total;
-                say("noise level", Some(name.clone()), q as usize, l);
-                if l < best.0 {
-                    best = (l, q as i64);
-                }
-            }
-            timings.noise_search_s += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let mut p = r.params.clone();
-            p.noise_level = best.1;
-            let before = r.iterations;
-            let evals = r.evaluations;
-            r = refine(
-                &objective,
-                &layout,
-                &p,
-                r.gain,
-                opts.method,
-                plan.polish_iterations,
-                Some(&cb),
-            )?;
-            r.iterations += before;
-            r.evaluations += evals;
-            timings.refine_s += t.elapsed().as_secs_f64();
-        }
-        let rep = CandidateReport {
-            pattern: name,
-            probability: *prob,
-            spectrum: spectra[i].clone(),
-            start_loss,
-            final_loss: r.terms,
-            noise_level: r.params.noise_level,
-            iterations: r.iterations,
-            evaluations: r.evaluations,
-        };
-        results.push((r, rep));
-    }
-    // The pattern: the loss as a negative log-likelihood at temperature PATTERN_TEMPERATURE,
-    // FabricNet's probability as the prior.
-    // Without refinement (`--no-refine`, "FabricNet alone") the network's own choice stands.
-    let score = |r: &(Refined, CandidateReport)| {
-        let prior = r.1.probability.map_or(0.0, |p| p.max(1e-6).ln());
-        if opts.no_refine && r.1.probability.is_some() {
-            -prior
-        } else {
-            r.0.terms.total - PATTERN_TEMPERATURE * prior
-        }
-    };
-    let best = results
-        .iter()
-        .enumerate()
-        .min_by(|a, b| score(a.1).total_cmp(&score(b.1)))
-        .map(|(i, _)| i)
-        .expect("at least one candidate");
-    let candidates: Vec<CandidateReport> = results.iter().map(|r| r.1.clone()).collect();
-    let (mut chosen, _) = results.swap_remove(best);
-
-    // 6. What the photo can tell.
-    let t = Instant::now();
-    let mut held: Vec<Held> = opts
+    let held_given: Vec<Held> = opts
         .hold
         .iter()
         .map(|&(i, value)| Held {
@@ -575,88 +303,34 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             reason: "given".into(),
         })
         .collect();
-    let mut uncertainty = None;
-    if !opts.no_refine {
-        let ev = objective.evaluate(&layout, &chosen.params, chosen.gain, true)?;
-        let v = chosen.params.continuous();
-        let mut values: Vec<f64> = layout.free.iter().map(|&i| v[i]).collect();
-        if layout.gain {
-            values.push(chosen.gain);
-        }
-        let u = laplace(
-            &layout,
-            &values,
-            &ev.residuals,
-            ev.jacobian.as_deref().unwrap_or(&[]),
-        );
-        let hold = to_hold(&u);
-        if !hold.is_empty() {
-            let mut p = chosen.params.clone();
-            let mut gain = chosen.gain;
-            let mut free = layout.clone();
-            let names = layout.names();
-            for (k, why, to_default) in &hold {
-                let value = if *k < layout.free.len() {
-                    let pi = layout.free[*k];
-                    if *to_default {
-                        CONTINUOUS[pi].set(&mut p, CONTINUOUS[pi].default);
-                    }
-                    CONTINUOUS[pi].get(&p)
-                } else {
-                    if *to_default {
-                        gain = 1.0;
-                    }
-                    gain
-                };
-                held.push(Held {
-                    name: names[*k].to_string(),
-                    value,
-                    reason: why.clone(),
-                });
-            }
-            free.free = layout
-                .free
-                .iter()
-                .enumerate()
-                .filter(|(k, _)| !hold.iter().any(|h| h.0 == *k))
-                .map(|(_, &i)| i)
-                .collect();
-            free.gain = layout.gain && !hold.iter().any(|h| h.0 == layout.free.len());
-            let polished = refine(
-                &objective,
-                &free,
-                &p,
-                gain,
-                opts.method,
-                plan.polish_iterations,
-                None,
-            )?;
-            let (iters, evals) = (chosen.iterations, chosen.evaluations);
-            chosen = polished;
-            chosen.iterations += iters;
-            chosen.evaluations += evals;
-        }
-        uncertainty = Some(u);
+    let (chosen, mut held, uncertainty) = if opts.no_refine {
+        (chosen, Vec::new(), None)
+    } else {
+        timed(&mut log, |t| &mut t.uncertainty_s, |log| {
+            hold_unconstrained(&objective, &layout, chosen, opts, &plan, log)
+        })?
+    };
+    held.splice(0..0, held_given);
+    for w in &chosen.warnings {
+        log.warn(w.clone());
     }
-    timings.uncertainty_s = t.elapsed().as_secs_f64();
 
-    // 7. How good is it.
-    let t = Instant::now();
+    let truth = match opts.truth {
+        Some(t) => Some(timed(&mut log, |t| &mut t.truth_s, |_| {
+            check_truth(&objective, &chosen, t, opts)
+        })?),
+        None => None,
+    };
+
     let mut out_scene = fit_scene.clone();
     out_scene.image.exposure *= chosen.gain;
-    let quality = quality(
-        photo,
-        &out_scene.prepare()?,
-        &chosen.params,
-        &objective,
-        chosen.gain,
-        opts.seed,
-    )?;
+    let quality = timed(&mut log, |t| &mut t.quality_s, |_| {
+        quality(photo, &out_scene.prepare()?, &chosen.params, opts.seed)
+    })?;
     if let Some(w) = &quality.warning {
-        warnings.push(w.clone());
+        log.warn(w.clone());
     }
-    timings.quality_s = t.elapsed().as_secs_f64();
-    timings.total_s = t_all.elapsed().as_secs_f64();
+    log.timings.total_s = t_all.elapsed().as_secs_f64();
     let params = chosen.params.clone();
     params.validate().map_err(|e| {
         FitError::Invalid(format!(
@@ -675,14 +349,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             plan,
             registration,
             rotation,
-            start: StartInfo {
-                source: if net.is_some() {
-                    "fabricnet".into()
-                } else {
-                    "spectrum and image statistics".into()
-                },
-                note: start_note,
-            },
+            start: start_info,
             candidates,
             pattern: params.pattern.name().to_string(),
             gain: chosen.gain,
@@ -690,18 +357,460 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             quality,
             uncertainty,
             held,
-            timings,
-            warnings,
+            truth,
+            timings: log.timings,
+            warnings: log.warnings,
         },
         params,
         scene: out_scene,
     })
 }
 
+/// Stage 1: the camera, registered on the photo (a cylinder's silhouette; a plane keeps the
+/// scene's camera).
+fn register_camera(photo: &Photo, scene: &Scene, log: &mut Log) -> Result<(Scene, Registration)> {
+    log.say("register", None, 0, f64::NAN);
+    let nominal = photo_scene(scene, photo.side);
+    nominal.prepare()?;
+    let (registered, registration) = register(photo, &nominal);
+    if let Some(w) = &registration.warning {
+        if matches!(scene.surface, Surface::Cylinder { .. }) {
+            log.warn(w.clone());
+        }
+    }
+    Ok((registered, registration))
+}
+
+/// Stage 2: the sample's rotation, given or from the spectrum of the centre. An estimate is
+/// applied only when it is clear and non-trivial: a lattice that lines up much better.
+fn sample_rotation(
+    photo: &Photo,
+    registered: &Scene,
+    given: Option<f64>,
+) -> Result<(Scene, Option<RotationInfo>)> {
+    if let Some(deg) = given {
+        let info = RotationInfo {
+            estimated_deg: deg,
+            score_ratio: None,
+            applied: deg != 0.0,
+            given: true,
+        };
+        return Ok((with_rotation(registered, deg), Some(info)));
+    }
+    let ps = registered.prepare()?;
+    let Some(m) = patch_geometry(&ps, 0.0).and_then(|g| photo_marginals(photo, &ps, &g)) else {
+        return Ok((registered.clone(), None));
+    };
+    let (deg, ratio) = estimate_rotation(&m);
+    let applied = deg.abs() >= 0.5 && ratio > 1.5;
+    let scene = if applied {
+        with_rotation(registered, deg)
+    } else {
+        registered.clone()
+    };
+    let info = RotationInfo {
+        estimated_deg: deg,
+        score_ratio: Some(ratio),
+        applied,
+        given: false,
+    };
+    Ok((scene, Some(info)))
+}
+
+fn photo_marginals(photo: &Photo, ps: &PreparedScene, g: &PatchGeometry) -> Option<Marginals> {
+    measure(ps, g, &|x, y| luminance(photo.bilinear(x, y)) as f64)
+}
+
+/// Stage 3: where the refinement starts. FabricNet's candidates when its weights were
+/// trained for this scene, else every pattern at its defaults. A pattern or noise level the
+/// user gave replaces the candidates' own.
+fn make_starts(
+    photo: &Photo,
+    scene: &Scene,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<(Vec<Start>, StartInfo)> {
+    log.say("start", None, 0, f64::NAN);
+    let start = |params: FabricParams, probability: Option<f64>| Start {
+        params,
+        probability,
+        spectrum: None,
+    };
+    let mut note = None;
+    let net = match opts.predictor {
+        Some(p) if same_scene(&p.meta.dataset.scene, scene) => Some(p),
+        Some(_) => {
+            let n = "the weights were trained for another scene: started from the spectrum and image statistics alone";
+            log.warn(n);
+            note = Some(n.to_string());
+            None
+        }
+        None => {
+            note = Some("--no-net: started from the spectrum and image statistics alone".into());
+            None
+        }
+    };
+    let mut starts: Vec<Start> = match net {
+        Some(p) => {
+            let (whole, crop) = photo.net_views(&p.meta.dataset.views, p.view_size() as u32);
+            p.candidates(&whole, &crop)?
+                .into_iter()
+                .map(|c| start(c.params, Some(c.probability)))
+                .collect()
+        }
+        None => BuiltinPattern::ALL
+            .into_iter()
+            .map(|b| start(FabricParams::defaults(PatternSpec::Builtin(b)), None))
+            .collect(),
+    };
+    if let Some(pattern) = &opts.pattern {
+        // FabricNet's continuous estimate for that pattern (or its best one), no prior.
+        let i = starts
+            .iter()
+            .position(|s| &s.params.pattern == pattern)
+            .unwrap_or(0);
+        let mut s = starts.swap_remove(i);
+        s.params.pattern = pattern.clone();
+        s.probability = None;
+        starts = vec![s];
+    } else if net.is_some() {
+        starts.truncate(plan.candidates.max(2));
+    }
+    if let Some(q) = opts.noise_level {
+        for s in starts.iter_mut() {
+            s.params.noise_level = q;
+        }
+    }
+    let source = if net.is_some() {
+        "fabricnet"
+    } else {
+        "spectrum and image statistics"
+    };
+    Ok((
+        starts,
+        StartInfo {
+            source: source.into(),
+            note,
+        },
+    ))
+}
+
+/// Stage 4: each start's densities from the spectrum (`spectrum::fit_densities`). FabricNet's
+/// densities are trusted to ×1.67; defaults are not (×0.4 to ×3.5).
+fn measure_densities(
+    photo: &Photo,
+    ps: &PreparedScene,
+    starts: &mut [Start],
+    hold: &[(usize, f64)],
+    from_net: bool,
+    log: &mut Log,
+) {
+    let held = [System::Warp, System::Weft]
+        .map(|y| hold.iter().any(|h| h.0 == index_of(y, Quantity::Density)));
+    let Some(g) = patch_geometry(ps, 0.0) else {
+        log.warn("the spectrum could not be measured (the scene's centre shows no fabric): the densities are the start's");
+        return;
+    };
+    let Some(m) = photo_marginals(photo, ps, &g) else {
+        log.warn("the spectrum could not be measured at the photo's centre: the densities are the start's");
+        return;
+    };
+    let wide = if from_net { (0.6, 1.0 / 0.6) } else { (0.4, 3.5) };
+    let mut unmatched = Vec::new();
+    for s in starts.iter_mut() {
+        s.spectrum = fit_densities(&mut s.params, ps, &g, &m, held, wide);
+        if s.spectrum.is_none() {
+            unmatched.push(s.params.pattern.name());
+        }
+    }
+    if !unmatched.is_empty() {
+        log.warn(format!(
+            "the spectrum matched no yarn lattice for {}: those densities are the start's",
+            unmatched.join(", ")
+        ));
+    }
+}
+
+/// Stage 5: the starts to refine, with their loss. FabricNet's order stands; without it the
+/// starts that explain the photo best.
+fn keep_candidates(
+    objective: &Objective,
+    layout: &Layout,
+    starts: &[Start],
+    from_net: bool,
+    count: usize,
+) -> Vec<(usize, f64)> {
+    let mut scored: Vec<(usize, f64)> = starts
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let l = objective
+                .evaluate(layout, &s.params, 1.0, false)
+                .map(|e| e.terms.total)
+                .ok()
+                .filter(|l| l.is_finite())
+                .unwrap_or(f64::MAX);
+            (i, l)
+        })
+        .collect();
+    if !from_net {
+        scored.sort_by(|a, b| a.1.total_cmp(&b.1));
+    }
+    scored.truncate(count.max(2).min(scored.len()));
+    scored
+}
+
+/// Stage 6: refine one candidate, search the noise level Q on the budget's grid (unless
+/// given), and polish at the chosen Q.
+fn refine_candidate(
+    objective: &Objective,
+    layout: &Layout,
+    start: &Start,
+    start_loss: f64,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<(Refined, CandidateReport)> {
+    let name = start.params.pattern.name();
+    let t = Instant::now();
+    let progress = log.progress;
+    let cb = move |n: usize, l: f64| {
+        if let Some(f) = progress {
+            f(&Progress {
+                stage: "refine",
+                candidate: Some(name.to_string()),
+                evaluations: n,
+                loss: l,
+            });
+        }
+    };
+    let iterations = if opts.no_refine { 0 } else { plan.iterations };
+    let mut r = refine(objective, layout, &start.params, 1.0, opts.method, iterations, Some(&cb))?;
+    log.timings.refine_s += t.elapsed().as_secs_f64();
+    if !opts.no_refine {
+        let best_q = if opts.noise_level.is_some() {
+            r.params.noise_level
+        } else {
+            timed(log, |t| &mut t.noise_search_s, |log| {
+                search_noise_level(objective, layout, &r, &plan.noise_levels, name, log)
+            })?
+        };
+        let t = Instant::now();
+        let mut p = r.params.clone();
+        p.noise_level = best_q;
+        let polished = refine(objective, layout, &p, r.gain, opts.method, plan.polish_iterations, Some(&cb))?;
+        r = merge(r, polished);
+        log.timings.refine_s += t.elapsed().as_secs_f64();
+    }
+    let report = CandidateReport {
+        pattern: name.to_string(),
+        probability: start.probability,
+        spectrum: start.spectrum.clone(),
+        start_loss,
+        final_loss: r.terms,
+        noise_level: r.params.noise_level,
+        iterations: r.iterations,
+        evaluations: r.evaluations,
+    };
+    Ok((r, report))
+}
+
+/// The noise level with the lowest loss on `grid` (the refined one included).
+fn search_noise_level(
+    objective: &Objective,
+    layout: &Layout,
+    r: &Refined,
+    grid: &[u32],
+    name: &str,
+    log: &Log,
+) -> Result<i64> {
+    let mut best = (r.terms.total, r.params.noise_level);
+    for &q in grid {
+        if q as i64 == r.params.noise_level {
+            continue;
+        }
+        let mut p = r.params.clone();
+        p.noise_level = q as i64;
+        let l = objective.evaluate(layout, &p, r.gain, false)?.terms.total;
+        log.say("noise level", Some(name), q as usize, l);
+        if l < best.0 {
+            best = (l, q as i64);
+        }
+    }
+    Ok(best.1)
+}
+
+/// A later refinement continuing an earlier one: its point if it is no worse, the counts and
+/// warnings of both.
+fn merge(earlier: Refined, later: Refined) -> Refined {
+    let mut warnings = earlier.warnings.clone();
+    warnings.extend(later.warnings.iter().cloned());
+    let (iterations, evaluations) = (
+        earlier.iterations + later.iterations,
+        earlier.evaluations + later.evaluations,
+    );
+    let best = if later.terms.total <= earlier.terms.total {
+        later
+    } else {
+        earlier
+    };
+    Refined {
+        iterations,
+        evaluations,
+        warnings,
+        ..best
+    }
+}
+
+/// Stage 7: the pattern. The loss as a negative log-likelihood at temperature
+/// [`PATTERN_TEMPERATURE`], FabricNet's probability as the prior; without refinement
+/// (`--no-refine`, "FabricNet alone") the network's own choice stands.
+fn choose(
+    mut results: Vec<(Refined, CandidateReport)>,
+    no_refine: bool,
+) -> (Refined, Vec<CandidateReport>) {
+    let score = |r: &(Refined, CandidateReport)| {
+        let prior = r.1.probability.map_or(0.0, |p| p.max(1e-6).ln());
+        if no_refine && r.1.probability.is_some() {
+            -prior
+        } else {
+            r.0.terms.total - PATTERN_TEMPERATURE * prior
+        }
+    };
+    let best = (0..results.len())
+        .min_by(|&a, &b| score(&results[a]).total_cmp(&score(&results[b])))
+        .expect("at least one candidate");
+    let reports = results.iter().map(|r| r.1.clone()).collect();
+    (results.swap_remove(best).0, reports)
+}
+
+/// The Laplace uncertainty at `r` over `layout`.
+fn uncertainty_at(objective: &Objective, layout: &Layout, r: &Refined) -> Result<Uncertainty> {
+    let ev = objective.evaluate(layout, &r.params, r.gain, true)?;
+    let v = r.params.continuous();
+    let mut values: Vec<f64> = layout.free.iter().map(|&i| v[i]).collect();
+    if layout.gain {
+        values.push(r.gain);
+    }
+    Ok(laplace(
+        layout,
+        &values,
+        &ev.residuals,
+        ev.jacobian.as_deref().unwrap_or(&[]),
+    ))
+}
+
+/// Stage 8: what the photo can tell. Parameters the Laplace approximation finds unconstrained
+/// or degenerate are held and the rest polished; the holds stand only if the loss rises by
+/// at most [`HOLD_LOSS_TOLERANCE`]. The uncertainty reported is the final point's.
+fn hold_unconstrained(
+    objective: &Objective,
+    layout: &Layout,
+    chosen: Refined,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<(Refined, Vec<Held>, Option<Uncertainty>)> {
+    let u = uncertainty_at(objective, layout, &chosen)?;
+    let hold = to_hold(&u);
+    if hold.is_empty() {
+        return Ok((chosen, Vec::new(), Some(u)));
+    }
+    let mut p = chosen.params.clone();
+    let mut gain = chosen.gain;
+    let (free, held) = apply_holds(layout, &hold, &mut p, &mut gain);
+    let polished = refine(objective, &free, &p, gain, opts.method, plan.polish_iterations, None)?;
+    if polished.terms.total > chosen.terms.total * (1.0 + HOLD_LOSS_TOLERANCE) {
+        log.warn(format!(
+            "holding {} raised the loss from {:.4} to {:.4}: the free fit stands",
+            held.iter().map(|h| h.name.as_str()).collect::<Vec<_>>().join(", "),
+            chosen.terms.total,
+            polished.terms.total
+        ));
+        return Ok((chosen, Vec::new(), Some(u)));
+    }
+    let mut merged = merge(chosen, polished.clone());
+    // The held point, even where the polish's loss is a little higher: that was the deal.
+    merged.params = polished.params;
+    merged.gain = polished.gain;
+    merged.terms = polished.terms;
+    let u = uncertainty_at(objective, &free, &merged)?;
+    Ok((merged, held, Some(u)))
+}
+
+/// Stage 9: the objective at the truth of a synthetic photo, with the same photo,
+/// registration and rotation; the gain fitted alone when the fit fits one. The verdict:
+/// `agree` when the answer looks like the truth in the novel view
+/// ([`VISIBLE_NOVEL_VIEW_ERROR`]); otherwise `search` when the truth's loss is lower (the
+/// search missed it) and `objective` when the answer's is (the objective is biased).
+pub fn check_truth(
+    objective: &Objective,
+    answer: &Refined,
+    truth: &FabricParams,
+    opts: &FitOptions,
+) -> Result<TruthCheck> {
+    let gain_only = Layout {
+        free: Vec::new(),
+        gain: opts.fit_gain,
+    };
+    let at_truth = refine(objective, &gain_only, truth, 1.0, Method::GaussNewton, 10, None)?;
+    let novel_view = novel_view_error(&answer.params, truth, opts.seed)?;
+    let verdict = if novel_view.relative_rms <= VISIBLE_NOVEL_VIEW_ERROR {
+        Verdict::Agree
+    } else if at_truth.terms.total < answer.terms.total {
+        Verdict::Search
+    } else {
+        Verdict::Objective
+    };
+    let (a, t) = (answer.params.continuous(), truth.continuous());
+    let mut errors = BTreeMap::new();
+    let mut normalised = Vec::new();
+    for (i, spec) in CONTINUOUS.iter().enumerate() {
+        let e = if spec.quantity == Quantity::Density {
+            a[i] / t[i] - 1.0
+        } else {
+            a[i] - t[i]
+        };
+        errors.insert(spec.name.to_string(), e);
+        if spec.table2.is_some() && spec.quantity != Quantity::MaxInclination {
+            normalised.push(normalised_error(i, a[i], t[i]));
+        }
+    }
+    let q_error = answer.params.noise_level - truth.noise_level;
+    normalised.push(q_error.abs() as f64 / MAX_NOISE_LEVEL as f64);
+    Ok(TruthCheck {
+        loss: at_truth.terms.total,
+        terms: at_truth.terms,
+        gain: at_truth.gain,
+        fit_loss: answer.terms.total,
+        pattern_right: answer.params.pattern == truth.pattern,
+        noise_level_error: q_error,
+        errors,
+        normalised_error: normalised.iter().sum::<f64>() / normalised.len().max(1) as f64,
+        novel_view,
+        verdict,
+    })
+}
+
+/// |fitted − true| over the parameter's Table 2 span (densities in log), as the evaluation
+/// scripts report it.
+fn normalised_error(i: usize, fitted: f64, truth: f64) -> f64 {
+    let spec = &CONTINUOUS[i];
+    let span = match spec.table2 {
+        Some(Sampling::Uniform(a, b)) => b - a,
+        Some(Sampling::UniformSquared(a, b)) => b * b - a * a,
+        None => spec.valid.max - spec.valid.min,
+    };
+    match spec.quantity {
+        Quantity::Density => (fitted / truth).ln().abs() / (335.0f64 / 45.0).ln(),
+        _ => (fitted - truth).abs() / span.abs().max(1e-9),
+    }
+}
+
 /// Scale the diffuse colours so the render's mean fabric colour matches the photo's.
-fn colour_from_photo(objective: &Objective, layout: &Layout, p: &mut FabricParams) {
+fn colour_from_photo(objective: &Objective, p: &mut FabricParams) {
     for _ in 0..2 {
-        let _ = layout;
         let Ok(Some((model, photo))) = objective.mean_colours(p) else {
             return;
         };
@@ -718,21 +827,20 @@ fn colour_from_photo(objective: &Objective, layout: &Layout, p: &mut FabricParam
     }
 }
 
-/// Photo and render compared: SSIM of the whole view and of the crop, and phase-tolerant
-/// measures.
+/// Stage 10: photo and render compared: SSIM of the whole view and of the crop,
+/// phase-tolerant measures, and the poor-fit rule.
 fn quality(
     photo: &Photo,
     ps: &PreparedScene,
     params: &FabricParams,
-    objective: &Objective,
-    gain: f64,
     seed: u64,
 ) -> Result<Quality> {
     let enc = ps.scene.image.encoding;
     let side = photo.side;
     let display = |p: [f32; 3]| encode(luminance(p.map(|v| v.clamp(0.0, 1.0))), enc) as f64;
     // Whole view, 128², on fully covered pixels; 256 spp so that the render is as smooth as
-    // the photo's area average (16 spp leaves ~13 % noise, which SSIM would count).
+    // the photo's area average (16 spp leaves ~13 % noise, which SSIM would count), each
+    // sample saturating as a sensor pixel of the photo does.
     let n = 128u32;
     let st = RenderSettings {
         window: Window::full(ps),
@@ -740,16 +848,18 @@ fn quality(
         height: n,
         spp: 256,
         seed,
+        clamp: ps.scene.image.clamp.map(|level| SensorClamp {
+            level,
+            per_sample: true,
+        }),
     };
     let img = render(params, ps, &st, None)?;
     let mask: Vec<bool> = img.coverage.iter().map(|&c| c >= 1.0).collect();
-    let pw: Vec<f64> = photo
-        .area_resample([0.0, 0.0, side as f64, side as f64], n)
-        .into_iter()
-        .map(display)
-        .collect();
+    let photo_whole = photo.area_resample([0.0, 0.0, side as f64, side as f64], n);
+    let pw: Vec<f64> = photo_whole.iter().map(|&p| display(p)).collect();
     let rw: Vec<f64> = img.rgb.iter().map(|&p| display(p)).collect();
     let ssim_whole = ssim(&pw, &rw, n as usize, n as usize, Some(&mask));
+    let residual_over_contrast = residual_over_contrast(&photo_whole, &img.rgb, &mask);
     // Crop, full resolution.
     let c = 128u32.min(side);
     let win = crop_window(side, c);
@@ -759,6 +869,7 @@ fn quality(
         height: c,
         spp: 4,
         seed: seed ^ 0xc0,
+        clamp: None,
     };
     let cr = render(params, ps, &st, None)?;
     let pc: Vec<f64> = (win.y0 as u32..win.y1 as u32)
@@ -780,17 +891,14 @@ fn quality(
     } else {
         f64::NAN
     };
-    let rel = objective.low_frequency_relative_rms(params, gain)?;
     // NaN counts as poor.
-    let poor = rel.is_nan()
-        || rel > POOR_RELATIVE_RMS
-        || spectrum_correlation.is_nan()
-        || spectrum_correlation < POOR_SPECTRUM_CORRELATION;
+    let poor = !(residual_over_contrast <= POOR_RESIDUAL_OVER_CONTRAST)
+        || !(spectrum_correlation >= POOR_SPECTRUM_CORRELATION);
     let warning = poor.then(|| {
         format!(
-            "poor fit: the render differs from the photo by {:.0} % RMS at low frequency (threshold {:.0} %) and its texture spectrum correlates {:.2} with the photo's (threshold {:.2}); is this a photo of a woven fabric under this scene?",
-            rel * 100.0,
-            POOR_RELATIVE_RMS * 100.0,
+            "poor fit: the render's residual is {:.0} % of the photo's own contrast (threshold {:.0} %) and its texture spectrum correlates {:.2} with the photo's (threshold {:.2}); is this a photo of a woven fabric under this scene?",
+            residual_over_contrast * 100.0,
+            POOR_RESIDUAL_OVER_CONTRAST * 100.0,
             spectrum_correlation,
             POOR_SPECTRUM_CORRELATION
         )
@@ -800,8 +908,79 @@ fn quality(
         ssim_crop,
         ssim_crop_best_shift,
         spectrum_correlation,
-        low_frequency_relative_rms: rel,
+        residual_over_contrast,
         poor,
         warning,
     })
+}
+
+/// RMS of render − photo over the masked pixels (linear RGB), over the photo's RMS deviation
+/// from its own mean there, floored at 5 % of that mean: a dark fabric is judged by its own
+/// contrast, not by a tiny mean.
+fn residual_over_contrast(photo: &[[f32; 3]], render: &[[f32; 3]], mask: &[bool]) -> f64 {
+    let idx: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
+    if idx.is_empty() {
+        return f64::NAN;
+    }
+    let k = (idx.len() * 3) as f64;
+    let mean: f64 = idx.iter().flat_map(|&i| photo[i]).map(|v| v as f64).sum::<f64>() / k;
+    let (mut res, mut var) = (0.0, 0.0);
+    for &i in &idx {
+        for c in 0..3 {
+            res += (render[i][c] as f64 - photo[i][c] as f64).powi(2);
+            var += (photo[i][c] as f64 - mean).powi(2);
+        }
+    }
+    let contrast = (var / k).sqrt().max(0.05 * mean).max(1e-6);
+    (res / k).sqrt() / contrast
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_scene_tolerates_rounding_and_pixel_count() {
+        let a = Scene::default_cylinder();
+        let mut b = a.clone();
+        b.camera.width = 3072;
+        b.camera.height = 3072;
+        assert!(same_scene(&a, &b));
+        b.light.intensity *= 1.0 + 1e-12;
+        assert!(same_scene(&a, &b));
+        b.light.intensity *= 1.01;
+        assert!(!same_scene(&a, &b));
+    }
+
+    #[test]
+    fn merge_keeps_the_better_point_and_both_counts() {
+        let r = |loss: f64, n: u64| Refined {
+            params: FabricParams::example_twill(),
+            gain: 1.0 + loss,
+            terms: crate::objective::Terms {
+                total: loss,
+                ..Default::default()
+            },
+            iterations: n,
+            evaluations: n as usize * 2,
+            warnings: vec![format!("w{n}")],
+        };
+        let m = merge(r(0.5, 3), r(0.7, 4));
+        assert_eq!(m.terms.total, 0.5);
+        assert_eq!((m.iterations, m.evaluations), (7, 14));
+        assert_eq!(m.warnings, vec!["w3".to_string(), "w4".to_string()]);
+        assert_eq!(merge(r(0.5, 3), r(0.2, 1)).terms.total, 0.2);
+    }
+
+    #[test]
+    fn residual_over_contrast_judges_a_dark_fabric_by_its_contrast() {
+        let mask = vec![true; 4];
+        let dark = [[0.01f32; 3], [0.02; 3], [0.01; 3], [0.02; 3]];
+        // A render off by a tenth of the photo's own contrast.
+        let near: Vec<[f32; 3]> = dark.iter().map(|p| p.map(|v| v + 0.0005)).collect();
+        let r = residual_over_contrast(&dark, &near, &mask);
+        assert!((r - 0.1).abs() < 1e-3, "{r}");
+        let flat = vec![[0.2f32; 3]; 4];
+        assert!(residual_over_contrast(&dark, &flat, &mask) > 10.0);
+    }
 }

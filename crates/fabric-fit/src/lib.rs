@@ -6,8 +6,9 @@
 //! [`spectrum`] (yarn densities and rotation from spectral peaks), [`texture`] (translation-
 //! invariant statistics), [`objective`] (the loss as residuals with their Jacobian),
 //! [`reparam`] (bounded parameters as unconstrained ones), [`optimise`] (argmin's L-BFGS and a
-//! Gauss–Newton trust region), [`uncertainty`] (Laplace standard errors, held parameters) and
-//! [`fit`] (the pipeline and its report).
+//! Gauss–Newton trust region), [`uncertainty`] (Laplace standard errors, held parameters),
+//! [`novel`] (two fabrics compared in a scene no fit sees), [`fit`] (the pipeline, as named
+//! stages) and [`report`] (what a fit reports).
 
 // Numerical code indexes colour channels, bands and matrix entries by number; iterator
 // chains there would hide which index is which.
@@ -17,16 +18,19 @@ pub mod error;
 pub mod fft;
 pub mod fit;
 pub mod metrics;
+pub mod novel;
 pub mod objective;
 pub mod optimise;
 pub mod photo;
 pub mod register;
 pub mod reparam;
+pub mod report;
 pub mod spectrum;
 pub mod texture;
 pub mod uncertainty;
 
 pub use error::FitError;
-pub use fit::{fit, Budget, FitOptions, FitResult, Report};
+pub use fit::{fit, FitOptions, FitResult};
+pub use report::{Budget, Report, TruthCheck, Verdict};
 pub use optimise::Method;
 pub use photo::Photo;

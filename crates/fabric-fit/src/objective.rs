@@ -178,6 +178,7 @@ impl Objective {
             height: settings.lf_size,
             spp: settings.lf_spp,
             seed,
+            clamp: None,
         };
         let crop = RenderSettings {
             window: crop_window(side, crop_size),
@@ -185,6 +186,7 @@ impl Objective {
             height: crop_size,
             spp: settings.crop_spp,
             seed: seed ^ 0x5eed,
+            clamp: None,
         };
         // The fabric mask does not depend on the parameters: coverage of a probe render.
         let cov = render(probe, &scene, &lf, None)?.coverage;

@@ -51,7 +51,11 @@ impl Problem<'_> {
     fn note(&self, u: &[f64], terms: Terms) {
         let mut t = self.state.lock().unwrap();
         t.evaluations += 1;
-        if t.best.as_ref().is_none_or(|b| terms.total < b.0) {
+        // A non-finite loss (a start the renderer cannot evaluate) never stays best.
+        let better = t.best.as_ref().is_none_or(|b| {
+            terms.total < b.0 || (!b.0.is_finite() && terms.total.is_finite())
+        });
+        if better {
             t.best = Some((terms.total, u.to_vec(), terms));
         }
         let (n, best) = (t.evaluations, t.best.as_ref().map_or(f64::NAN, |b| b.0));
@@ -142,6 +146,9 @@ pub struct Refined {
     pub terms: Terms,
     pub iterations: u64,
     pub evaluations: usize,
+    /// Why the solver stopped before its iterations ran out (a render error, a non-finite
+    /// gradient, a line search that could not descend), for the report.
+    pub warnings: Vec<String>,
 }
 
 /// Refine `start` (with `gain`) over the layout's coordinates for at most `iterations`.
@@ -168,6 +175,7 @@ pub fn refine(
     let words = |e: Error| FitError::Optimiser(e.to_string());
     // Evaluate the start so that "best" is never worse than it.
     problem.cost(&u0).map_err(words)?;
+    let mut warnings = Vec::new();
     let iters = if iterations == 0 || u0.is_empty() {
         0
     } else {
@@ -204,11 +212,19 @@ pub fn refine(
             }
         };
         // A solver that stops on an error (a line search that cannot descend, say) still
-        // leaves its best point: keep it.
-        run.unwrap_or(iterations)
+        // leaves its best point: keep it, and say why it stopped.
+        run.unwrap_or_else(|e| {
+            warnings.push(format!("the {} refinement stopped early: {e}", method.name()));
+            iterations
+        })
     };
     let t = track.into_inner().unwrap();
     let (_, u, terms) = t.best.expect("the start was evaluated");
+    if !terms.total.is_finite() {
+        return Err(FitError::Optimiser(
+            "the loss is not finite anywhere the refinement looked".into(),
+        ));
+    }
     let (params, gain, _) = apply(layout, start, gain, &u);
     Ok(Refined {
         params,
@@ -216,5 +232,15 @@ pub fn refine(
         terms,
         iterations: iters,
         evaluations: t.evaluations,
+        warnings,
     })
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Lbfgs => "L-BFGS",
+            Method::GaussNewton => "Gauss–Newton",
+        }
+    }
 }

@@ -391,6 +391,7 @@ pub fn render_raster(
         height: h,
         spp: 1,
         seed,
+        clamp: None,
     };
     let img = render(params, ps, &st, None).ok()?;
     Some(Raster {
@@ -509,6 +510,84 @@ pub fn lattice_match(
         }
     }
     (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
+}
+
+/// Densities the spectrum may return: well beyond Table 2's 45–335 (real fabrics stray), and
+/// inside the fit's bounds (`reparam::fit_bounds`), so that no start sits on a bound.
+pub const MEASURABLE_DENSITY: (f64, f64) = (36.0, 400.0);
+
+/// Measure a candidate's densities in the photo, in place: a wide match (`wide` bounds the
+/// photo/model ratio), the octave check, then two narrow matches at the chosen densities,
+/// where the model's and the photo's peaks coincide. A density in `held` (given by the user)
+/// is neither measured nor octave-checked. Returns the last estimate, `None` when no axis
+/// could be matched.
+pub fn fit_densities(
+    p: &mut FabricParams,
+    ps: &PreparedScene,
+    g: &PatchGeometry,
+    photo: &Marginals,
+    held: [bool; 2],
+    wide: (f64, f64),
+) -> Option<DensityEstimate> {
+    let valid = |d: f64| d.is_finite() && (MEASURABLE_DENSITY.0..=MEASURABLE_DENSITY.1).contains(&d);
+    let apply = |p: &mut FabricParams, e: &DensityEstimate| {
+        if !held[0] && e.correlation[0] > 0.3 && valid(e.warp_density) {
+            p.warp.density = e.warp_density;
+        }
+        if !held[1] && e.correlation[1] > 0.3 && valid(e.weft_density) {
+            p.weft.density = e.weft_density;
+        }
+    };
+    if !held[0] {
+        p.warp.density = p.warp.density.clamp(45.0, 335.0);
+    }
+    if !held[1] {
+        p.weft.density = p.weft.density.clamp(45.0, 335.0);
+    }
+    let mut est = estimate_densities(p, ps, g, photo, wide);
+    if let Some(e) = &est {
+        apply(p, e);
+    }
+    *p = octave_check(p, ps, g, photo, held, &valid);
+    for _ in 0..2 {
+        if let Some(e) = estimate_densities(p, ps, g, photo, (0.9, 1.1)) {
+            apply(p, &e);
+            est = Some(e);
+        }
+    }
+    est
+}
+
+/// The octave check: a comb at twice the pitch hits every other true peak, so the per-axis
+/// match can land an octave off (FabricNet's estimate does not settle it: at the ends of
+/// Table 2's range it is off by more than ×1.6). The 2-D lattice decides among ×½, ×1, ×2
+/// per axis ([`lattice_match`]); a held axis stays.
+fn octave_check(
+    p: &FabricParams,
+    ps: &PreparedScene,
+    g: &PatchGeometry,
+    photo: &Marginals,
+    held: [bool; 2],
+    valid: &dyn Fn(f64) -> bool,
+) -> FabricParams {
+    let factors = |held: bool| if held { &[1.0][..] } else { &[1.0, 0.5, 2.0][..] };
+    let mut best = (f64::MIN, p.clone());
+    for &fw in factors(held[0]) {
+        for &ft in factors(held[1]) {
+            let mut q = p.clone();
+            q.warp.density *= fw;
+            q.weft.density *= ft;
+            if !valid(q.warp.density) || !valid(q.weft.density) {
+                continue;
+            }
+            if let Some(c) = lattice_match(&q, ps, g, photo) {
+                if c > best.0 + 1e-9 {
+                    best = (c, q);
+                }
+            }
+        }
+    }
+    best.1
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@
 
 use crate::reparam::Layout;
 use fabric_model::param_table::CONTINUOUS;
+use fabric_model::FabricParams;
 use serde::Serialize;
 
 /// A standard error above this fraction of the parameter's span is "not constrained".
@@ -222,6 +223,52 @@ pub fn to_hold(u: &Uncertainty) -> Vec<(usize, String, bool)> {
     out
 }
 
+/// Holding `hold` (from [`to_hold`]): the layout without those coordinates, and what is
+/// reported for each. A coordinate held "to default" is set to its default in `params` (the
+/// gain to 1); the others stay at their fitted values.
+pub fn apply_holds(
+    layout: &Layout,
+    hold: &[(usize, String, bool)],
+    params: &mut FabricParams,
+    gain: &mut f64,
+) -> (Layout, Vec<Held>) {
+    let names = layout.names();
+    let mut held = Vec::new();
+    for (k, why, to_default) in hold {
+        let value = match layout.free.get(*k) {
+            Some(&pi) => {
+                if *to_default {
+                    CONTINUOUS[pi].set(params, CONTINUOUS[pi].default);
+                }
+                CONTINUOUS[pi].get(params)
+            }
+            None => {
+                if *to_default {
+                    *gain = 1.0;
+                }
+                *gain
+            }
+        };
+        held.push(Held {
+            name: names[*k].to_string(),
+            value,
+            reason: why.clone(),
+        });
+    }
+    let is_held = |k: usize| hold.iter().any(|h| h.0 == k);
+    let free = Layout {
+        free: layout
+            .free
+            .iter()
+            .enumerate()
+            .filter(|&(k, _)| !is_held(k))
+            .map(|(_, &i)| i)
+            .collect(),
+        gain: layout.gain && !is_held(layout.free.len()),
+    };
+    (free, held)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -261,5 +308,32 @@ mod tests {
         let hold = to_hold(&u);
         assert!(hold.iter().any(|h| h.0 == 1 && h.2), "{hold:?}");
         assert!(!u.degenerate.is_empty(), "{u:?}");
+    }
+
+    #[test]
+    fn holds_leave_the_layout_and_defaults_are_applied() {
+        let layout = Layout {
+            free: vec![0, 1, 2],
+            gain: true,
+        };
+        let mut p = FabricParams::example_twill();
+        let before = p.continuous();
+        let mut gain = 1.7;
+        let hold = vec![
+            (1, "blind".to_string(), true),
+            (2, "degenerate".to_string(), false),
+            (3, "gain".to_string(), true),
+        ];
+        let (free, held) = apply_holds(&layout, &hold, &mut p, &mut gain);
+        assert_eq!(free.free, vec![0]);
+        assert!(!free.gain);
+        assert_eq!(gain, 1.0);
+        let after = p.continuous();
+        assert_eq!(after[1], CONTINUOUS[1].default);
+        assert_eq!(after[2], before[2]);
+        assert_eq!(after[0], before[0]);
+        let names: Vec<&str> = held.iter().map(|h| h.name.as_str()).collect();
+        assert_eq!(names, vec![CONTINUOUS[1].name, CONTINUOUS[2].name, "gain"]);
+        assert_eq!(held[0].value, CONTINUOUS[1].default);
     }
 }

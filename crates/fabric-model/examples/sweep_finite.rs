@@ -58,6 +58,7 @@ fn main() {
                     height: 16,
                     spp: 2,
                     seed: trial as u64,
+                    clamp: None,
                 };
                 cases += 1;
                 let f32_render = render_jacobian(&p, scene, &st, None).expect("valid parameters");

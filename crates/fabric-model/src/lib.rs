@@ -28,5 +28,7 @@ pub mod yarn;
 pub use error::{FieldError, ModelError};
 pub use params::{FabricParams, CONTINUOUS_COUNT, CONTINUOUS_NAMES};
 pub use pattern::{BuiltinPattern, WeavePattern, YarnKind};
-pub use render::{render, render_jacobian, Image, JacobianImage, RenderSettings, Window};
+pub use render::{
+    render, render_jacobian, Image, JacobianImage, RenderSettings, SensorClamp, Window,
+};
 pub use scene::{PreparedScene, Scene};

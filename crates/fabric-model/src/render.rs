@@ -43,6 +43,20 @@ pub struct RenderSettings {
     pub height: u32,
     pub spp: u32,
     pub seed: u64,
+    /// A sensor clamp of this render's own, after the scene's exposure and before its clamp
+    /// (`None`: only the scene's). The fitter uses it to mirror how a photo saturates.
+    pub clamp: Option<SensorClamp>,
+}
+
+/// Where a sensor saturates: linear values above `level` read `level` and do not respond to
+/// the parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorClamp {
+    pub level: f64,
+    /// Clamp every sample rather than the pixel's mean: an output pixel that stands for the
+    /// average of many sensor pixels (a downsampled view of a photo) sees each of them
+    /// saturate on its own, so averaging first would overestimate a highlight.
+    pub per_sample: bool,
 }
 
 impl RenderSettings {
@@ -54,6 +68,7 @@ impl RenderSettings {
             height: scene.height(),
             spp,
             seed,
+            clamp: None,
         }
     }
     pub fn validate(&self) -> Result<(), ModelError> {
@@ -123,6 +138,13 @@ fn render_pixel<R: Partials>(
     let gain = im.exposure * scene.scene.light.intensity;
     let sampler = PixelSampler::new(st.seed, ix, iy, st.spp);
     let n = st.spp;
+    let sample_clamp = st.clamp.filter(|c| c.per_sample).map(|c| c.level);
+    // The pixel's clamps, strictest first: this render's own (per pixel), then the scene's.
+    let pixel_clamp = match (st.clamp.filter(|c| !c.per_sample), im.clamp) {
+        (Some(a), Some(b)) => Some(a.level.min(b)),
+        (Some(a), None) => Some(a.level),
+        (None, b) => b,
+    };
     let mut out = PixelOut {
         value: [0.0; 3],
         coverage: 0.0,
@@ -151,12 +173,15 @@ fn render_pixel<R: Partials>(
             irradiance,
         };
         let (kind, rgb) = shade(sh, &pt, cache);
+        let map = local_to_global(kind);
         for c in 0..3 {
-            out.value[c] += rgb[c].value();
-        }
-        if R::COUNT > 0 {
-            let map = local_to_global(kind);
-            for c in 0..3 {
+            let v = rgb[c].value();
+            if let Some(cl) = sample_clamp.filter(|&cl| v > cl) {
+                out.value[c] += cl;
+                continue;
+            }
+            out.value[c] += v;
+            if R::COUNT > 0 {
                 for (l, &g) in map.iter().enumerate() {
                     out.d[c][g] += rgb[c].partial(l);
                 }
@@ -168,7 +193,7 @@ fn render_pixel<R: Partials>(
     let miss = 1.0 - out.coverage;
     for c in 0..3 {
         out.value[c] = out.value[c] * inv + im.background[c] * miss;
-        if let Some(cl) = im.clamp {
+        if let Some(cl) = pixel_clamp {
             if out.value[c] > cl {
                 // A saturated sensor pixel does not respond to the parameters.
                 out.value[c] = cl;
@@ -464,6 +489,7 @@ mod tests {
             height: 8,
             spp: 1,
             seed: 11,
+            clamp: None,
         };
         let jac = render_jacobian_f64(p, &sc, &st).unwrap();
         let base = p.continuous();
@@ -574,6 +600,7 @@ mod tests {
             height: 12,
             spp: 2,
             seed: 5,
+            clamp: None,
         };
         for trial in 0..60 {
             let p = sampler.draw(trial);

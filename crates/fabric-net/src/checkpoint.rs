@@ -130,11 +130,16 @@ pub fn fill_varmap(vm: &VarMap, tensors: &HashMap<String, Tensor>, path: &Path) 
 pub fn load_meta(weights: &Path) -> Result<WeightsMeta> {
     let path = meta_path(weights);
     let text = std::fs::read_to_string(&path).map_err(|e| NetError::io("read", &path, e))?;
-    let meta: WeightsMeta = serde_json::from_str(&text)
-        .map_err(|e| NetError::weights(&path, format!("not a FabricNet metadata file: {e}")))?;
+    parse_meta(&text, &path)
+}
+
+/// The metadata JSON of weights; `path` names it in errors.
+pub fn parse_meta(text: &str, path: &Path) -> Result<WeightsMeta> {
+    let meta: WeightsMeta = serde_json::from_str(text)
+        .map_err(|e| NetError::weights(path, format!("not a FabricNet metadata file: {e}")))?;
     if meta.format != WEIGHTS_FORMAT || meta.version != WEIGHTS_VERSION {
         return Err(NetError::weights(
-            &path,
+            path,
             format!(
                 "format {} version {} is not supported",
                 meta.format, meta.version

@@ -1,7 +1,7 @@
 //! Inference for the fitter: two views in, ranked pattern candidates with their parameter
 //! estimates out.
 
-use crate::checkpoint::{fill_varmap, load_meta, load_tensors, WeightsMeta};
+use crate::checkpoint::{fill_varmap, load_meta, load_tensors, parse_meta, WeightsMeta};
 use crate::error::{NetError, Result};
 use crate::model::{FabricNet, PATTERN_COUNT};
 use candle_core::{DType, Device, Tensor};
@@ -37,6 +37,24 @@ impl Predictor {
     pub fn load(weights: &Path) -> Result<Self> {
         let tensors = load_tensors(weights)?;
         let meta = load_meta(weights)?;
+        Self::from_parts(tensors, meta, weights)
+    }
+
+    /// Weights held in memory (the ones built into the binary): the safetensors bytes and
+    /// the metadata JSON; `name` stands for their path in errors.
+    pub fn from_bytes(weights: &[u8], meta_json: &str, name: &Path) -> Result<Self> {
+        let tensors = candle_core::safetensors::load_buffer(weights, &Device::Cpu).map_err(|_| {
+            NetError::weights(name, "not a readable safetensors file (corrupt or truncated?)")
+        })?;
+        let meta = parse_meta(meta_json, name)?;
+        Self::from_parts(tensors, meta, name)
+    }
+
+    fn from_parts(
+        tensors: std::collections::HashMap<String, Tensor>,
+        meta: WeightsMeta,
+        weights: &Path,
+    ) -> Result<Self> {
         let vm = VarMap::new();
         let net = FabricNet::new(
             VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu),

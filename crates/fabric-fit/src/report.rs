@@ -1,0 +1,144 @@
+//! What a fit reports (`report.json`): how each stage went, what the photo could tell, how good
+//! the result looks, and, on a synthetic photo, how it compares with the truth.
+
+use crate::novel::NovelViewError;
+use crate::objective::{LossSettings, Terms};
+use crate::optimise::Method;
+use crate::register::Registration;
+use crate::spectrum::DensityEstimate;
+use crate::uncertainty::{Held, Uncertainty};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// How much time a fit may take (docs/results.md measures each).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Budget {
+    Fast,
+    Default,
+    Best,
+}
+
+/// What a budget buys.
+#[derive(Clone, Debug, Serialize)]
+pub struct Plan {
+    pub loss: LossSettings,
+    pub candidates: usize,
+    pub iterations: u64,
+    pub noise_levels: Vec<u32>,
+    pub polish_iterations: u64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct StartInfo {
+    pub source: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct RotationInfo {
+    /// The spectrum's estimate, or the rotation given with the options.
+    pub estimated_deg: f64,
+    /// Lattice alignment score at the estimate over the score at the scene's rotation
+    /// (`None` when the rotation was given).
+    pub score_ratio: Option<f64>,
+    pub applied: bool,
+    /// The rotation was given, not estimated.
+    pub given: bool,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct CandidateReport {
+    pub pattern: String,
+    pub probability: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spectrum: Option<DensityEstimate>,
+    pub start_loss: f64,
+    pub final_loss: Terms,
+    pub noise_level: i64,
+    pub iterations: u64,
+    pub evaluations: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Quality {
+    pub ssim_whole: f64,
+    pub ssim_crop: f64,
+    pub ssim_crop_best_shift: f64,
+    pub spectrum_correlation: f64,
+    /// RMS of the whole view's residual (a 256-spp render, fabric pixels) over the photo's
+    /// own contrast there (its RMS deviation from its mean, floored at 5 % of the mean).
+    pub residual_over_contrast: f64,
+    pub poor: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Timings {
+    pub register_s: f64,
+    pub start_s: f64,
+    pub spectrum_s: f64,
+    pub refine_s: f64,
+    pub noise_search_s: f64,
+    pub uncertainty_s: f64,
+    pub truth_s: f64,
+    pub quality_s: f64,
+    pub total_s: f64,
+}
+
+/// Which side of the fit is wrong, judged at the truth (docs/fit.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Verdict {
+    /// The answer looks like the truth in the novel view.
+    Agree,
+    /// The answer looks different and the truth's loss is lower: the search missed it.
+    Search,
+    /// The answer looks different and its loss is lower: the objective prefers a wrong fabric.
+    Objective,
+}
+
+/// The objective at the true parameters of a synthetic photo, beside the fit's answer.
+#[derive(Clone, Debug, Serialize)]
+pub struct TruthCheck {
+    /// The objective at the truth (same photo, registration and rotation; the gain fitted
+    /// alone when the fit fits one).
+    pub loss: f64,
+    pub terms: Terms,
+    pub gain: f64,
+    /// The fit's own loss, for comparison.
+    pub fit_loss: f64,
+    pub pattern_right: bool,
+    pub noise_level_error: i64,
+    /// Fitted − true per continuous parameter; densities as a relative error.
+    pub errors: BTreeMap<String, f64>,
+    /// Mean |error| over Table 2's parameters and Q, each over its Table 2 span (densities
+    /// in log), as scripts/fitlib.py computes it.
+    pub normalised_error: f64,
+    pub novel_view: NovelViewError,
+    pub verdict: Verdict,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    pub photo_side: u32,
+    pub budget: Budget,
+    pub method: Method,
+    pub plan: Plan,
+    pub registration: Registration,
+    pub rotation: Option<RotationInfo>,
+    pub start: StartInfo,
+    pub candidates: Vec<CandidateReport>,
+    pub pattern: String,
+    pub gain: f64,
+    pub loss: Terms,
+    pub quality: Quality,
+    pub uncertainty: Option<Uncertainty>,
+    pub held: Vec<Held>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth: Option<TruthCheck>,
+    pub timings: Timings,
+    pub warnings: Vec<String>,
+}
