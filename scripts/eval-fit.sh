@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Accuracy and speed of `fabricfit fit` on photos whose answers we know: a held-out synthetic
 # set (seed 5005, never used for training; the training set is seed 1, the test set 1001),
-# rendered at phone resolution (3072², 4 spp), every fourth photo saved as JPEG (quality 92),
+# rendered at phone resolution (3072², 16 spp: a sensor pixel integrates its whole footprint,
+# and 4 spp left aliasing no camera has), every fourth photo saved as JPEG (quality 92),
 # then fitted in each mode. Every step resumes: rerun the script after an interruption.
 #
 #   scripts/eval-fit.sh [WORK_DIR]              (default WORK_DIR: ./data/eval-fit)
@@ -34,7 +35,7 @@ for ((i = 0; i < COUNT; i++)); do
   params=$(printf "%s/set/samples/%05d/%08d.json" "$WORK" $((i / 1000)) "$i")
   ext=png; if (( i % 4 == 3 )); then ext=jpg; fi
   photo=$(printf "%s/photos/%04d.%s" "$WORK" "$i" "$ext")
-  [ -f "$photo" ] || $BIN render "$params" --size 3072x3072 --spp 4 --seed "$i" -o "$photo" --quiet
+  [ -f "$photo" ] || $BIN render "$params" --size 3072x3072 --spp 16 --seed "$i" -o "$photo" --quiet
 done
 echo "eval-fit: $COUNT photos ready after $(( $(date +%s) - start )) s"
 # Fits: one JSON report per line, resumable per photo.

@@ -17,12 +17,12 @@ cargo build --release --locked -q
 for photo in "$DIR"/*.png "$DIR"/*.jpg; do
   [ -f "$photo" ] || continue
   name=$(basename "${photo%.*}")
-  target/release/fabricfit fit "$photo" --scene "$DIR/scene.json" -o "$WORK/$name" --json --quiet > "$WORK/$name.json"
+  target/release/fabricfit fit "$photo" --scene "$DIR/scene.json" -o "$WORK" --json --quiet > "$WORK/$name.json"
 done
 python3 - "$WORK" <<'PY'
 import json, os, sys
 work = sys.argv[1]
-print("| photo | pattern | SSIM whole (4× down) | SSIM crop | crop, best shift | spectrum corr. | low-freq. rel. RMS | s | held |")
+print("| photo | pattern | SSIM whole (4× down) | SSIM crop | crop, best shift | spectrum corr. | residual / contrast | s | held |")
 print("|---|---|---|---|---|---|---|---|---|")
 for f in sorted(os.listdir(work)):
     if not f.endswith(".json"):
@@ -30,5 +30,5 @@ for f in sorted(os.listdir(work)):
     r = json.load(open(os.path.join(work, f)))
     q = r["quality"]
     held = ", ".join(h["name"] for h in r["held"]) or "none"
-    print(f"| {f[:-5]} | {r['pattern']} | {q['ssim_whole']:.3f} | {q['ssim_crop']:.3f} | {q['ssim_crop_best_shift']:.3f} | {q['spectrum_correlation']:.3f} | {q['low_frequency_relative_rms']:.3f} | {r['timings']['total_s']:.1f} | {held} |")
+    print(f"| {f[:-5]} | {r['pattern']} | {q['ssim_whole']:.3f} | {q['ssim_crop']:.3f} | {q['ssim_crop_best_shift']:.3f} | {q['spectrum_correlation']:.3f} | {q['residual_over_contrast']:.3f} | {r['timings']['total_s']:.1f} | {held} |")
 PY

@@ -89,7 +89,7 @@ def run_measured(cmd, env=None):
     return out.decode(), wall, usage.ru_maxrss / 1024
 
 
-def render(ctx, params, photo, size=3072, spp=4, seed=0, scene=None):
+def render(ctx, params, photo, size=3072, spp=16, seed=0, scene=None):
     if os.path.exists(photo):
         return
     os.makedirs(os.path.dirname(photo), exist_ok=True)
@@ -140,7 +140,7 @@ def fit_case(ctx, log, key, photo, truth, flags=(), scene=None, env=None, **tags
     if os.path.exists(out):
         shutil.rmtree(out)
     os.makedirs(os.path.dirname(out), exist_ok=True)
-    cmd = [ctx.bin, "fit", photo, "-o", out, "--json", "--quiet", *flags]
+    cmd = [ctx.bin, "fit", photo, "-o", out, "--truth", truth, "--json", "--quiet", *flags]
     if scene:
         cmd += ["--scene", scene]
     rec = {"key": key, "photo": photo, "truth": truth, "flags": list(flags), **tags}
@@ -151,7 +151,7 @@ def fit_case(ctx, log, key, photo, truth, flags=(), scene=None, env=None, **tags
         log.add(rec)
         return rec
     report = json.loads(stdout.strip().splitlines()[-1])
-    fitted = load(os.path.join(out, "params.json"))
+    fitted = load(os.path.join(report["output"], "params.json"))
     t = load(truth)
     errs, norm = errors(t, fitted)
     rec.update(
@@ -161,6 +161,8 @@ def fit_case(ctx, log, key, photo, truth, flags=(), scene=None, env=None, **tags
         quality=report["quality"], rotation=report.get("rotation"),
         held=[h["name"] for h in report["held"] if h["reason"] != "given"],
         evaluations=sum(c["evaluations"] for c in report["candidates"]),
+        novel=(report.get("truth") or {}).get("novel_view", {}).get("relative_rms", float("nan")),
+        verdict=(report.get("truth") or {}).get("verdict"),
     )
     log.add(rec)
     print(f"report: {key}: {rec['pattern_fit']} ({'ok' if rec['pattern_ok'] else 'wrong'}), "
@@ -194,6 +196,8 @@ def summary(rows):
         "seconds": med(lambda r: r["wall_s"]), "rss": med(lambda r: r["rss_mib"]),
         "fit_seconds": med(lambda r: r.get("seconds", float("nan"))),
         "normalised": med(lambda r: r["normalised"]),
+        "novel": med(lambda r: r.get("novel", float("nan"))),
+        "verdicts": {v: sum(r.get("verdict") == v for r in ok) for v in ("agree", "search", "objective")},
         "ssim_whole": med(lambda r: r["quality"]["ssim_whole"]),
         "ssim_crop": med(lambda r: r["quality"]["ssim_crop"]),
         "poor": sum(bool(r["quality"]["poor"]) for r in ok),
@@ -243,22 +247,25 @@ def step_pareto(ctx):
     rows = []
     for name, _ in configs:
         rows.append((name, summary(log.where(config=name))))
-    lines = ["| setting | photos | median s/command | median s/fit | pattern accuracy | parameter error | density (%) | roughness | diffuse | median SSIM whole | median SSIM crop |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| setting | photos | median s/command | median s/fit | pattern accuracy | parameter error | novel-view error | agree / search / objective | density (%) | roughness | diffuse | median SSIM whole | median SSIM crop |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in rows:
+        v = s["verdicts"]
         lines.append(f"| {name} | {s['n']} | {s['seconds']:.1f} | {s['fit_seconds']:.1f} | {100 * s['pattern']:.0f} % | "
-                     f"{fmt(s['normalised'])} | {fmt(s['err']['density'], '.2f')} | "
+                     f"{fmt(s['normalised'])} | {fmt(100 * s['novel'], '.1f')} % | "
+                     f"{v['agree']} / {v['search']} / {v['objective']} | {fmt(s['err']['density'], '.2f')} | "
                      f"{fmt(s['err']['roughness'])} | {fmt(s['err']['diffuse'])} | "
                      f"{fmt(s['ssim_whole'])} | {fmt(s['ssim_crop'])} |")
     p = plt()
-    fig, axes = p.subplots(1, 2, figsize=(11, 4.2), dpi=110)
-    pts = [(s["seconds"], s["normalised"], 1 - s["ssim_whole"], name) for name, s in rows]
+    fig, axes = p.subplots(1, 3, figsize=(16, 4.2), dpi=110)
+    pts = [(s["seconds"], s["normalised"], 1 - s["ssim_whole"], s["novel"], name) for name, s in rows]
     for ax, k, label in [(axes[0], 1, "parameter error (median, normalised)"),
-                         (axes[1], 2, "1 − SSIM of the whole view (median)")]:
+                         (axes[1], 3, "novel-view error (median relative RMS)"),
+                         (axes[2], 2, "1 − SSIM of the whole view (median)")]:
         for x in pts:
-            colour = "tab:red" if "no-net" in x[3] else "tab:green" if "lbfgs" in x[3] else "tab:blue"
+            colour = "tab:red" if "no-net" in x[-1] else "tab:green" if "lbfgs" in x[-1] else "tab:blue"
             ax.scatter(x[0], x[k], color=colour)
-            ax.annotate(x[3], (x[0], x[k]), textcoords="offset points", xytext=(4, 3), fontsize=7)
+            ax.annotate(x[-1], (x[0], x[k]), textcoords="offset points", xytext=(4, 3), fontsize=7)
         # The Pareto front: no other setting is both faster and better.
         front = sorted((x for x in pts if not any(y[0] <= x[0] and y[k] < x[k] and y != x
                                                   for y in pts)), key=lambda x: x[0])
@@ -277,7 +284,8 @@ def step_pareto(ctx):
     body = f"""## Fit: time against error (Pareto)
 
 {ctx.header("pareto", time.time() - t0, log=log)} The same {len(photos)} held-out photos (seed 5005,
-3072², 4 spp) fitted with each setting, one fit at a time. "s/command" is the wall time of
+3072², 16 spp) fitted with each setting, one fit at a time, each with `--truth` (the
+novel-view error and the verdict of report.json's truth check). "s/command" is the wall time of
 the whole `fabricfit fit` command (decoding the 3072² photo and writing the 3072² render and
 comparison images included, about 3 s); "s/fit" is the report's own `timings.total_s`
 (registration to the quality measures), the figure the other tables use. {ERROR_NOTE}
@@ -382,7 +390,7 @@ def step_hard(ctx):
 
 {ctx.header("hard", time.time() - t0, log=log)} {per} fabrics per case, drawn by `fabricfit generate
 --sampler` with the case's distribution narrowed to the edge of Table 2 (everything else as
-Table 2), rendered at 3072², 4 spp, fitted with the default settings; the ordinary set is
+Table 2), rendered at 3072², 16 spp, fitted with the default settings; the ordinary set is
 the default fits of the held-out set (seed 5005, the `eval` step). Contrasting warp and weft: drawn as Table 2,
 then the two yarns' diffuse colours set to opposite saturated colours (red/blue,
 yellow/purple, green/pink, white/black) with k_s = k_d^0.5. A failure is a fit a user would
@@ -475,7 +483,7 @@ def step_plane(ctx):
 
 {ctx.header("plane", time.time() - t0, log=log)} The paper (Jin et al. 2022, Sec. 6) reports SSIM
 0.68 / 0.68 / 0.66 for three fabrics captured on the cylinder against 0.24 / 0.26 / 0.37 on a
-flat plane. Here the first {n} fabrics of the held-out set are rendered (3072², 4 spp) with
+flat plane. Here the first {n} fabrics of the held-out set are rendered (3072², 16 spp) with
 both bundled scenes, `assets/scenes/cylinder.json` and `assets/scenes/plane.json` (same
 camera, flash and fabric), and fitted with that scene. Both are fitted with `--no-net`,
 because FabricNet was trained on the cylinder only (with the plane scene the fit drops it by
@@ -663,7 +671,7 @@ def step_degrade(ctx):
     body = f"""## Fit: robustness to a real camera
 
 {ctx.header("degrade", time.time() - t0, log=log)} The first {len(idx)} held-out PNG photos (3072²,
-4 spp), each degraded one way at a time at three strengths, then fitted with the default
+16 spp), each degraded one way at a time at three strengths, then fitted with the default
 settings. Noise is Gaussian on the 8-bit display values; JPEG is Pillow's encoder; blur is
 a Gaussian; exposure and white balance scale the linear values (white balance: red × g,
 blue × 1/g); roll turns the whole photo about its centre (the camera turned, which the
@@ -777,7 +785,7 @@ def step_scaling(ctx):
 {ctx.header("scaling", time.time() - t0, log=log)} Memory is the peak resident set of the process
 (`wait4`'s `ru_maxrss`). {ERROR_NOTE}
 
-Photo resolution (the first {n} held-out fabrics rendered at each side, 4 spp; at 512² and
+Photo resolution (the first {n} held-out fabrics rendered at each side, 16 spp; at 512² and
 1024² the densest yarns fall below 2 pixels, so the spectrum loses them):
 
 {chr(10).join(res)}
@@ -827,14 +835,14 @@ def step_real(ctx):
         r = load(rep)
         fitting += r["timings"]["total_s"]
         q = r["quality"]
-        params = load(os.path.join(out, "params.json"))
+        params = load(os.path.join(r["output"], "params.json"))
         held = ", ".join(h["name"] for h in r["held"]) or "none"
         unc = (r.get("uncertainty") or {}).get("params", [])
         top = sorted(unc, key=lambda u: -u["std_error"] / u["span"])[:3]
         least = ", ".join(f"{u['name']} {u['std_error'] / u['span']:.2f}" for u in top) or "–"
         lines.append(f"| {name} | {r['photo_side']}² | {r['pattern']} ({r['start']['source']}) | {q['ssim_whole']:.3f} | "
                      f"{q['ssim_crop']:.3f} | {q['ssim_crop_best_shift']:.3f} | "
-                     f"{q['spectrum_correlation']:.3f} | {q['low_frequency_relative_rms']:.3f} | "
+                     f"{q['spectrum_correlation']:.3f} | {q['residual_over_contrast']:.3f} | "
                      f"{r['timings']['total_s']:.1f} | {params['warp']['density']:.0f} × {params['weft']['density']:.0f} | {held} | {least} |")
     body = f"""### The fits (numbers only)
 

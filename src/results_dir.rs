@@ -31,14 +31,6 @@ const STALE_AFTER: Duration = Duration::from_secs(10);
 /// Refuse a destination the tool did not make: an existing file, or a folder with anything
 /// but an earlier fit's results.
 pub fn check_destination(out: &Path) -> Result<()> {
-    let parent = crate::io::parent_dir(out);
-    if !parent.is_dir() {
-        bail!(
-            "cannot write {}: folder {} does not exist",
-            out.display(),
-            parent.display()
-        );
-    }
     if !out.exists() {
         return Ok(());
     }
@@ -61,9 +53,7 @@ fn is_earlier_fit(dir: &Path) -> Result<bool> {
     for e in std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))? {
         let e = e.with_context(|| format!("cannot read {}", dir.display()))?;
         let name = e.file_name();
-        let ours = name
-            .to_str()
-            .is_some_and(|n| RESULT_FILES.contains(&n));
+        let ours = name.to_str().is_some_and(|n| RESULT_FILES.contains(&n));
         if !ours || !e.file_type().map(|t| t.is_file()).unwrap_or(false) {
             return Ok(false);
         }
@@ -72,10 +62,13 @@ fn is_earlier_fit(dir: &Path) -> Result<bool> {
     Ok(true)
 }
 
-/// Write the results folder `out` with `fill` (which writes into the folder it is given).
+/// Write the results folder `out` with `fill` (which writes into the folder it is given),
+/// creating the folder it goes in if needed.
 pub fn write(out: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     check_destination(out)?;
     let parent = crate::io::parent_dir(out);
+    std::fs::create_dir_all(&parent)
+        .with_context(|| format!("cannot create {}", parent.display()))?;
     remove_stale(&parent);
     let name = out.file_name().and_then(|n| n.to_str()).unwrap_or("fit");
     let tmp = parent.join(format!("{TEMP_PREFIX}{}-{name}", std::process::id()));
@@ -104,7 +97,8 @@ fn lock_path(tmp: &Path) -> PathBuf {
 /// Put the finished folder `tmp` at `out`; earlier results there end up at `tmp`.
 fn install(tmp: &Path, out: &Path) -> Result<()> {
     if !out.exists() {
-        return std::fs::rename(tmp, out).with_context(|| format!("cannot write {}", out.display()));
+        return std::fs::rename(tmp, out)
+            .with_context(|| format!("cannot write {}", out.display()));
     }
     // Checked again just before the swap: only an earlier fit's results are replaced.
     check_destination(out)?;
@@ -213,12 +207,21 @@ mod tests {
         let out = dir.path().join("a.fit");
         write(&out, fill_with("one")).unwrap();
         write(&out, fill_with("two")).unwrap();
-        assert_eq!(std::fs::read_to_string(out.join("report.json")).unwrap(), "two");
+        assert_eq!(
+            std::fs::read_to_string(out.join("report.json")).unwrap(),
+            "two"
+        );
         std::fs::write(out.join("notes.txt"), "mine").unwrap();
         let e = write(&out, fill_with("three")).unwrap_err().to_string();
         assert!(e.contains("did not write"), "{e}");
-        assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "mine");
-        assert_eq!(std::fs::read_to_string(out.join("report.json")).unwrap(), "two");
+        assert_eq!(
+            std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+            "mine"
+        );
+        assert_eq!(
+            std::fs::read_to_string(out.join("report.json")).unwrap(),
+            "two"
+        );
         // Nothing temporary is left.
         let names: Vec<String> = std::fs::read_dir(dir.path())
             .unwrap()
@@ -233,7 +236,10 @@ mod tests {
         let out = dir.path().join("a.fit");
         write(&out, fill_with("one")).unwrap();
         assert!(write(&out, |_| bail!("render failed")).is_err());
-        assert_eq!(std::fs::read_to_string(out.join("report.json")).unwrap(), "one");
+        assert_eq!(
+            std::fs::read_to_string(out.join("report.json")).unwrap(),
+            "one"
+        );
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 

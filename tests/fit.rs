@@ -25,7 +25,8 @@ fn no_nulls_in_params(v: &serde_json::Value) {
 #[test]
 fn round_trip_on_the_bundled_sample() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("fit");
+    let results = dir.path().join("results");
+    let out = results.join("twill.fit");
     let truth_path = repo("assets/samples/twill.truth.json");
     let o = run(&[
         "fit",
@@ -33,7 +34,7 @@ fn round_trip_on_the_bundled_sample() {
         "--truth",
         truth_path.to_str().unwrap(),
         "-o",
-        out.to_str().unwrap(),
+        results.to_str().unwrap(),
         "--json",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -203,7 +204,7 @@ fn photos_that_are_not_fabrics_are_flagged() {
             "--budget",
             "fast",
             "-o",
-            out.to_str().unwrap(),
+            d.to_str().unwrap(),
             "--json",
         ]);
         let e = stderr(&o);
@@ -235,7 +236,10 @@ fn photos_that_are_not_fabrics_are_flagged() {
     }
 }
 
-/// Killing a fit leaves nothing under the output's name, and the next fit cleans up after it.
+/// Killing a fit at any moment, the writing included, leaves either no results or whole
+/// ones (an earlier fit's or the new), and the next fit removes the dead run's temporary
+/// folder. The kills are spread over the time an uninterrupted fit takes, so that the last
+/// ones land while it writes.
 #[test]
 fn an_interrupted_fit_leaves_no_output() {
     let dir = tempfile::tempdir().unwrap();
@@ -244,46 +248,98 @@ fn an_interrupted_fit_leaves_no_output() {
     image::RgbImage::from_pixel(512, 512, image::Rgb([90, 100, 110]))
         .save(&photo)
         .unwrap();
-    let out = d.join("out");
-    for wait_ms in [300, 1500] {
-        let mut child = bin()
-            .args([
-                "fit",
-                photo.to_str().unwrap(),
-                "-o",
-                out.to_str().unwrap(),
-                "-q",
-                "--budget",
-                "fast",
-            ])
-            .spawn()
-            .unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(wait_ms));
-        let _ = child.kill();
-        let _ = child.wait();
-        assert!(
-            !out.exists() || out.join("report.json").exists(),
-            "a half-written output"
-        );
-        let _ = std::fs::remove_dir_all(&out);
-    }
-    // A later fit removes the dead run's temporary folder.
-    let o = run(&[
+    let results = d.join("out");
+    let out = results.join("grey.fit");
+    let args = [
         "fit",
         photo.to_str().unwrap(),
         "-o",
-        out.to_str().unwrap(),
+        results.to_str().unwrap(),
         "-q",
         "--budget",
         "fast",
         "--no-net",
-    ]);
+    ];
+    let t = std::time::Instant::now();
+    let o = run(&args);
     assert!(o.status.success(), "{}", stderr(&o));
-    let left: Vec<String> = listing(d)
-        .into_iter()
-        .filter(|n| n.starts_with(".fabricfit-tmp"))
-        .collect();
-    assert!(left.is_empty(), "{left:?}");
+    let full = t.elapsed().as_secs_f64();
+    let whole = |p: &Path| {
+        let files = listing(p);
+        files.len() == 5
+            && files
+                .iter()
+                .all(|f| p.join(f).metadata().unwrap().len() > 0)
+    };
+    assert!(whole(&out));
+    let mut killed = 0;
+    for fraction in [0.3, 0.7, 0.85, 0.92, 0.96, 0.98, 0.995] {
+        let mut child = bin().args(args).spawn().unwrap();
+        std::thread::sleep(std::time::Duration::from_secs_f64(full * fraction));
+        killed += child.try_wait().unwrap().is_none() as usize;
+        let _ = child.kill();
+        let _ = child.wait();
+        // The earlier results, or the new ones: never a half-written folder.
+        assert!(
+            whole(&out),
+            "after a kill at {fraction}: {:?}",
+            listing(&out)
+        );
+    }
+    assert!(killed >= 3, "only {killed} runs were interrupted");
+    // The dead runs' temporary folders are removed by a later fit once they are stale; a
+    // fresh one (of a run that may still be starting) is kept.
+    let left = |d: &Path| -> Vec<String> {
+        listing(d)
+            .into_iter()
+            .filter(|n| n.starts_with(".fabricfit-tmp"))
+            .collect()
+    };
+    for name in left(&results) {
+        let p = results.join(&name);
+        let old = std::time::SystemTime::now() - std::time::Duration::from_secs(60);
+        std::fs::File::options()
+            .write(true)
+            .open(&p)
+            .and_then(|f| f.set_modified(old))
+            .ok();
+    }
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(left(&results).is_empty(), "{:?}", left(&results));
+}
+
+/// `-o DIR` never loses what the user keeps there: a results folder holding other files is
+/// refused before any work, and DIR itself is never removed.
+#[test]
+fn foreign_files_in_the_output_are_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let photo = d.join("grey.png");
+    image::RgbImage::from_pixel(300, 300, image::Rgb([90, 100, 110]))
+        .save(&photo)
+        .unwrap();
+    let mine = d.join("out").join("grey.fit");
+    std::fs::create_dir_all(&mine).unwrap();
+    std::fs::write(mine.join("notes.txt"), "mine").unwrap();
+    let o = run(&[
+        "fit",
+        photo.to_str().unwrap(),
+        "-o",
+        d.join("out").to_str().unwrap(),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(
+        e.contains("did not write") && e.trim_end().lines().count() == 1,
+        "{e}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(mine.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    assert_eq!(listing(&mine), vec!["notes.txt".to_string()]);
 }
 
 /// `--hold NAME=VALUE` keeps a known parameter exactly, and `--rotation` replaces the
@@ -291,12 +347,12 @@ fn an_interrupted_fit_leaves_no_output() {
 #[test]
 fn known_parameters_and_rotation_are_held() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("fit");
+    let out = dir.path().join("twill.fit");
     let o = run(&[
         "fit",
         repo("assets/samples/twill.jpg").to_str().unwrap(),
         "-o",
-        out.to_str().unwrap(),
+        dir.path().to_str().unwrap(),
         "--budget",
         "fast",
         "--hold",

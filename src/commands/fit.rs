@@ -32,8 +32,9 @@ pub fn run(args: &FitArgs) -> Result<()> {
         None
     } else {
         Some(match &args.weights {
-            Some(w) => Predictor::load(w)
-                .with_context(|| format!("FabricNet weights {}", w.display()))?,
+            Some(w) => {
+                Predictor::load(w).with_context(|| format!("FabricNet weights {}", w.display()))?
+            }
             None => bundled_weights()?,
         })
     };
@@ -92,7 +93,10 @@ fn read_pattern(arg: &str) -> Result<PatternSpec> {
         value
     };
     let spec: PatternSpec = serde_json::from_value(value).map_err(|e| {
-        anyhow::anyhow!("{}: not a draft ({e}); write {{\"draft\": [[1, 0], [0, 1]]}}", path.display())
+        anyhow::anyhow!(
+            "{}: not a draft ({e}); write {{\"draft\": [[1, 0], [0, 1]]}}",
+            path.display()
+        )
     })?;
     spec.compile()
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
@@ -124,16 +128,23 @@ fn output_dirs(args: &FitArgs) -> Result<Vec<PathBuf>> {
     }
     if let Some(o) = &args.output {
         if o.exists() && !o.is_dir() {
-            bail!("-o {}: a file of that name exists; give a folder", o.display());
+            bail!(
+                "-o {}: a file of that name exists; give a folder",
+                o.display()
+            );
+        }
+        // Created when the first results are written; its own folder must exist.
+        let above = io::parent_dir(o);
+        if !o.exists() && !above.is_dir() {
+            bail!(
+                "cannot write to {}: folder {} does not exist",
+                o.display(),
+                above.display()
+            );
         }
     }
     for d in &dirs {
-        if d.parent().is_none_or(|p| p.is_dir()) {
-            results_dir::check_destination(d)?;
-        }
-    }
-    if let Some(o) = &args.output {
-        std::fs::create_dir_all(o).with_context(|| format!("cannot create {}", o.display()))?;
+        results_dir::check_destination(d)?;
     }
     Ok(dirs)
 }
@@ -192,7 +203,9 @@ fn fit_one(
     let result = fit(&photo, scene, &opts)?;
     bar.set_position(96);
     bar.set_detail("writing".into());
-    results_dir::write(out, |dir| write_results(&result, &photo, photo_path, dir, args.seed))?;
+    results_dir::write(out, |dir| {
+        write_results(&result, &photo, photo_path, dir, args.seed)
+    })?;
     bar.finish_and_clear();
 
     let r = &result.report;
@@ -243,7 +256,12 @@ fn write_results(
     let ps = res.scene.prepare()?;
     let st = RenderSettings::full(&ps, 2, seed);
     let img = render(&res.params, &ps, &st, None)?;
-    io::write_png(&img, ps.scene.image.encoding, false, &dir.join("render.png"))?;
+    io::write_png(
+        &img,
+        ps.scene.image.encoding,
+        false,
+        &dir.join("render.png"),
+    )?;
     let cmp = comparison(photo, &img, ps.scene.image.encoding);
     io::write_rgb_png(&cmp, &dir.join("compare.png"))?;
     Ok(())

@@ -3,7 +3,8 @@
 //! 1. [`register_camera`]: the camera from the cylinder's silhouette;
 //! 2. [`sample_rotation`]: the sample's in-plane rotation from the spectrum;
 //! 3. [`starts`]: FabricNet's candidates (or every pattern at its defaults);
-//! 4. [`measure_densities`]: the yarn densities of each start from the spectrum;
+//! 4. [`measure_densities`]: the yarn densities of each start from the spectrum, and
+//!    [`colour_starts`]: the yarn colours from the photo's two colour clusters;
 //! 5. [`keep_candidates`]: the starts worth refining;
 //! 6. [`refine_candidate`]: Gauss–Newton (or L-BFGS), the noise level, a polish;
 //! 7. [`choose`]: the pattern, the loss against FabricNet's prior;
@@ -43,14 +44,17 @@ impl Budget {
         match self {
             Budget::Fast => Plan {
                 loss: LossSettings {
-                    lf_size: 48,
-                    lf_spp: 8,
+                    lf_size: 24,
+                    lf_spp: 32,
                     crop_size: 64,
+                    crop_spp: 4,
                     ..base
                 },
                 candidates: 2,
                 iterations: 10,
                 noise_levels: vec![0, 3, 6, 10],
+                start_noise_levels: vec![2, 8],
+                start_iterations: 3,
                 polish_iterations: 4,
             },
             Budget::Default => Plan {
@@ -58,18 +62,23 @@ impl Budget {
                 candidates: 2,
                 iterations: 20,
                 noise_levels: vec![0, 2, 4, 6, 8, 10],
+                start_noise_levels: vec![1, 5, 9],
+                start_iterations: 4,
                 polish_iterations: 8,
             },
             Budget::Best => Plan {
                 loss: LossSettings {
-                    lf_size: 96,
-                    lf_spp: 16,
+                    lf_size: 48,
+                    lf_spp: 128,
                     crop_size: 256,
+                    crop_spp: 8,
                     ..base
                 },
                 candidates: 3,
                 iterations: 40,
                 noise_levels: (0..=MAX_NOISE_LEVEL).collect(),
+                start_noise_levels: vec![0, 2, 4, 6, 8, 10],
+                start_iterations: 5,
                 polish_iterations: 15,
             },
         }
@@ -172,7 +181,10 @@ fn json_close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
     use serde_json::Value;
     match (a, b) {
         (Value::Number(x), Value::Number(y)) => {
-            let (x, y) = (x.as_f64().unwrap_or(f64::NAN), y.as_f64().unwrap_or(f64::NAN));
+            let (x, y) = (
+                x.as_f64().unwrap_or(f64::NAN),
+                y.as_f64().unwrap_or(f64::NAN),
+            );
             (x - y).abs() <= 1e-9 * x.abs().max(y.abs()).max(1e-12)
         }
         (Value::Array(x), Value::Array(y)) => {
@@ -254,14 +266,22 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         warnings: Vec::new(),
     };
 
-    let (registered, registration) =
-        timed(&mut log, |t| &mut t.register_s, |log| register_camera(photo, scene, log))?;
-    let (fit_scene, rotation) = timed(&mut log, |t| &mut t.spectrum_s, |_| {
-        sample_rotation(photo, &registered, opts.rotation_deg)
-    })?;
+    let (registered, registration) = timed(
+        &mut log,
+        |t| &mut t.register_s,
+        |log| register_camera(photo, scene, log),
+    )?;
+    let (fit_scene, rotation) = timed(
+        &mut log,
+        |t| &mut t.spectrum_s,
+        |_| sample_rotation(photo, &registered, opts.rotation_deg),
+    )?;
     let ps = fit_scene.prepare()?;
-    let (mut starts, start_info) =
-        timed(&mut log, |t| &mut t.start_s, |log| make_starts(photo, scene, opts, &plan, log))?;
+    let (mut starts, start_info) = timed(
+        &mut log,
+        |t| &mut t.start_s,
+        |log| make_starts(photo, scene, opts, &plan, log),
+    )?;
 
     let objective = Objective::new(photo, &ps, plan.loss, &starts[0].params, opts.seed)?;
     if objective.mask_len() < 16 {
@@ -281,9 +301,16 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         }
     }
 
-    timed(&mut log, |t| &mut t.spectrum_s, |log| {
-        measure_densities(photo, &ps, &mut starts, &opts.hold, from_net, log)
-    });
+    timed(
+        &mut log,
+        |t| &mut t.spectrum_s,
+        |log| measure_densities(photo, &ps, &mut starts, &opts.hold, from_net, log),
+    );
+    timed(
+        &mut log,
+        |t| &mut t.start_s,
+        |_| colour_starts(photo, &objective, &layout, &mut starts, &opts.hold),
+    );
     let kept = keep_candidates(&objective, &layout, &starts, from_net, plan.candidates);
 
     let mut results = Vec::new();
@@ -306,9 +333,11 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     let (chosen, mut held, uncertainty) = if opts.no_refine {
         (chosen, Vec::new(), None)
     } else {
-        timed(&mut log, |t| &mut t.uncertainty_s, |log| {
-            hold_unconstrained(&objective, &layout, chosen, opts, &plan, log)
-        })?
+        timed(
+            &mut log,
+            |t| &mut t.uncertainty_s,
+            |log| hold_unconstrained(&objective, &layout, chosen, opts, &plan, log),
+        )?
     };
     held.splice(0..0, held_given);
     for w in &chosen.warnings {
@@ -316,17 +345,21 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     }
 
     let truth = match opts.truth {
-        Some(t) => Some(timed(&mut log, |t| &mut t.truth_s, |_| {
-            check_truth(&objective, &chosen, t, opts)
-        })?),
+        Some(t) => Some(timed(
+            &mut log,
+            |t| &mut t.truth_s,
+            |_| check_truth(&objective, &chosen, t, opts),
+        )?),
         None => None,
     };
 
     let mut out_scene = fit_scene.clone();
     out_scene.image.exposure *= chosen.gain;
-    let quality = timed(&mut log, |t| &mut t.quality_s, |_| {
-        quality(photo, &out_scene.prepare()?, &chosen.params, opts.seed)
-    })?;
+    let quality = timed(
+        &mut log,
+        |t| &mut t.quality_s,
+        |_| quality(photo, &out_scene.prepare()?, &chosen.params, opts.seed),
+    )?;
     if let Some(w) = &quality.warning {
         log.warn(w.clone());
     }
@@ -516,7 +549,11 @@ fn measure_densities(
         log.warn("the spectrum could not be measured at the photo's centre: the densities are the start's");
         return;
     };
-    let wide = if from_net { (0.6, 1.0 / 0.6) } else { (0.4, 3.5) };
+    let wide = if from_net {
+        (0.6, 1.0 / 0.6)
+    } else {
+        (0.4, 3.5)
+    };
     let mut unmatched = Vec::new();
     for s in starts.iter_mut() {
         s.spectrum = fit_densities(&mut s.params, ps, &g, &m, held, wide);
@@ -529,6 +566,53 @@ fn measure_densities(
             "the spectrum matched no yarn lattice for {}: those densities are the start's",
             unmatched.join(", ")
         ));
+    }
+}
+
+/// Stage 4b: the yarn colours. The crop's two colour clusters (`colours::two_colours`), given
+/// to warp and weft both ways round and scaled to the photo's mean colour, replace a start's
+/// colours where the loss prefers them.
+fn colour_starts(
+    photo: &Photo,
+    objective: &Objective,
+    layout: &Layout,
+    starts: &mut [Start],
+    hold: &[(usize, f64)],
+) {
+    let c = 128u32.min(photo.side);
+    let w = crop_window(photo.side, c);
+    let pixels: Vec<[f64; 3]> = (w.y0 as u32..w.y1 as u32)
+        .flat_map(|y| (w.x0 as u32..w.x1 as u32).map(move |x| (x, y)))
+        .map(|(x, y)| photo.at(x, y).map(|v| v as f64))
+        .collect();
+    let Some((a, b, _)) = crate::colours::two_colours(&pixels) else {
+        return;
+    };
+    let top = a.iter().chain(&b).cloned().fold(1e-9, f64::max);
+    let loss = |p: &FabricParams| {
+        objective
+            .evaluate(layout, p, 1.0, false)
+            .map(|e| e.terms.total)
+            .ok()
+            .filter(|l| l.is_finite())
+            .unwrap_or(f64::MAX)
+    };
+    for s in starts.iter_mut() {
+        let mut best = (loss(&s.params), s.params.clone());
+        for (warp, weft) in [(a, b), (b, a)] {
+            let mut q = s.params.clone();
+            q.warp.diffuse = warp.map(|v| (0.8 * v / top).clamp(0.02, 0.98));
+            q.weft.diffuse = weft.map(|v| (0.8 * v / top).clamp(0.02, 0.98));
+            colour_from_photo(objective, &mut q);
+            for &(i, v) in hold {
+                CONTINUOUS[i].set(&mut q, v);
+            }
+            let l = loss(&q);
+            if l < best.0 {
+                best = (l, q);
+            }
+        }
+        s.params = best.1;
     }
 }
 
@@ -585,21 +669,55 @@ fn refine_candidate(
             });
         }
     };
-    let iterations = if opts.no_refine { 0 } else { plan.iterations };
-    let mut r = refine(objective, layout, &start.params, 1.0, opts.method, iterations, Some(&cb))?;
+    let at_start = refine(objective, layout, &start.params, 1.0, opts.method, 0, None)?;
+    let mut r = if opts.no_refine {
+        at_start
+    } else {
+        // The best short run continues, so that its own chain gets the plan's iterations.
+        let (head, rest) = if opts.noise_level.is_none() {
+            let head = timed(
+                log,
+                |t| &mut t.noise_search_s,
+                |_| noise_level_runs(objective, layout, at_start, opts.method, plan),
+            )?;
+            (head, plan.iterations.saturating_sub(plan.start_iterations))
+        } else {
+            (at_start, plan.iterations)
+        };
+        let tail = refine(
+            objective,
+            layout,
+            &head.params,
+            head.gain,
+            opts.method,
+            rest,
+            Some(&cb),
+        )?;
+        merge(head, tail)
+    };
     log.timings.refine_s += t.elapsed().as_secs_f64();
     if !opts.no_refine {
         let best_q = if opts.noise_level.is_some() {
             r.params.noise_level
         } else {
-            timed(log, |t| &mut t.noise_search_s, |log| {
-                search_noise_level(objective, layout, &r, &plan.noise_levels, name, log)
-            })?
+            timed(
+                log,
+                |t| &mut t.noise_search_s,
+                |log| search_noise_level(objective, layout, &r, &plan.noise_levels, name, log),
+            )?
         };
         let t = Instant::now();
         let mut p = r.params.clone();
         p.noise_level = best_q;
-        let polished = refine(objective, layout, &p, r.gain, opts.method, plan.polish_iterations, Some(&cb))?;
+        let polished = refine(
+            objective,
+            layout,
+            &p,
+            r.gain,
+            opts.method,
+            plan.polish_iterations,
+            Some(&cb),
+        )?;
         r = merge(r, polished);
         log.timings.refine_s += t.elapsed().as_secs_f64();
     }
@@ -614,6 +732,46 @@ fn refine_candidate(
         evaluations: r.evaluations,
     };
     Ok((r, report))
+}
+
+/// The refinement adapts the continuous parameters to whatever Q it starts at, and a later
+/// search at fixed parameters then keeps that Q (a held-out twill of Q = 1 stayed at
+/// FabricNet's 5, its loss 10× the truth's). So a short run from the start at each level of
+/// the plan's `start_noise_levels` (the start's own Q included) decides where the full
+/// refinement continues.
+fn noise_level_runs(
+    objective: &Objective,
+    layout: &Layout,
+    start: Refined,
+    method: Method,
+    plan: &Plan,
+) -> Result<Refined> {
+    let mut best = start;
+    let mut levels: Vec<i64> = plan.start_noise_levels.iter().map(|&q| q as i64).collect();
+    levels.push(best.params.noise_level);
+    levels.dedup();
+    let start_params = best.params.clone();
+    let mut spent = (0, 0);
+    for q in levels {
+        let mut p = start_params.clone();
+        p.noise_level = q;
+        let r = refine(
+            objective,
+            layout,
+            &p,
+            1.0,
+            method,
+            plan.start_iterations,
+            None,
+        )?;
+        spent = (spent.0 + r.iterations, spent.1 + r.evaluations);
+        if r.terms.total < best.terms.total {
+            best = r;
+        }
+    }
+    best.iterations = spent.0;
+    best.evaluations = spent.1;
+    Ok(best)
 }
 
 /// The noise level with the lowest loss on `grid` (the refined one included).
@@ -720,11 +878,22 @@ fn hold_unconstrained(
     let mut p = chosen.params.clone();
     let mut gain = chosen.gain;
     let (free, held) = apply_holds(layout, &hold, &mut p, &mut gain);
-    let polished = refine(objective, &free, &p, gain, opts.method, plan.polish_iterations, None)?;
+    let polished = refine(
+        objective,
+        &free,
+        &p,
+        gain,
+        opts.method,
+        plan.polish_iterations,
+        None,
+    )?;
     if polished.terms.total > chosen.terms.total * (1.0 + HOLD_LOSS_TOLERANCE) {
         log.warn(format!(
             "holding {} raised the loss from {:.4} to {:.4}: the free fit stands",
-            held.iter().map(|h| h.name.as_str()).collect::<Vec<_>>().join(", "),
+            held.iter()
+                .map(|h| h.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
             chosen.terms.total,
             polished.terms.total
         ));
@@ -754,7 +923,15 @@ pub fn check_truth(
         free: Vec::new(),
         gain: opts.fit_gain,
     };
-    let at_truth = refine(objective, &gain_only, truth, 1.0, Method::GaussNewton, 10, None)?;
+    let at_truth = refine(
+        objective,
+        &gain_only,
+        truth,
+        1.0,
+        Method::GaussNewton,
+        10,
+        None,
+    )?;
     let novel_view = novel_view_error(&answer.params, truth, opts.seed)?;
     let verdict = if novel_view.relative_rms <= VISIBLE_NOVEL_VIEW_ERROR {
         Verdict::Agree
@@ -829,12 +1006,7 @@ fn colour_from_photo(objective: &Objective, p: &mut FabricParams) {
 
 /// Stage 10: photo and render compared: SSIM of the whole view and of the crop,
 /// phase-tolerant measures, and the poor-fit rule.
-fn quality(
-    photo: &Photo,
-    ps: &PreparedScene,
-    params: &FabricParams,
-    seed: u64,
-) -> Result<Quality> {
+fn quality(photo: &Photo, ps: &PreparedScene, params: &FabricParams, seed: u64) -> Result<Quality> {
     let enc = ps.scene.image.encoding;
     let side = photo.side;
     let display = |p: [f32; 3]| encode(luminance(p.map(|v| v.clamp(0.0, 1.0))), enc) as f64;
@@ -923,7 +1095,12 @@ fn residual_over_contrast(photo: &[[f32; 3]], render: &[[f32; 3]], mask: &[bool]
         return f64::NAN;
     }
     let k = (idx.len() * 3) as f64;
-    let mean: f64 = idx.iter().flat_map(|&i| photo[i]).map(|v| v as f64).sum::<f64>() / k;
+    let mean: f64 = idx
+        .iter()
+        .flat_map(|&i| photo[i])
+        .map(|v| v as f64)
+        .sum::<f64>()
+        / k;
     let (mut res, mut var) = (0.0, 0.0);
     for &i in &idx {
         for c in 0..3 {

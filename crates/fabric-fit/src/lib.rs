@@ -14,6 +14,7 @@
 // chains there would hide which index is which.
 #![allow(clippy::needless_range_loop)]
 
+pub mod colours;
 pub mod error;
 pub mod fft;
 pub mod fit;
@@ -22,6 +23,7 @@ pub mod novel;
 pub mod objective;
 pub mod optimise;
 pub mod photo;
+pub mod profile;
 pub mod register;
 pub mod reparam;
 pub mod report;
@@ -31,6 +33,6 @@ pub mod uncertainty;
 
 pub use error::FitError;
 pub use fit::{fit, FitOptions, FitResult};
-pub use report::{Budget, Report, TruthCheck, Verdict};
 pub use optimise::Method;
 pub use photo::Photo;
+pub use report::{Budget, Report, TruthCheck, Verdict};

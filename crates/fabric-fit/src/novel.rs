@@ -100,12 +100,12 @@ mod tests {
         let same = novel_view_error(&p, &p, 3).unwrap();
         assert_eq!(same.relative_rms, 0.0);
         assert!(same.spectrum_correlation > 0.999);
-        // Another render seed: sampling noise only.
         let ps = novel_scene().prepare().unwrap();
         assert!(ps.width() % BLOCK as u32 == 0);
+        // Another fabric of the same pattern: darker warp, rougher.
         let mut q = p.clone();
-        q.warp.roughness *= 1.6;
-        q.weft.diffuse = [0.2, 0.3, 0.6];
+        q.warp.diffuse = q.warp.diffuse.map(|v| v * 0.5);
+        q.warp.roughness *= 2.0;
         let far = novel_view_error(&q, &p, 3).unwrap();
         assert!(far.relative_rms > 0.1, "{far:?}");
     }

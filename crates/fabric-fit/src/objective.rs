@@ -18,7 +18,9 @@ use crate::reparam::Layout;
 use crate::texture::Bands;
 use fabric_model::param_table::{Quantity, CONTINUOUS};
 use fabric_model::render::{render_jacobian_f64, RenderSettings, Window};
-use fabric_model::{render, render_jacobian, FabricParams, PreparedScene, CONTINUOUS_COUNT};
+use fabric_model::{
+    render, render_jacobian, FabricParams, PreparedScene, SensorClamp, CONTINUOUS_COUNT,
+};
 use serde::Serialize;
 
 /// Relative step of the densities' finite differences: a small fraction of a yarn's width
@@ -41,13 +43,20 @@ pub struct LossSettings {
     pub precise: bool,
 }
 
+/// The default budget's sampling, chosen with 1-D loss profiles through the truth of
+/// held-out renders (scripts/eval-objective.sh, docs/results.md): with 16 spp at 64² the
+/// low-frequency view's own sampling noise (about 13 % RMS per pixel) is a bias that grows
+/// with the specular lobe's sharpness, and a 2-spp crop against photo pixels that integrate
+/// their footprint puts aliasing energy into the texture bands the photo lacks; both moved
+/// the profiles' minima off the truth. 32² × 64 spp has the same sample count as 64² × 16
+/// with a quarter of the noise variance; the crop takes 8 spp.
 impl Default for LossSettings {
     fn default() -> Self {
         Self {
-            lf_size: 64,
-            lf_spp: 16,
+            lf_size: 32,
+            lf_spp: 64,
             crop_size: 128,
-            crop_spp: 2,
+            crop_spp: 8,
             texture_weight: 0.3,
             gain_prior_sigma: std::f64::consts::LN_2,
             precise: false,
@@ -243,6 +252,20 @@ impl Objective {
         self.lf_mask.len()
     }
 
+    /// `st` with the photo's sensor clamp, in the units of a render at gain 1: the photo
+    /// saturates at `clamp` after the gain. The low-frequency view clamps every sample (each
+    /// stands for one of the many sensor pixels a view pixel averages); the crop, at the
+    /// photo's own resolution, clamps each pixel.
+    fn clamped(&self, st: &RenderSettings, gain: f64, per_sample: bool) -> RenderSettings {
+        RenderSettings {
+            clamp: self.clamp.map(|level| SensorClamp {
+                level: level / gain.max(1e-12),
+                per_sample,
+            }),
+            ..*st
+        }
+    }
+
     fn view(
         &self,
         p: &FabricParams,
@@ -293,15 +316,11 @@ impl Objective {
 
     /// RMS of the low-frequency residual relative to the photo's mean fabric level.
     pub fn low_frequency_relative_rms(&self, p: &FabricParams, gain: f64) -> Result<f64> {
-        let (v, _) = self.view(p, &self.lf, false)?;
+        let (v, _) = self.view(p, &self.clamped(&self.lf, gain, true), false)?;
         let mut s = 0.0;
         for &i in &self.lf_mask {
             for c in 0..3 {
-                let mut val = gain * v[i][c];
-                if let Some(cl) = self.clamp {
-                    val = val.min(cl);
-                }
-                s += (val - self.lf_target[i][c]).powi(2);
+                s += (gain * v[i][c] - self.lf_target[i][c]).powi(2);
             }
         }
         // lf_scale = level · sqrt(3 · pixels).
@@ -321,7 +340,7 @@ impl Objective {
 
     /// The texture residuals alone, values only.
     fn texture_residuals(&self, p: &FabricParams, gain: f64) -> Result<Vec<f64>> {
-        let (v, _) = self.view(p, &self.crop, false)?;
+        let (v, _) = self.view(p, &self.clamped(&self.crop, gain, false), false)?;
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         let mut out = Vec::with_capacity(3 * nb);
@@ -357,25 +376,22 @@ impl Objective {
         let mut rows: Vec<Vec<f64>> = Vec::new();
         let mut terms = Terms::default();
 
-        // Low frequency.
-        let (v, d) = self.view(p, &self.lf, jac)?;
+        // Low frequency. Clamped samples carry no derivative; the gain's column counts them
+        // as if they were not clamped (the render returns only their mean), which slows
+        // Gauss–Newton's gain step on saturated highlights but leaves the loss exact.
+        let (v, d) = self.view(p, &self.clamped(&self.lf, gain, true), jac)?;
         for &i in &self.lf_mask {
             for c in 0..3 {
-                let raw = gain * v[i][c];
-                let clamped = self.clamp.is_some_and(|cl| raw > cl);
-                let val = if clamped { self.clamp.unwrap() } else { raw };
-                let r = (val - self.lf_target[i][c]) / self.lf_scale;
+                let r = (gain * v[i][c] - self.lf_target[i][c]) / self.lf_scale;
                 res.push(r);
                 terms.low_frequency += 0.5 * r * r;
                 if let Some(d) = &d {
                     let mut row = vec![0.0; cols];
-                    if !clamped {
-                        for (k, &pi) in layout.free.iter().enumerate() {
-                            row[k] = gain * d[i][c][pi] / self.lf_scale;
-                        }
-                        if let Some(g) = gcol {
-                            row[g] = v[i][c] / self.lf_scale;
-                        }
+                    for (k, &pi) in layout.free.iter().enumerate() {
+                        row[k] = gain * d[i][c][pi] / self.lf_scale;
+                    }
+                    if let Some(g) = gcol {
+                        row[g] = v[i][c] / self.lf_scale;
                     }
                     rows.push(row);
                 }
@@ -383,7 +399,7 @@ impl Objective {
         }
 
         // Texture: log band energies, each channel.
-        let (v, d) = self.view(p, &self.crop, jac)?;
+        let (v, d) = self.view(p, &self.clamped(&self.crop, gain, false), jac)?;
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         for c in 0..3 {
@@ -499,10 +515,14 @@ mod tests {
         let mut sc = Scene::default_cylinder();
         sc.camera.width = 256;
         sc.camera.height = 256;
+        // Nothing saturates: a clamped pixel's derivative is exactly zero (render.rs tests
+        // it), and the jumps of the clamp would swamp the secant comparison below.
+        sc.image.exposure = 0.5;
         let ps = sc.prepare().unwrap();
         let mut truth = FabricParams::example_twill();
         truth.noise_level = 3;
         let img = render(&truth, &ps, &RS::full(&ps, 2, 9), None).unwrap();
+        assert!(img.rgb.iter().all(|p| p.iter().all(|&v| v < 0.9 / 1.1)));
         let photo = Photo::from_linear(256, img.rgb);
         let settings = LossSettings {
             lf_size: 32,

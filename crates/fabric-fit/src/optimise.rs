@@ -5,7 +5,10 @@
 use crate::error::{FitError, Result};
 use crate::objective::{Objective, Terms};
 use crate::reparam::{apply, Layout};
-use argmin::core::{CostFunction, Error, Executor, Gradient, Hessian, State};
+use argmin::core::{
+    CostFunction, Error, Executor, Gradient, Hessian, IterState, Problem as ArgminProblem, Solver,
+    State, TerminationReason, TerminationStatus, KV,
+};
 use argmin::solver::linesearch::condition::ArmijoCondition;
 use argmin::solver::linesearch::BacktrackingLineSearch;
 use argmin::solver::quasinewton::LBFGS;
@@ -52,9 +55,10 @@ impl Problem<'_> {
         let mut t = self.state.lock().unwrap();
         t.evaluations += 1;
         // A non-finite loss (a start the renderer cannot evaluate) never stays best.
-        let better = t.best.as_ref().is_none_or(|b| {
-            terms.total < b.0 || (!b.0.is_finite() && terms.total.is_finite())
-        });
+        let better = t
+            .best
+            .as_ref()
+            .is_none_or(|b| terms.total < b.0 || (!b.0.is_finite() && terms.total.is_finite()));
         if better {
             t.best = Some((terms.total, u.to_vec(), terms));
         }
@@ -138,6 +142,77 @@ impl Hessian for Problem<'_> {
     }
 }
 
+/// Gauss–Newton's trust region stops here: a radius below [`MIN_RADIUS`] (in the
+/// unconstrained coordinates, where 1 is a large step), or a best loss that fell by less
+/// than [`MIN_RELATIVE_GAIN`] over the last [`STALL_ITERATIONS`] iterations. argmin's
+/// `TrustRegion` never stops on its own, and without this every fit ran its full budget
+/// after the radius had collapsed.
+pub const MIN_RADIUS: f64 = 1e-3;
+pub const MIN_RELATIVE_GAIN: f64 = 1e-4;
+pub const STALL_ITERATIONS: usize = 4;
+
+/// A solver with the early stop above.
+struct EarlyStop<S> {
+    inner: S,
+    best: Vec<f64>,
+    radius: f64,
+}
+
+impl<S> EarlyStop<S> {
+    fn new(inner: S) -> Self {
+        Self {
+            inner,
+            best: Vec::new(),
+            radius: f64::INFINITY,
+        }
+    }
+}
+
+type GnState = IterState<Vec<f64>, Vec<f64>, (), Vec<Vec<f64>>, (), f64>;
+
+impl<O, S: Solver<O, GnState>> Solver<O, GnState> for EarlyStop<S> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn init(
+        &mut self,
+        problem: &mut ArgminProblem<O>,
+        state: GnState,
+    ) -> std::result::Result<(GnState, Option<KV>), Error> {
+        self.inner.init(problem, state)
+    }
+    fn next_iter(
+        &mut self,
+        problem: &mut ArgminProblem<O>,
+        state: GnState,
+    ) -> std::result::Result<(GnState, Option<KV>), Error> {
+        let (state, kv) = self.inner.next_iter(problem, state)?;
+        // The radius the step was taken with; the next one is at most twice it.
+        if let Some(r) = kv
+            .as_ref()
+            .and_then(|kv| kv.get("radius"))
+            .and_then(|v| v.get_float())
+        {
+            self.radius = r;
+        }
+        self.best.push(state.get_best_cost().min(state.get_cost()));
+        Ok((state, kv))
+    }
+    fn terminate(&mut self, _state: &GnState) -> TerminationStatus {
+        if self.radius < MIN_RADIUS {
+            return TerminationStatus::Terminated(TerminationReason::SolverConverged);
+        }
+        let n = self.best.len();
+        if n > STALL_ITERATIONS {
+            let (then, now) = (self.best[n - 1 - STALL_ITERATIONS], self.best[n - 1]);
+            if then.is_finite() && then - now <= MIN_RELATIVE_GAIN * then.abs() {
+                return TerminationStatus::Terminated(TerminationReason::SolverConverged);
+            }
+        }
+        TerminationStatus::NotTerminated
+    }
+}
+
 /// Where a refinement ended.
 #[derive(Clone, Debug)]
 pub struct Refined {
@@ -205,7 +280,7 @@ pub fn refine(
                     .map_err(words)?
                     .with_max_radius(8.0)
                     .map_err(words)?;
-                Executor::new(problem, solver)
+                Executor::new(problem, EarlyStop::new(solver))
                     .configure(|s| s.param(u0.clone()).max_iters(iterations))
                     .run()
                     .map(|r| r.state().get_iter())
@@ -214,7 +289,10 @@ pub fn refine(
         // A solver that stops on an error (a line search that cannot descend, say) still
         // leaves its best point: keep it, and say why it stopped.
         run.unwrap_or_else(|e| {
-            warnings.push(format!("the {} refinement stopped early: {e}", method.name()));
+            warnings.push(format!(
+                "the {} refinement stopped early: {e}",
+                method.name()
+            ));
             iterations
         })
     };

@@ -26,6 +26,10 @@ pub struct Plan {
     pub candidates: usize,
     pub iterations: u64,
     pub noise_levels: Vec<u32>,
+    /// Q levels of the short runs from the start (`fit::noise_level_runs`), and their
+    /// iterations (counted in `iterations`).
+    pub start_noise_levels: Vec<u32>,
+    pub start_iterations: u64,
     pub polish_iterations: u64,
 }
 

@@ -529,7 +529,8 @@ pub fn fit_densities(
     held: [bool; 2],
     wide: (f64, f64),
 ) -> Option<DensityEstimate> {
-    let valid = |d: f64| d.is_finite() && (MEASURABLE_DENSITY.0..=MEASURABLE_DENSITY.1).contains(&d);
+    let valid =
+        |d: f64| d.is_finite() && (MEASURABLE_DENSITY.0..=MEASURABLE_DENSITY.1).contains(&d);
     let apply = |p: &mut FabricParams, e: &DensityEstimate| {
         if !held[0] && e.correlation[0] > 0.3 && valid(e.warp_density) {
             p.warp.density = e.warp_density;
@@ -570,7 +571,13 @@ fn octave_check(
     held: [bool; 2],
     valid: &dyn Fn(f64) -> bool,
 ) -> FabricParams {
-    let factors = |held: bool| if held { &[1.0][..] } else { &[1.0, 0.5, 2.0][..] };
+    let factors = |held: bool| {
+        if held {
+            &[1.0][..]
+        } else {
+            &[1.0, 0.5, 2.0][..]
+        }
+    };
     let mut best = (f64::MIN, p.clone());
     for &fw in factors(held[0]) {
         for &ft in factors(held[1]) {

@@ -394,6 +394,54 @@ mod tests {
         assert_ne!(a.rgb, c.rgb);
     }
 
+    /// A per-sample clamp averages clamped samples (never above the level, below the
+    /// pixel-clamped mean where a highlight saturates), a level above every sample changes
+    /// nothing, and a fully saturated pixel has no derivative.
+    #[test]
+    fn sensor_clamp_per_sample_and_per_pixel() {
+        let p = FabricParams::example_twill();
+        let mut scene = Scene::default_cylinder();
+        scene.image.clamp = None;
+        scene.image.exposure = 3.0;
+        let sc = scene.prepare().unwrap();
+        let st = small(&sc, 32, 16);
+        let free = render(&p, &sc, &st, None).unwrap();
+        let level = 0.5;
+        let with = |per_sample| RenderSettings {
+            clamp: Some(SensorClamp { level, per_sample }),
+            ..st
+        };
+        let per_sample = render_jacobian(&p, &sc, &with(true), None).unwrap();
+        let per_pixel = render(&p, &sc, &with(false), None).unwrap();
+        let mut below = 0;
+        for i in 0..free.rgb.len() {
+            for c in 0..3 {
+                let (f, s, x) = (
+                    free.rgb[i][c],
+                    per_sample.image.rgb[i][c],
+                    per_pixel.rgb[i][c],
+                );
+                assert!(s <= level as f32 + 1e-6 && s <= f + 1e-6 && x == f.min(level as f32));
+                below += (s < x - 1e-4) as usize;
+                if s >= level as f32 - 1e-7 {
+                    assert!(per_sample.jacobian[i][c].iter().all(|&d| d == 0.0));
+                }
+            }
+        }
+        assert!(
+            below > 10,
+            "the highlight saturates sample by sample ({below})"
+        );
+        let high = RenderSettings {
+            clamp: Some(SensorClamp {
+                level: 1e9,
+                per_sample: true,
+            }),
+            ..st
+        };
+        assert_eq!(render(&p, &sc, &high, None).unwrap(), free);
+    }
+
     #[test]
     fn background_is_not_shaded() {
         let p = FabricParams::example_twill();

@@ -43,9 +43,13 @@ impl Predictor {
     /// Weights held in memory (the ones built into the binary): the safetensors bytes and
     /// the metadata JSON; `name` stands for their path in errors.
     pub fn from_bytes(weights: &[u8], meta_json: &str, name: &Path) -> Result<Self> {
-        let tensors = candle_core::safetensors::load_buffer(weights, &Device::Cpu).map_err(|_| {
-            NetError::weights(name, "not a readable safetensors file (corrupt or truncated?)")
-        })?;
+        let tensors =
+            candle_core::safetensors::load_buffer(weights, &Device::Cpu).map_err(|_| {
+                NetError::weights(
+                    name,
+                    "not a readable safetensors file (corrupt or truncated?)",
+                )
+            })?;
         let meta = parse_meta(meta_json, name)?;
         Self::from_parts(tensors, meta, name)
     }

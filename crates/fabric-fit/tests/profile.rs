@@ -1,0 +1,82 @@
+//! The objective is lowest at the truth: on a held-out render (a fabric no test tunes on,
+//! rendered as the evaluation renders its photos: 16 spp, the sensor clamp per pixel), 1-D
+//! profiles of the loss through the true parameters have their minimum at the truth, within
+//! two Laplace standard errors or one grid step (2 % of the parameter's range; densities
+//! 0.2 %). The full study over the held-out set is scripts/eval-objective.sh.
+
+use fabric_fit::fit::default_layout;
+use fabric_fit::objective::{LossSettings, Objective};
+use fabric_fit::optimise::{refine, Method};
+use fabric_fit::profile::profiles;
+use fabric_fit::reparam::Layout;
+use fabric_fit::Photo;
+use fabric_model::params::PatternSpec;
+use fabric_model::{render, BuiltinPattern, FabricParams, RenderSettings, Scene};
+
+#[test]
+fn loss_profiles_have_their_minimum_at_the_truth() {
+    let mut truth = FabricParams::defaults(PatternSpec::Builtin(BuiltinPattern::Satin));
+    truth.warp.density = 140.0;
+    truth.weft.density = 95.0;
+    truth.warp.roughness = 0.15;
+    truth.warp.diffuse = [0.55, 0.25, 0.15];
+    truth.weft.diffuse = [0.2, 0.3, 0.5];
+    truth.warp.specular = [0.8, 0.6, 0.5];
+    truth.noise_level = 3;
+    let mut scene = Scene::default_cylinder();
+    scene.camera.width = 1024;
+    scene.camera.height = 1024;
+    // Bright enough that the highlight saturates: the clamp must be mirrored too.
+    scene.image.exposure = 1.6;
+    let ps = scene.prepare().unwrap();
+    let img = render(&truth, &ps, &RenderSettings::full(&ps, 16, 11), None).unwrap();
+    let saturated = img
+        .rgb
+        .iter()
+        .filter(|p| p.iter().any(|&v| v >= 1.0))
+        .count();
+    assert!(
+        saturated > 100,
+        "the test wants a saturated highlight ({saturated} px)"
+    );
+    let photo = Photo::from_linear(1024, img.rgb);
+    let settings = LossSettings {
+        crop_size: 128,
+        ..LossSettings::default()
+    };
+    let objective = Objective::new(&photo, &ps, settings, &truth, 0).unwrap();
+    let gain_only = Layout {
+        free: vec![],
+        gain: true,
+    };
+    let at = refine(
+        &objective,
+        &gain_only,
+        &truth,
+        1.0,
+        Method::GaussNewton,
+        10,
+        None,
+    )
+    .unwrap();
+    assert!(
+        (at.gain - 1.0).abs() < 0.02,
+        "gain at the truth {}",
+        at.gain
+    );
+    let prof = profiles(&objective, &default_layout(true), &truth, at.gain, 3, 0.02).unwrap();
+    let off: Vec<String> = prof
+        .iter()
+        .filter(|p| !p.centred(2.0))
+        .map(|p| {
+            format!(
+                "{} {:+.4} (σ {:.4}, step {:.4})",
+                p.name, p.offset, p.std_error, p.step
+            )
+        })
+        .collect();
+    assert!(
+        off.is_empty(),
+        "profiles whose minimum is off the truth: {off:?}"
+    );
+}
