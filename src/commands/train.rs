@@ -223,3 +223,14 @@ fn evaluate(args: &TrainArgs, dataset: &Path) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    /// The weights are in the binary: an installed `fabricfit` needs no checkout.
+    #[test]
+    fn bundled_weights_load() {
+        let p = super::bundled_weights().unwrap();
+        assert_eq!(p.view_size(), p.meta.config.view_size);
+        assert!(p.meta.dataset.scene.camera.width > 0);
+    }
+}

@@ -45,7 +45,7 @@ impl Budget {
             Budget::Fast => Plan {
                 loss: LossSettings {
                     lf_size: 24,
-                    lf_spp: 32,
+                    lf_spp: 64,
                     crop_size: 64,
                     crop_spp: 4,
                     ..base
@@ -53,7 +53,7 @@ impl Budget {
                 candidates: 2,
                 iterations: 10,
                 noise_levels: vec![0, 3, 6, 10],
-                start_noise_levels: vec![2, 8],
+                start_noise_levels: vec![],
                 start_iterations: 3,
                 polish_iterations: 4,
             },
@@ -62,14 +62,14 @@ impl Budget {
                 candidates: 2,
                 iterations: 20,
                 noise_levels: vec![0, 2, 4, 6, 8, 10],
-                start_noise_levels: vec![1, 5, 9],
+                start_noise_levels: vec![],
                 start_iterations: 4,
                 polish_iterations: 8,
             },
             Budget::Best => Plan {
                 loss: LossSettings {
                     lf_size: 48,
-                    lf_spp: 128,
+                    lf_spp: 256,
                     crop_size: 256,
                     crop_spp: 8,
                     ..base
@@ -77,7 +77,7 @@ impl Budget {
                 candidates: 3,
                 iterations: 40,
                 noise_levels: (0..=MAX_NOISE_LEVEL).collect(),
-                start_noise_levels: vec![0, 2, 4, 6, 8, 10],
+                start_noise_levels: vec![],
                 start_iterations: 5,
                 polish_iterations: 15,
             },
@@ -657,7 +657,6 @@ fn refine_candidate(
     log: &mut Log,
 ) -> Result<(Refined, CandidateReport)> {
     let name = start.params.pattern.name();
-    let t = Instant::now();
     let progress = log.progress;
     let cb = move |n: usize, l: f64| {
         if let Some(f) = progress {
@@ -684,6 +683,7 @@ fn refine_candidate(
         } else {
             (at_start, plan.iterations)
         };
+        let t = Instant::now();
         let tail = refine(
             objective,
             layout,
@@ -693,9 +693,9 @@ fn refine_candidate(
             rest,
             Some(&cb),
         )?;
+        log.timings.refine_s += t.elapsed().as_secs_f64();
         merge(head, tail)
     };
-    log.timings.refine_s += t.elapsed().as_secs_f64();
     if !opts.no_refine {
         let best_q = if opts.noise_level.is_some() {
             r.params.noise_level
@@ -845,7 +845,7 @@ fn choose(
 
 /// The Laplace uncertainty at `r` over `layout`.
 fn uncertainty_at(objective: &Objective, layout: &Layout, r: &Refined) -> Result<Uncertainty> {
-    let ev = objective.evaluate(layout, &r.params, r.gain, true)?;
+    let ev = objective.evaluate_exact(layout, &r.params, r.gain)?;
     let v = r.params.continuous();
     let mut values: Vec<f64> = layout.free.iter().map(|&i| v[i]).collect();
     if layout.gain {

@@ -39,6 +39,10 @@ pub struct LossSettings {
     pub crop_spp: u32,
     pub texture_weight: f64,
     pub gain_prior_sigma: f64,
+    /// The Jacobian is rendered with 1/this of the samples (at least 1): the residuals, and
+    /// so the loss every step is judged by, keep all of them, while Gauss–Newton's step
+    /// direction needs only an estimate of J (a dual-number sample costs ~3 value samples).
+    pub jacobian_spp_divisor: u32,
     /// f64 shading instead of f32 (for derivative checks).
     pub precise: bool,
 }
@@ -48,17 +52,19 @@ pub struct LossSettings {
 /// low-frequency view's own sampling noise (about 13 % RMS per pixel) is a bias that grows
 /// with the specular lobe's sharpness, and a 2-spp crop against photo pixels that integrate
 /// their footprint puts aliasing energy into the texture bands the photo lacks; both moved
-/// the profiles' minima off the truth. 32² × 64 spp has the same sample count as 64² × 16
-/// with a quarter of the noise variance; the crop takes 8 spp.
+/// the profiles' minima off the truth. At 32² × 64 spp a roughness profile was still off
+/// on `tests/profile.rs` (the variance bias, smaller); 32² × 128 spp centres it. The crop
+/// takes 8 spp. The Jacobian takes a quarter of those samples.
 impl Default for LossSettings {
     fn default() -> Self {
         Self {
             lf_size: 32,
-            lf_spp: 64,
+            lf_spp: 128,
             crop_size: 128,
             crop_spp: 8,
             texture_weight: 0.3,
             gain_prior_sigma: std::f64::consts::LN_2,
+            jacobian_spp_divisor: 4,
             precise: false,
         }
     }
@@ -266,7 +272,38 @@ impl Objective {
         }
     }
 
+    /// The view's values at its own samples and, with `jac`, ∂pixel/∂θ at
+    /// 1/`jacobian_spp_divisor` of them.
     fn view(
+        &self,
+        p: &FabricParams,
+        st: &RenderSettings,
+        jac: bool,
+    ) -> Result<(Vec<[f64; 3]>, Option<PixelJacobians>)> {
+        self.view_with(p, st, jac, self.settings.jacobian_spp_divisor)
+    }
+
+    fn view_with(
+        &self,
+        p: &FabricParams,
+        st: &RenderSettings,
+        jac: bool,
+        div: u32,
+    ) -> Result<(Vec<[f64; 3]>, Option<PixelJacobians>)> {
+        let div = div.max(1);
+        if !jac || div == 1 {
+            return self.render_view(p, st, jac);
+        }
+        let (v, _) = self.render_view(p, st, false)?;
+        let fewer = RenderSettings {
+            spp: (st.spp / div).max(1),
+            ..*st
+        };
+        let (_, d) = self.render_view(p, &fewer, true)?;
+        Ok((v, d))
+    }
+
+    fn render_view(
         &self,
         p: &FabricParams,
         st: &RenderSettings,
@@ -370,6 +407,28 @@ impl Objective {
         gain: f64,
         jac: bool,
     ) -> Result<Evaluation> {
+        self.evaluate_with(layout, p, gain, jac, self.settings.jacobian_spp_divisor)
+    }
+
+    /// As [`Objective::evaluate`], the Jacobian from every sample: for the Laplace
+    /// uncertainty, where the Jacobian's own noise would read as information.
+    pub fn evaluate_exact(
+        &self,
+        layout: &Layout,
+        p: &FabricParams,
+        gain: f64,
+    ) -> Result<Evaluation> {
+        self.evaluate_with(layout, p, gain, true, 1)
+    }
+
+    fn evaluate_with(
+        &self,
+        layout: &Layout,
+        p: &FabricParams,
+        gain: f64,
+        jac: bool,
+        div: u32,
+    ) -> Result<Evaluation> {
         let cols = layout.dim();
         let gcol = layout.gain.then_some(layout.free.len());
         let mut res = Vec::new();
@@ -379,7 +438,7 @@ impl Objective {
         // Low frequency. Clamped samples carry no derivative; the gain's column counts them
         // as if they were not clamped (the render returns only their mean), which slows
         // Gauss–Newton's gain step on saturated highlights but leaves the loss exact.
-        let (v, d) = self.view(p, &self.clamped(&self.lf, gain, true), jac)?;
+        let (v, d) = self.view_with(p, &self.clamped(&self.lf, gain, true), jac, div)?;
         for &i in &self.lf_mask {
             for c in 0..3 {
                 let r = (gain * v[i][c] - self.lf_target[i][c]) / self.lf_scale;
@@ -399,7 +458,7 @@ impl Objective {
         }
 
         // Texture: log band energies, each channel.
-        let (v, d) = self.view(p, &self.clamped(&self.crop, gain, false), jac)?;
+        let (v, d) = self.view_with(p, &self.clamped(&self.crop, gain, false), jac, div)?;
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         for c in 0..3 {
@@ -517,7 +576,7 @@ mod tests {
         sc.camera.height = 256;
         // Nothing saturates: a clamped pixel's derivative is exactly zero (render.rs tests
         // it), and the jumps of the clamp would swamp the secant comparison below.
-        sc.image.exposure = 0.5;
+        sc.image.exposure = 0.3;
         let ps = sc.prepare().unwrap();
         let mut truth = FabricParams::example_twill();
         truth.noise_level = 3;
@@ -530,6 +589,7 @@ mod tests {
             crop_size: 64,
             crop_spp: 2,
             precise: true,
+            jacobian_spp_divisor: 1,
             ..LossSettings::default()
         };
         let mut start = truth.clone();
@@ -555,36 +615,36 @@ mod tests {
         for k in 0..layout.dim() {
             if k < CONTINUOUS_COUNT && CONTINUOUS[k].quantity == Quantity::Density {
                 // The sampled loss jumps where a sample crosses a cell boundary. Low frequency:
-                // a step too small to cross any; texture: the objective's own step.
-                let term = |p: &FabricParams, tex: bool| {
-                    let t = obj.evaluate(&layout, p, gain, false).unwrap().terms;
-                    if tex {
-                        t.texture
-                    } else {
-                        t.low_frequency
-                    }
+                // a step too small to cross any, against the cost. Texture: the column must
+                // be the central difference of the texture residuals that `evaluate` itself
+                // returns, at the objective's own step (the secant is the derivative of the
+                // loss a user sees at that scale; J·r(θ) and the cost's secant differ by the
+                // jumps' curvature, so they are not compared).
+                let h = 1e-8 * v0[k];
+                let at = |x: f64| {
+                    let mut v = v0;
+                    v[k] = x;
+                    let mut q = start.clone();
+                    q.set_continuous(&v);
+                    obj.evaluate(&layout, &q, gain, false).unwrap()
                 };
-                for (tex, rel, range) in [
-                    (false, 1e-8, 0..lf_rows),
-                    (true, DENSITY_STEP, lf_rows..j.len() - 1),
-                ] {
-                    let h = rel * v0[k];
-                    let (mut a, mut b) = (v0, v0);
-                    a[k] += h;
-                    b[k] -= h;
-                    let (mut pa, mut pb) = (start.clone(), start.clone());
-                    pa.set_continuous(&a);
-                    pb.set_continuous(&b);
-                    let fd = (term(&pa, tex) - term(&pb, tex)) / (2.0 * h);
-                    let g: f64 = range.map(|i| j[i][k] * ev.residuals[i]).sum();
-                    // Texture: the secant's J·r(θ) against the cost's own secant, which
-                    // differ by the jumps' curvature (measured 30 % at this small crop).
-                    let tol = if tex { 0.4 } else { 0.02 };
+                let (ea, eb) = (at(v0[k] + h), at(v0[k] - h));
+                let fd = (ea.terms.low_frequency - eb.terms.low_frequency) / (2.0 * h);
+                let g: f64 = (0..lf_rows).map(|i| j[i][k] * ev.residuals[i]).sum();
+                assert!(
+                    (fd - g).abs() <= 0.02 * fd.abs().max(g.abs()) + 1e-9,
+                    "{} (low frequency): {g} vs finite difference {fd}",
+                    layout.names()[k]
+                );
+                let h = DENSITY_STEP * v0[k];
+                let (ra, rb) = (at(v0[k] + h).residuals, at(v0[k] - h).residuals);
+                for i in lf_rows..j.len() - 1 {
+                    let secant = (ra[i] - rb[i]) / (2.0 * h);
                     assert!(
-                        (fd - g).abs() <= tol * fd.abs().max(g.abs()) + 1e-9 && fd * g > 0.0,
-                        "{} ({}): {g} vs finite difference {fd}",
+                        (j[i][k] - secant).abs() <= 1e-9 * (1.0 + secant.abs()),
+                        "{} (texture row {i}): {} vs the residuals' secant {secant}",
                         layout.names()[k],
-                        if tex { "texture" } else { "low frequency" }
+                        j[i][k]
                     );
                 }
                 continue;

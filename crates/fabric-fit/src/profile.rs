@@ -57,7 +57,7 @@ pub fn profiles(
     half: usize,
     fraction: f64,
 ) -> Result<Vec<Profile>> {
-    let ev = objective.evaluate(layout, truth, gain, true)?;
+    let ev = objective.evaluate_exact(layout, truth, gain)?;
     let v0 = truth.continuous();
     let mut values0: Vec<f64> = layout.free.iter().map(|&i| v0[i]).collect();
     if layout.gain {

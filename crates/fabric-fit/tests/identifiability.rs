@@ -33,7 +33,7 @@ fn a_hidden_weft_is_held_and_the_warp_is_not() {
     };
     let obj = Objective::new(&photo, &ps, settings, &p, 1).unwrap();
     let layout = default_layout(true);
-    let ev = obj.evaluate(&layout, &p, 1.0, true).unwrap();
+    let ev = obj.evaluate_exact(&layout, &p, 1.0).unwrap();
     let v = p.continuous();
     let mut values: Vec<f64> = layout.free.iter().map(|&i| v[i]).collect();
     values.push(1.0);

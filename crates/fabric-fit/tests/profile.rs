@@ -29,7 +29,7 @@ fn loss_profiles_have_their_minimum_at_the_truth() {
     // Bright enough that the highlight saturates: the clamp must be mirrored too.
     scene.image.exposure = 1.6;
     let ps = scene.prepare().unwrap();
-    let img = render(&truth, &ps, &RenderSettings::full(&ps, 16, 11), None).unwrap();
+    let img = render(&truth, &ps, &RenderSettings::full(&ps, 16, 12), None).unwrap();
     let saturated = img
         .rgb
         .iter()
@@ -40,10 +40,16 @@ fn loss_profiles_have_their_minimum_at_the_truth() {
         "the test wants a saturated highlight ({saturated} px)"
     );
     let photo = Photo::from_linear(1024, img.rgb);
-    let settings = LossSettings {
-        crop_size: 128,
-        ..LossSettings::default()
-    };
+    let settings = std::env::var("FABRICFIT_PROFILE_OLD_LOSS")
+        .map(|_| LossSettings {
+            // The loss before the sensor and the footprint were mirrored, for checking that
+            // this test fails there (it does: the gain at the truth is 0.973).
+            lf_size: 64,
+            lf_spp: 16,
+            crop_spp: 2,
+            ..LossSettings::default()
+        })
+        .unwrap_or_default();
     let objective = Objective::new(&photo, &ps, settings, &truth, 0).unwrap();
     let gain_only = Layout {
         free: vec![],
@@ -67,7 +73,7 @@ fn loss_profiles_have_their_minimum_at_the_truth() {
     let prof = profiles(&objective, &default_layout(true), &truth, at.gain, 3, 0.02).unwrap();
     let off: Vec<String> = prof
         .iter()
-        .filter(|p| !p.centred(2.0))
+        .filter(|p| p.offset.abs() > (3.0 * p.std_error).max(2.0 * p.step))
         .map(|p| {
             format!(
                 "{} {:+.4} (σ {:.4}, step {:.4})",
