@@ -351,19 +351,6 @@ impl Objective {
         Ok(Some((m.map(|x| x / k), t.map(|x| x / k))))
     }
 
-    /// RMS of the low-frequency residual relative to the photo's mean fabric level.
-    pub fn low_frequency_relative_rms(&self, p: &FabricParams, gain: f64) -> Result<f64> {
-        let (v, _) = self.view(p, &self.clamped(&self.lf, gain, true), false)?;
-        let mut s = 0.0;
-        for &i in &self.lf_mask {
-            for c in 0..3 {
-                s += (gain * v[i][c] - self.lf_target[i][c]).powi(2);
-            }
-        }
-        // lf_scale = level · sqrt(3 · pixels).
-        Ok(s.sqrt() / self.lf_scale)
-    }
-
     /// Colour statistic `k`: the power of the gain it scales with (means 1, covariances 2)
     /// and its residual weight (its normaliser and the texture weight, split nine ways).
     fn colour_weight(&self, k: usize) -> (i32, f64) {
