@@ -7,11 +7,10 @@
 
 use fabric_fit::fit::default_layout;
 use fabric_fit::objective::{LossSettings, Objective};
-use fabric_fit::optimise::{refine, Method};
+use fabric_fit::optimise::{refine, refine_gain, Method};
 use fabric_fit::photo::photo_scene;
 use fabric_fit::profile::profiles;
 use fabric_fit::register::register;
-use fabric_fit::reparam::Layout;
 use fabric_fit::Photo;
 use fabric_model::{FabricParams, Scene};
 use std::path::PathBuf;
@@ -55,20 +54,7 @@ fn main() {
         let ps = registered.prepare().unwrap();
         let objective = Objective::new(&photo, &ps, settings, &truth, 0).unwrap();
         let layout = default_layout(true);
-        let gain_only = Layout {
-            free: vec![],
-            gain: true,
-        };
-        let at = refine(
-            &objective,
-            &gain_only,
-            &truth,
-            1.0,
-            Method::GaussNewton,
-            10,
-            None,
-        )
-        .expect("gain at the truth");
+        let at = refine_gain(&objective, &truth, true).expect("gain at the truth");
         if refine_iters > 0 {
             let cb = |n: usize, l: f64| eprintln!("  evaluation {n}: best loss {l:.5}");
             let r = refine(

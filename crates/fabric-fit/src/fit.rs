@@ -16,7 +16,7 @@ use crate::error::{FitError, Result};
 use crate::metrics::{best_shift_ssim, spectrum_correlation, ssim};
 use crate::novel::novel_view_error;
 use crate::objective::{crop_window, Objective};
-use crate::optimise::{refine, Method, Refined};
+use crate::optimise::{refine, refine_gain, Method, Refined};
 use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, Registration};
 use crate::reparam::Layout;
@@ -919,19 +919,7 @@ pub fn check_truth(
     truth: &FabricParams,
     opts: &FitOptions,
 ) -> Result<TruthCheck> {
-    let gain_only = Layout {
-        free: Vec::new(),
-        gain: opts.fit_gain,
-    };
-    let at_truth = refine(
-        objective,
-        &gain_only,
-        truth,
-        1.0,
-        Method::GaussNewton,
-        10,
-        None,
-    )?;
+    let at_truth = refine_gain(objective, truth, opts.fit_gain)?;
     let novel_view = novel_view_error(&answer.params, truth, opts.seed)?;
     let verdict = if novel_view.relative_rms <= VISIBLE_NOVEL_VIEW_ERROR {
         Verdict::Agree

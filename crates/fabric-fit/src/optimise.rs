@@ -314,6 +314,16 @@ pub fn refine(
     })
 }
 
+/// `p` as it is, with only the overall gain refined (when `fit_gain`; else at gain 1): how
+/// the truth check and the loss profiles evaluate a known answer.
+pub fn refine_gain(objective: &Objective, p: &FabricParams, fit_gain: bool) -> Result<Refined> {
+    let layout = Layout {
+        free: Vec::new(),
+        gain: fit_gain,
+    };
+    refine(objective, &layout, p, 1.0, Method::GaussNewton, 10, None)
+}
+
 impl Method {
     pub fn name(self) -> &'static str {
         match self {

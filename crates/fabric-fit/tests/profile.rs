@@ -6,9 +6,8 @@
 
 use fabric_fit::fit::default_layout;
 use fabric_fit::objective::{LossSettings, Objective};
-use fabric_fit::optimise::{refine, Method};
+use fabric_fit::optimise::refine_gain;
 use fabric_fit::profile::profiles;
-use fabric_fit::reparam::Layout;
 use fabric_fit::Photo;
 use fabric_model::params::PatternSpec;
 use fabric_model::{render, BuiltinPattern, FabricParams, RenderSettings, Scene};
@@ -51,20 +50,7 @@ fn loss_profiles_have_their_minimum_at_the_truth() {
         })
         .unwrap_or_default();
     let objective = Objective::new(&photo, &ps, settings, &truth, 0).unwrap();
-    let gain_only = Layout {
-        free: vec![],
-        gain: true,
-    };
-    let at = refine(
-        &objective,
-        &gain_only,
-        &truth,
-        1.0,
-        Method::GaussNewton,
-        10,
-        None,
-    )
-    .unwrap();
+    let at = refine_gain(&objective, &truth, true).unwrap();
     assert!(
         (at.gain - 1.0).abs() < 0.02,
         "gain at the truth {}",
