@@ -156,7 +156,6 @@ fn fit_one(
     photo_path: &Path,
     out: &Path,
 ) -> Result<()> {
-    results_dir::check_destination(out)?;
     let photo = Photo::load(photo_path, scene.image.encoding)?;
 
     let bar = ui::progress(100, "fit", args.quiet);

@@ -749,6 +749,7 @@ fn noise_level_runs(
     let mut best = start;
     let mut levels: Vec<i64> = plan.start_noise_levels.iter().map(|&q| q as i64).collect();
     levels.push(best.params.noise_level);
+    levels.sort_unstable();
     levels.dedup();
     let start_params = best.params.clone();
     let mut spent = (0, 0);
@@ -802,22 +803,23 @@ fn search_noise_level(
 /// A later refinement continuing an earlier one: its point if it is no worse, the counts and
 /// warnings of both.
 fn merge(earlier: Refined, later: Refined) -> Refined {
+    let point = if later.terms.total <= earlier.terms.total {
+        later.clone()
+    } else {
+        earlier.clone()
+    };
+    at_point(&earlier, &later, point)
+}
+
+/// `point` (its parameters, gain and loss), with the counts and warnings of both runs.
+fn at_point(earlier: &Refined, later: &Refined, point: Refined) -> Refined {
     let mut warnings = earlier.warnings.clone();
     warnings.extend(later.warnings.iter().cloned());
-    let (iterations, evaluations) = (
-        earlier.iterations + later.iterations,
-        earlier.evaluations + later.evaluations,
-    );
-    let best = if later.terms.total <= earlier.terms.total {
-        later
-    } else {
-        earlier
-    };
     Refined {
-        iterations,
-        evaluations,
+        iterations: earlier.iterations + later.iterations,
+        evaluations: earlier.evaluations + later.evaluations,
         warnings,
-        ..best
+        ..point
     }
 }
 
@@ -899,11 +901,8 @@ fn hold_unconstrained(
         ));
         return Ok((chosen, Vec::new(), Some(u)));
     }
-    let mut merged = merge(chosen, polished.clone());
     // The held point, even where the polish's loss is a little higher: that was the deal.
-    merged.params = polished.params;
-    merged.gain = polished.gain;
-    merged.terms = polished.terms;
+    let merged = at_point(&chosen, &polished, polished.clone());
     let u = uncertainty_at(objective, &free, &merged)?;
     Ok((merged, held, Some(u)))
 }

@@ -173,7 +173,8 @@ fn render_pixel<R: Partials>(
             irradiance,
         };
         let (kind, rgb) = shade(sh, &pt, cache);
-        let map = local_to_global(kind);
+        // Only a Jacobian render scatters partials: value renders skip the table.
+        let map = (R::COUNT > 0).then(|| local_to_global(kind));
         for c in 0..3 {
             let v = rgb[c].value();
             if let Some(cl) = sample_clamp.filter(|&cl| v > cl) {
@@ -181,7 +182,7 @@ fn render_pixel<R: Partials>(
                 continue;
             }
             out.value[c] += v;
-            if R::COUNT > 0 {
+            if let Some(map) = &map {
                 for (l, &g) in map.iter().enumerate() {
                     out.d[c][g] += rgb[c].partial(l);
                 }
