@@ -53,6 +53,7 @@ impl Budget {
                 candidates: 2,
                 iterations: 10,
                 noise_levels: vec![0, 3, 6, 10],
+                start_noise_grid: vec![0, 2, 4, 6, 8, 10],
                 start_noise_levels: vec![],
                 start_iterations: 3,
                 polish_iterations: 4,
@@ -62,6 +63,7 @@ impl Budget {
                 candidates: 2,
                 iterations: 20,
                 noise_levels: vec![0, 2, 4, 6, 8, 10],
+                start_noise_grid: (0..=MAX_NOISE_LEVEL).collect(),
                 start_noise_levels: vec![],
                 start_iterations: 4,
                 polish_iterations: 8,
@@ -77,6 +79,7 @@ impl Budget {
                 candidates: 3,
                 iterations: 40,
                 noise_levels: (0..=MAX_NOISE_LEVEL).collect(),
+                start_noise_grid: (0..=MAX_NOISE_LEVEL).collect(),
                 start_noise_levels: vec![],
                 start_iterations: 5,
                 polish_iterations: 15,
@@ -668,7 +671,27 @@ fn refine_candidate(
             });
         }
     };
-    let at_start = refine(objective, layout, &start.params, 1.0, opts.method, 0, None)?;
+    // The refinement holds the gain at the scene's calibration (1) and only the polish frees
+    // it: fitted from the start, the gain drifted to 1.1–1.6 with darker albedos on most
+    // held-out photos, a trap the polish does not leave (docs/fit.md §5).
+    let refine_layout = Layout {
+        gain: false,
+        ..layout.clone()
+    };
+    let polish_layout = layout;
+    let layout = &refine_layout;
+    let mut start_params = start.params.clone();
+    // Short runs at the plan's levels and at FabricNet's own Q, beside the start's chosen Q.
+    let mut run_levels: Vec<i64> = plan.start_noise_levels.iter().map(|&q| q as i64).collect();
+    run_levels.push(start.params.noise_level);
+    if opts.noise_level.is_none() && !opts.no_refine && !plan.start_noise_grid.is_empty() {
+        start_params.noise_level = timed(
+            log,
+            |t| &mut t.noise_search_s,
+            |log| start_noise_level(objective, layout, &start_params, &plan.start_noise_grid, log),
+        )?;
+    }
+    let at_start = refine(objective, layout, &start_params, 1.0, opts.method, 0, None)?;
     let mut r = if opts.no_refine {
         at_start
     } else {
@@ -677,7 +700,7 @@ fn refine_candidate(
             let head = timed(
                 log,
                 |t| &mut t.noise_search_s,
-                |_| noise_level_runs(objective, layout, at_start, opts.method, plan),
+                |_| noise_level_runs(objective, layout, at_start, &run_levels, opts.method, plan),
             )?;
             (head, plan.iterations.saturating_sub(plan.start_iterations))
         } else {
@@ -711,7 +734,7 @@ fn refine_candidate(
         p.noise_level = best_q;
         let polished = refine(
             objective,
-            layout,
+            polish_layout,
             &p,
             r.gain,
             opts.method,
@@ -736,18 +759,18 @@ fn refine_candidate(
 
 /// The refinement adapts the continuous parameters to whatever Q it starts at, and a later
 /// search at fixed parameters then keeps that Q (a held-out twill of Q = 1 stayed at
-/// FabricNet's 5, its loss 10× the truth's). So a short run from the start at each level of
-/// the plan's `start_noise_levels` (the start's own Q included) decides where the full
-/// refinement continues.
+/// FabricNet's 5, its loss 10× the truth's). So a short run from the start at each of
+/// `levels` and at the start's own Q decides where the full refinement continues.
 fn noise_level_runs(
     objective: &Objective,
     layout: &Layout,
     start: Refined,
+    levels: &[i64],
     method: Method,
     plan: &Plan,
 ) -> Result<Refined> {
     let mut best = start;
-    let mut levels: Vec<i64> = plan.start_noise_levels.iter().map(|&q| q as i64).collect();
+    let mut levels = levels.to_vec();
     levels.push(best.params.noise_level);
     levels.sort_unstable();
     levels.dedup();
@@ -773,6 +796,21 @@ fn noise_level_runs(
     best.iterations = spent.0;
     best.evaluations = spent.1;
     Ok(best)
+}
+
+/// The noise level the refinement starts at: the lowest loss on `grid` at the start's
+/// parameters. FabricNet's Q is often 3–5 off, and the refinement then adapts the other
+/// parameters to it, so that no search at the refined parameters finds the truth's Q again;
+/// the start's parameters are not yet adapted to any Q (docs/fit.md §5).
+fn start_noise_level(
+    objective: &Objective,
+    layout: &Layout,
+    start: &FabricParams,
+    grid: &[u32],
+    log: &Log,
+) -> Result<i64> {
+    let at_start = refine(objective, layout, start, 1.0, Method::GaussNewton, 0, None)?;
+    search_noise_level(objective, layout, &at_start, grid, "start", log)
 }
 
 /// The noise level with the lowest loss on `grid` (the refined one included).

@@ -13,20 +13,52 @@ const C2: f64 = 0.03 * 0.03;
 /// Mean SSIM of two w×h images with an 11×11 Gaussian window (σ = 1.5), averaged over the
 /// pixels where `mask` is true (all pixels when `None`).
 pub fn ssim(a: &[f64], b: &[f64], w: usize, h: usize, mask: Option<&[bool]>) -> f64 {
-    let k: Vec<f64> = (-5i32..=5)
-        .map(|i| (-(i * i) as f64 / (2.0 * 1.5 * 1.5)).exp())
-        .collect();
-    let ks: f64 = k.iter().sum();
-    let k: Vec<f64> = k.iter().map(|v| v / ks).collect();
-    // One pass of the separable window along x (step 1) or y (step w), renormalised where the
-    // window leaves the image.
-    let pass = |x: &[f64], along_x: bool| -> Vec<f64> {
+    SsimReference::new(a, w, h).against(b, mask)
+}
+
+/// One image's local statistics under the SSIM window, computed once: comparing many images
+/// against one (the shifts of [`best_shift_ssim`]) blurs only the other image each time.
+struct SsimReference {
+    w: usize,
+    h: usize,
+    kernel: [f64; 11],
+    a: Vec<f64>,
+    mean: Vec<f64>,
+    square: Vec<f64>,
+}
+
+impl SsimReference {
+    fn new(a: &[f64], w: usize, h: usize) -> Self {
+        let mut kernel = [0.0; 11];
+        for (i, k) in kernel.iter_mut().enumerate() {
+            let d = i as f64 - 5.0;
+            *k = (-d * d / (2.0 * 1.5 * 1.5)).exp();
+        }
+        let ks: f64 = kernel.iter().sum();
+        kernel.iter_mut().for_each(|k| *k /= ks);
+        let mut r = SsimReference {
+            w,
+            h,
+            kernel,
+            a: a.to_vec(),
+            mean: Vec::new(),
+            square: Vec::new(),
+        };
+        r.mean = r.blur(a);
+        r.square = r.blur(&product(a, a));
+        r
+    }
+
+    /// One pass of the separable window along x (step 1) or y (step w), renormalised where
+    /// the window leaves the image.
+    fn pass(&self, x: &[f64], along_x: bool) -> Vec<f64> {
+        let (w, h) = (self.w, self.h);
         let (len, step) = if along_x { (w, 1) } else { (h, w) };
         (0..w * h)
             .map(|i| {
                 let pos = if along_x { i % w } else { i / w } as i64;
                 let (mut s, mut ws) = (0.0, 0.0);
-                for (j, kv) in k.iter().enumerate() {
+                for (j, kv) in self.kernel.iter().enumerate() {
                     let q = pos + j as i64 - 5;
                     if q >= 0 && (q as usize) < len {
                         s += kv * x[(i as i64 + (q - pos) * step as i64) as usize];
@@ -36,36 +68,47 @@ pub fn ssim(a: &[f64], b: &[f64], w: usize, h: usize, mask: Option<&[bool]>) -> 
                 s / ws
             })
             .collect()
-    };
-    let blur = |x: &[f64]| pass(&pass(x, true), false);
-    let prod = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(p, q)| p * q).collect::<Vec<_>>();
-    let (ma, mb) = (blur(a), blur(b));
-    let (saa, sbb, sab) = (blur(&prod(a, a)), blur(&prod(b, b)), blur(&prod(a, b)));
-    let mut sum = 0.0;
-    let mut n = 0usize;
-    for i in 0..w * h {
-        if mask.is_some_and(|m| !m[i]) {
-            continue;
-        }
-        let (va, vb, cov) = (
-            saa[i] - ma[i] * ma[i],
-            sbb[i] - mb[i] * mb[i],
-            sab[i] - ma[i] * mb[i],
-        );
-        sum += ((2.0 * ma[i] * mb[i] + C1) * (2.0 * cov + C2))
-            / ((ma[i] * ma[i] + mb[i] * mb[i] + C1) * (va + vb + C2));
-        n += 1;
     }
-    if n == 0 {
-        f64::NAN
-    } else {
-        sum / n as f64
+
+    fn blur(&self, x: &[f64]) -> Vec<f64> {
+        self.pass(&self.pass(x, true), false)
+    }
+
+    fn against(&self, b: &[f64], mask: Option<&[bool]>) -> f64 {
+        let (ma, saa) = (&self.mean, &self.square);
+        let mb = self.blur(b);
+        let (sbb, sab) = (self.blur(&product(b, b)), self.blur(&product(&self.a, b)));
+        let mut sum = 0.0;
+        let mut n = 0usize;
+        for i in 0..self.w * self.h {
+            if mask.is_some_and(|m| !m[i]) {
+                continue;
+            }
+            let (va, vb, cov) = (
+                saa[i] - ma[i] * ma[i],
+                sbb[i] - mb[i] * mb[i],
+                sab[i] - ma[i] * mb[i],
+            );
+            sum += ((2.0 * ma[i] * mb[i] + C1) * (2.0 * cov + C2))
+                / ((ma[i] * ma[i] + mb[i] * mb[i] + C1) * (va + vb + C2));
+            n += 1;
+        }
+        if n == 0 {
+            f64::NAN
+        } else {
+            sum / n as f64
+        }
     }
 }
 
+fn product(x: &[f64], y: &[f64]) -> Vec<f64> {
+    x.iter().zip(y).map(|(p, q)| p * q).collect()
+}
+
 /// The best SSIM over integer shifts of `b` against `a` within ±`reach` pixels, on the
-/// overlapping part (n×n images).
+/// overlapping part (n×n images). The shifts run in parallel against one reference.
 pub fn best_shift_ssim(a: &[f64], b: &[f64], n: usize, reach: usize) -> f64 {
+    use rayon::prelude::*;
     let reach = reach.min(n / 4);
     let m = n - 2 * reach;
     let cut = |x: &[f64], dx: usize, dy: usize| -> Vec<f64> {
@@ -74,14 +117,12 @@ pub fn best_shift_ssim(a: &[f64], b: &[f64], n: usize, reach: usize) -> f64 {
             .map(|(xx, y)| x[(y + dy) * n + xx + dx])
             .collect()
     };
-    let a0 = cut(a, reach, reach);
-    let mut best = f64::MIN;
-    for dy in 0..=2 * reach {
-        for dx in 0..=2 * reach {
-            best = best.max(ssim(&a0, &cut(b, dx, dy), m, m, None));
-        }
-    }
-    best
+    let reference = SsimReference::new(&cut(a, reach, reach), m, m);
+    let side = 2 * reach + 1;
+    (0..side * side)
+        .into_par_iter()
+        .map(|k| reference.against(&cut(b, k % side, k / side), None))
+        .reduce(|| f64::MIN, f64::max)
 }
 
 /// Pearson correlation of the log band energies of two n×n images.

@@ -26,6 +26,9 @@ pub struct Plan {
     pub candidates: usize,
     pub iterations: u64,
     pub noise_levels: Vec<u32>,
+    /// Q levels tried at the start's parameters before any refinement
+    /// (`fit::start_noise_level`).
+    pub start_noise_grid: Vec<u32>,
     /// Q levels of the short runs from the start (`fit::noise_level_runs`), and their
     /// iterations (counted in `iterations`).
     pub start_noise_levels: Vec<u32>,

@@ -460,23 +460,23 @@ fn peak_map(m: &Marginals) -> Vec<f64> {
     let n = m.n;
     let floor = m.power.iter().cloned().fold(0.0, f64::max) * 1e-10 + 1e-300;
     let lp: Vec<f64> = m.power.iter().map(|v| (v + floor).ln()).collect();
-    let r = 3i64;
-    let at = |x: i64, y: i64| {
-        lp[(y.rem_euclid(n as i64) as usize) * n + x.rem_euclid(n as i64) as usize]
-    };
-    let mut out = vec![0.0; n * n];
-    for y in 0..n as i64 {
-        for x in 0..n as i64 {
-            let mut s = 0.0;
-            for dy in -r..=r {
-                for dx in -r..=r {
-                    s += at(x + dx, y + dy);
-                }
+    // The box is separable: a periodic running sum along x, then along y.
+    let r = 3usize;
+    let box_pass = |x: &[f64], step: usize, stride: usize| -> Vec<f64> {
+        let mut out = vec![0.0; n * n];
+        for line in 0..n {
+            let at = |k: usize| x[line * stride + (k % n) * step];
+            let mut s: f64 = (0..=2 * r).map(|k| at(k + n - r)).sum();
+            for k in 0..n {
+                out[line * stride + k * step] = s;
+                s += at(k + r + 1) - at(k + n - r);
             }
-            out[y as usize * n + x as usize] = at(x, y) - s / ((2 * r + 1) * (2 * r + 1)) as f64;
         }
-    }
-    out
+        out
+    };
+    let smooth = box_pass(&box_pass(&lp, 1, n), n, 1);
+    let area = ((2 * r + 1) * (2 * r + 1)) as f64;
+    lp.iter().zip(&smooth).map(|(v, s)| v - s / area).collect()
 }
 
 /// How well the candidate's 2-D spectral lattice lines up with the photo's: the correlation
@@ -487,11 +487,11 @@ pub fn lattice_match(
     params: &FabricParams,
     ps: &PreparedScene,
     g: &PatchGeometry,
-    photo: &Marginals,
+    photo_peaks: &[f64],
 ) -> Option<f64> {
     let model = model_marginals(params, ps, g)?;
-    let (a, b) = (peak_map(photo), peak_map(&model));
-    let n = photo.n as i64;
+    let (a, b) = (photo_peaks, peak_map(&model));
+    let n = model.n as i64;
     let (lo, hi) = (3.0, n as f64 * 0.45);
     let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
     for y in 0..n {
@@ -578,6 +578,7 @@ fn octave_check(
             &[1.0, 0.5, 2.0][..]
         }
     };
+    let photo_peaks = peak_map(photo);
     let mut best = (f64::MIN, p.clone());
     for &fw in factors(held[0]) {
         for &ft in factors(held[1]) {
@@ -587,7 +588,7 @@ fn octave_check(
             if !valid(q.warp.density) || !valid(q.weft.density) {
                 continue;
             }
-            if let Some(c) = lattice_match(&q, ps, g, photo) {
+            if let Some(c) = lattice_match(&q, ps, g, &photo_peaks) {
                 if c > best.0 + 1e-9 {
                     best = (c, q);
                 }
@@ -619,6 +620,40 @@ mod tests {
         p.warp.density = warp;
         p.weft.density = weft;
         p
+    }
+
+    /// The separable running box of `peak_map` is the 7×7 periodic box it stands for.
+    #[test]
+    fn peak_map_is_the_log_spectrum_less_its_periodic_box_mean() {
+        let n = 16usize;
+        let power: Vec<f64> = (0..n * n)
+            .map(|k| 1.0 + ((k * 7919) % 97) as f64 + if k % 37 == 0 { 1e4 } else { 0.0 })
+            .collect();
+        let m = Marginals {
+            n,
+            spacing_mm: 0.1,
+            axes: [vec![], vec![]],
+            power: power.clone(),
+        };
+        let got = peak_map(&m);
+        let floor = power.iter().cloned().fold(0.0, f64::max) * 1e-10 + 1e-300;
+        let lp = |x: i64, y: i64| {
+            let (x, y) = (x.rem_euclid(n as i64) as usize, y.rem_euclid(n as i64) as usize);
+            (power[y * n + x] + floor).ln()
+        };
+        for y in 0..n as i64 {
+            for x in 0..n as i64 {
+                let mut s = 0.0;
+                for dy in -3..=3 {
+                    for dx in -3..=3 {
+                        s += lp(x + dx, y + dy);
+                    }
+                }
+                let want = lp(x, y) - s / 49.0;
+                let k = y as usize * n + x as usize;
+                assert!((got[k] - want).abs() < 1e-9, "({x}, {y}): {} vs {want}", got[k]);
+            }
+        }
     }
 
     /// Densities of known renders, started 20 % off with other parameters at their defaults.
