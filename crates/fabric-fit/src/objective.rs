@@ -453,10 +453,15 @@ impl Objective {
             let g2 = gain * gain;
             let (e, de) = match &d {
                 Some(d) => {
+                    // The densities' texture columns are finite differences (below): their
+                    // forward-mode images are left empty, and their spectra not computed.
                     let dimg: Vec<Vec<f64>> = layout
                         .free
                         .iter()
-                        .map(|&pi| d.iter().map(|q| q[c][pi]).collect())
+                        .map(|&pi| match CONTINUOUS[pi].quantity {
+                            Quantity::Density => Vec::new(),
+                            _ => d.iter().map(|q| q[c][pi]).collect(),
+                        })
                         .collect();
                     let (e, de) = self.bands.energies_with_jacobian(&img, &dimg);
                     (e, Some(de))

@@ -104,6 +104,7 @@ impl Bands {
     }
 
     /// Band energies and their derivatives: `d[p]` is ∂image/∂θ_p; returns (E, ∂E[b][p]).
+    /// An empty `d[p]` is a column the caller fills otherwise: its derivatives are 0.
     pub fn energies_with_jacobian(&self, img: &[f64], d: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
         let n2 = (self.n * self.n) as f64;
         let mean = img.iter().sum::<f64>() / n2;
@@ -112,6 +113,9 @@ impl Bands {
         let dfs: Vec<(Vec<f64>, Vec<f64>)> = d
             .par_iter()
             .map(|di| {
+                if di.is_empty() {
+                    return (Vec::new(), Vec::new());
+                }
                 let m = di.iter().sum::<f64>() / n2;
                 fft2_real(&self.windowed(di, m), self.n)
             })
@@ -133,6 +137,9 @@ impl Bands {
             .map(|t| {
                 dfs.iter()
                     .map(|(dr, di)| {
+                        if dr.is_empty() {
+                            return 0.0;
+                        }
                         t.iter()
                             .map(|&(k, w)| w * 2.0 * (re[k] * dr[k] + im[k] * di[k]))
                             .sum::<f64>()
