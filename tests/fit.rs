@@ -70,22 +70,22 @@ fn round_trip_on_the_bundled_sample() {
                 fitted[y]["diffuse"][c].as_f64().unwrap(),
                 truth[y]["diffuse"][c].as_f64().unwrap(),
             );
-            assert!((f - t).abs() < 0.15, "{y} diffuse[{c}] {f} vs {t}");
+            // Measured within 0.021 (docs/results.md, "the search, 2026-12-16").
+            assert!((f - t).abs() < 0.06, "{y} diffuse[{c}] {f} vs {t}");
         }
     }
     let q =
         (fitted["noise_level"].as_i64().unwrap() - truth["noise_level"].as_i64().unwrap()).abs();
-    assert!(q <= 2, "noise level off by {q}");
-    // 0.7 until the objective mirrored the photo: the fit now ends at a loss twice the
-    // truth's on this sample (report.json's truth check says `search`), with a whole-view
-    // SSIM of 0.66 (docs/results.md, "the objective at the truth, and the search").
-    // Raise it again when the search reaches the truth's basin.
-    assert!(report["quality"]["ssim_whole"].as_f64().unwrap() > 0.6);
+    assert!(q <= 1, "noise level off by {q}");
+    // Measured 0.93 since Q is chosen at the start and the gain freed only in the polish
+    // (0.66 before; docs/results.md, "the search, 2026-12-16").
+    assert!(report["quality"]["ssim_whole"].as_f64().unwrap() > 0.85);
     // The truth check, end to end: the loss at the truth, the novel view, a verdict.
     let check = &report["truth"];
     assert!(check["loss"].as_f64().unwrap() > 0.0);
     let novel = check["novel_view"]["relative_rms"].as_f64().unwrap();
-    assert!(novel.is_finite() && novel > 0.0, "{novel}");
+    // Measured 12 %: the warp's maximum inclination (35°) is outside what the fit varies.
+    assert!(novel.is_finite() && novel > 0.0 && novel < 0.2, "{novel}");
     assert!(["agree", "search", "objective"].contains(&check["verdict"].as_str().unwrap()));
     assert_eq!(check["pattern_right"], true);
     assert!(report["quality"]["spectrum_correlation"].as_f64().unwrap() > 0.9);
