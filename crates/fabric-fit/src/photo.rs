@@ -108,21 +108,15 @@ impl Photo {
 
     /// Bilinear sample at a continuous pixel position (pixel centres at +0.5).
     pub fn bilinear(&self, px: f64, py: f64) -> [f32; 3] {
-        let s = self.side as f64;
-        let x = (px - 0.5).clamp(0.0, s - 1.0);
-        let y = (py - 0.5).clamp(0.0, s - 1.0);
-        let (x0, y0) = (x.floor() as u32, y.floor() as u32);
-        let (x1, y1) = ((x0 + 1).min(self.side - 1), (y0 + 1).min(self.side - 1));
-        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-        let (a, b, c, d) = (
-            self.at(x0, y0),
-            self.at(x1, y0),
-            self.at(x0, y1),
-            self.at(x1, y1),
-        );
-        std::array::from_fn(|k| {
-            (a[k] * (1.0 - fx) + b[k] * fx) * (1.0 - fy) + (c[k] * (1.0 - fx) + d[k] * fx) * fy
-        })
+        let n = self.side as usize;
+        let mut out = [0.0f32; 3];
+        for ((i, j), w) in crate::fft::bilinear_taps(px - 0.5, py - 0.5, n, n) {
+            let v = self.at(i as u32, j as u32);
+            for k in 0..3 {
+                out[k] += w as f32 * v[k];
+            }
+        }
+        out
     }
 
     /// Area-average the window [x0, x1) × [y0, y1) (full-resolution pixels) into an n×n image:

@@ -28,15 +28,13 @@ pub struct Raster {
 }
 
 impl Raster {
+    /// Bilinear sample at a continuous pixel position (pixel centres at +0.5).
     pub fn bilinear(&self, px: f64, py: f64) -> f64 {
-        let x = (px - self.x0 - 0.5).clamp(0.0, self.width as f64 - 1.0);
-        let y = (py - self.y0 - 0.5).clamp(0.0, self.height as f64 - 1.0);
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
-        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
-        let at = |x: usize, y: usize| self.lum[y * self.width + x] as f64;
-        (at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx) * (1.0 - fy)
-            + (at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx) * fy
+        let (x, y) = (px - self.x0 - 0.5, py - self.y0 - 0.5);
+        crate::fft::bilinear_taps(x, y, self.width, self.height)
+            .iter()
+            .map(|&((i, j), w)| w * self.lum[j * self.width + i] as f64)
+            .sum()
     }
 }
 
@@ -143,9 +141,7 @@ pub fn measure(
     let px = patch_pixels(ps, g)?;
     let n = g.n;
     let vals: Vec<f64> = px.iter().map(|&(x, y)| lum(x, y)).collect();
-    let hann: Vec<f64> = (0..n)
-        .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * (i as f64 + 0.5) / n as f64).cos())
-        .collect();
+    let hann = crate::fft::hann(n);
     let mut wsum = 0.0;
     let mut mean = 0.0;
     for j in 0..n {

@@ -70,9 +70,7 @@ impl Bands {
                 }
             }
         }
-        let window = (0..n)
-            .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * (i as f64 + 0.5) / n as f64).cos())
-            .collect();
+        let window = crate::fft::hann(n);
         Self { n, taps, window }
     }
 
