@@ -109,8 +109,14 @@ mod tests {
         for &(x, y) in &[(0.0, 0.0), (1.25, 2.5), (3.999, 0.3), (4.0, 3.0)] {
             let taps = bilinear_taps(x, y, w, h);
             let sum: f64 = taps.iter().map(|t| t.1).sum();
-            let v: f64 = taps.iter().map(|&((i, j), wt)| wt * f(i as f64, j as f64)).sum();
-            assert!((sum - 1.0).abs() < 1e-12 && (v - f(x, y)).abs() < 1e-12, "({x}, {y})");
+            let v: f64 = taps
+                .iter()
+                .map(|&((i, j), wt)| wt * f(i as f64, j as f64))
+                .sum();
+            assert!(
+                (sum - 1.0).abs() < 1e-12 && (v - f(x, y)).abs() < 1e-12,
+                "({x}, {y})"
+            );
         }
         let v: f64 = bilinear_taps(-3.0, 9.0, w, h)
             .iter()

@@ -688,7 +688,15 @@ fn refine_candidate(
         start_params.noise_level = timed(
             log,
             |t| &mut t.noise_search_s,
-            |log| start_noise_level(objective, layout, &start_params, &plan.start_noise_grid, log),
+            |log| {
+                start_noise_level(
+                    objective,
+                    layout,
+                    &start_params,
+                    &plan.start_noise_grid,
+                    log,
+                )
+            },
         )?;
     }
     let at_start = refine(objective, layout, &start_params, 1.0, opts.method, 0, None)?;

@@ -634,7 +634,10 @@ mod tests {
         let got = peak_map(&m);
         let floor = power.iter().cloned().fold(0.0, f64::max) * 1e-10 + 1e-300;
         let lp = |x: i64, y: i64| {
-            let (x, y) = (x.rem_euclid(n as i64) as usize, y.rem_euclid(n as i64) as usize);
+            let (x, y) = (
+                x.rem_euclid(n as i64) as usize,
+                y.rem_euclid(n as i64) as usize,
+            );
             (power[y * n + x] + floor).ln()
         };
         for y in 0..n as i64 {
@@ -647,7 +650,11 @@ mod tests {
                 }
                 let want = lp(x, y) - s / 49.0;
                 let k = y as usize * n + x as usize;
-                assert!((got[k] - want).abs() < 1e-9, "({x}, {y}): {} vs {want}", got[k]);
+                assert!(
+                    (got[k] - want).abs() < 1e-9,
+                    "({x}, {y}): {} vs {want}",
+                    got[k]
+                );
             }
         }
     }
