@@ -681,7 +681,11 @@ fn refine_candidate(
     let polish_layout = layout;
     let layout = &refine_layout;
     let mut start_params = start.params.clone();
-    // Short runs at the plan's levels and at FabricNet's own Q, beside the start's chosen Q.
+    // Short runs at the plan's levels and at the start's own Q (FabricNet's), beside the Q
+    // chosen at the start's parameters: FabricNet's Q is often 3–5 off, and the refinement
+    // adapts the other parameters to the Q it starts at, after which no search at the refined
+    // parameters finds the truth's Q again; the start's parameters are adapted to no Q
+    // (docs/fit.md §5).
     let mut run_levels: Vec<i64> = plan.start_noise_levels.iter().map(|&q| q as i64).collect();
     run_levels.push(start.params.noise_level);
     if opts.noise_level.is_none() && !opts.no_refine && !plan.start_noise_grid.is_empty() {
@@ -689,11 +693,15 @@ fn refine_candidate(
             log,
             |t| &mut t.noise_search_s,
             |log| {
-                start_noise_level(
+                let grid = &plan.start_noise_grid;
+                search_noise_level(
                     objective,
                     layout,
                     &start_params,
-                    &plan.start_noise_grid,
+                    1.0,
+                    start_loss,
+                    grid,
+                    "start",
                     log,
                 )
             },
@@ -734,7 +742,19 @@ fn refine_candidate(
             timed(
                 log,
                 |t| &mut t.noise_search_s,
-                |log| search_noise_level(objective, layout, &r, &plan.noise_levels, name, log),
+                |log| {
+                    let grid = &plan.noise_levels;
+                    search_noise_level(
+                        objective,
+                        layout,
+                        &r.params,
+                        r.gain,
+                        r.terms.total,
+                        grid,
+                        name,
+                        log,
+                    )
+                },
             )?
         };
         let t = Instant::now();
@@ -806,38 +826,27 @@ fn noise_level_runs(
     Ok(best)
 }
 
-/// The noise level the refinement starts at: the lowest loss on `grid` at the start's
-/// parameters. FabricNet's Q is often 3–5 off, and the refinement then adapts the other
-/// parameters to it, so that no search at the refined parameters finds the truth's Q again;
-/// the start's parameters are not yet adapted to any Q (docs/fit.md §5).
-fn start_noise_level(
-    objective: &Objective,
-    layout: &Layout,
-    start: &FabricParams,
-    grid: &[u32],
-    log: &Log,
-) -> Result<i64> {
-    let at_start = refine(objective, layout, start, 1.0, Method::GaussNewton, 0, None)?;
-    search_noise_level(objective, layout, &at_start, grid, "start", log)
-}
-
-/// The noise level with the lowest loss on `grid` (the refined one included).
+/// The noise level with the lowest loss on `grid` at fixed parameters `p` and gain, whose
+/// own loss at their own Q is `loss`.
+#[allow(clippy::too_many_arguments)]
 fn search_noise_level(
     objective: &Objective,
     layout: &Layout,
-    r: &Refined,
+    p: &FabricParams,
+    gain: f64,
+    loss: f64,
     grid: &[u32],
     name: &str,
     log: &Log,
 ) -> Result<i64> {
-    let mut best = (r.terms.total, r.params.noise_level);
+    let mut best = (loss, p.noise_level);
     for &q in grid {
-        if q as i64 == r.params.noise_level {
+        if q as i64 == p.noise_level {
             continue;
         }
-        let mut p = r.params.clone();
-        p.noise_level = q as i64;
-        let l = objective.evaluate(layout, &p, r.gain, false)?.terms.total;
+        let mut at_q = p.clone();
+        at_q.noise_level = q as i64;
+        let l = objective.evaluate(layout, &at_q, gain, false)?.terms.total;
         log.say("noise level", Some(name), q as usize, l);
         if l < best.0 {
             best = (l, q as i64);
