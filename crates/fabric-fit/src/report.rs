@@ -27,7 +27,7 @@ pub struct Plan {
     pub iterations: u64,
     pub noise_levels: Vec<u32>,
     /// Q levels tried at the start's parameters before any refinement
-    /// (`fit::start_noise_level`).
+    /// (`fit::refine_candidate`, through `fit::search_noise_level`).
     pub start_noise_grid: Vec<u32>,
     /// Q levels of the short runs from the start (`fit::noise_level_runs`), and their
     /// iterations (counted in `iterations`).
