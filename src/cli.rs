@@ -33,6 +33,48 @@ pub enum Command {
     /// Recover the fabric's parameters from photos: FabricNet's start, the spectrum's yarn
     /// densities, and a refinement through the differentiable renderer.
     Fit(FitArgs),
+    /// Write a parameter set for other renderers: a Mitsuba 3 BSDF plugin with baked
+    /// textures, the scene and a draped cloth (mitsuba/), and glTF 2.0 (fabric.glb).
+    Export(ExportArgs),
+    /// Compare two linear renders of one view (EXR, alpha = coverage) as the evaluation
+    /// does: relative RMS of 8×8-pixel averages and log-spectrum correlation; prints JSON.
+    Compare(CompareArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// The image to score (.exr).
+    pub image: PathBuf,
+    /// The reference (.exr), the same size.
+    pub reference: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    /// Parameter file (params.json, e.g. a fit's).
+    pub params: PathBuf,
+    /// Output folder; default: beside the parameters, PHOTO.export for a fit's PHOTO.fit/,
+    /// else NAME.export for NAME.json.
+    #[arg(short = 'o', long = "output")]
+    pub output: Option<PathBuf>,
+    /// The scene that scene.xml reproduces; default: the bundled cylinder capture scene.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Texels per yarn cell of the Mitsuba textures (the yarn frame's resolution).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub texels_per_cell: u32,
+    /// Texels per yarn cell of the glTF textures.
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub gltf_texels_per_cell: u32,
+    /// The draped cloth's size in millimetres, across x along the warp.
+    #[arg(long, value_parser = parse_size, default_value = "240x300")]
+    pub drape_size: (u32, u32),
+    /// Samples per pixel written into the Mitsuba scenes.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=MAX_SPP as i64))]
+    pub spp: u32,
+    /// No progress output.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug)]

@@ -118,6 +118,27 @@ pub fn write_exr(img: &Image, path: &Path) -> Result<()> {
     })?)
 }
 
+/// A linear EXR's first layer as an image: RGB, and alpha as coverage (1 where absent).
+pub fn read_exr(path: &Path) -> Result<Image> {
+    use exr::prelude::{read_first_rgba_layer_from_file, Vec2};
+    let img = read_first_rgba_layer_from_file(
+        path,
+        |res: Vec2<usize>, _| Image {
+            width: res.0 as u32,
+            height: res.1 as u32,
+            rgb: vec![[0.0; 3]; res.0 * res.1],
+            coverage: vec![1.0; res.0 * res.1],
+        },
+        |img: &mut Image, Vec2(x, y), (r, g, b, a): (f32, f32, f32, f32)| {
+            let i = y * img.width as usize + x;
+            img.rgb[i] = [r, g, b];
+            img.coverage[i] = a;
+        },
+    )
+    .map_err(|e| anyhow::anyhow!("cannot read {} as EXR: {e}", path.display()))?;
+    Ok(img.layer_data.channel_data.pixels)
+}
+
 /// An 8-bit RGB image (a plot) as PNG, atomically.
 pub fn write_rgb_png(img: &image::RgbImage, path: &Path) -> Result<()> {
     use image::ImageEncoder;

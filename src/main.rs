@@ -35,6 +35,8 @@ fn main() -> ExitCode {
         Command::Generate(a) => commands::generate::run(a),
         Command::Train(a) => commands::train::run(a),
         Command::Fit(a) => commands::fit::run(a),
+        Command::Export(a) => commands::export::run(a),
+        Command::Compare(a) => commands::compare::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

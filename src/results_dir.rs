@@ -1,12 +1,12 @@
-//! A fit's results folder, written whole or not at all, and never at the cost of files the
-//! tool did not write.
+//! An output folder (a fit's results, an export), written whole or not at all, and never at
+//! the cost of files the tool did not write.
 //!
 //! The files go into a temporary folder beside the destination, `.fabricfit-tmp-PID-NAME`,
 //! guarded by a sibling lock file (`….lock`, an OS file lock held while the process lives).
 //! The finished folder then takes the destination's name in one step: a rename, or, where an
 //! earlier fit's results stand there, an atomic exchange (Linux's `renameat2`; elsewhere two
 //! renames), after which the earlier results are removed. A destination holding anything
-//! but an earlier fit's results is refused before any work. Temporary folders whose lock is
+//! but what the same command writes ([`Contents`]) is refused before any work. Temporary folders whose lock is
 //! free (their process died) are removed by the next fit in the same folder.
 
 use anyhow::{bail, Context, Result};
@@ -15,14 +15,28 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
 
-/// What a fit writes into its folder; a folder holding only these is an earlier fit's.
-pub const RESULT_FILES: [&str; 5] = [
-    "params.json",
-    "scene.json",
-    "render.png",
-    "compare.png",
-    "report.json",
-];
+/// What a command writes into its folder, as paths relative to it: a folder holding
+/// only these is that command's earlier output, which may be replaced.
+pub struct Contents {
+    /// What the folder is, for messages ("results", "export").
+    pub what: &'static str,
+    pub files: &'static [&'static str],
+    /// Sub-folders (each checked the same way).
+    pub dirs: &'static [&'static str],
+}
+
+/// A fit's results folder.
+pub const FIT: Contents = Contents {
+    what: "results",
+    files: &[
+        "params.json",
+        "scene.json",
+        "render.png",
+        "compare.png",
+        "report.json",
+    ],
+    dirs: &[],
+};
 
 /// A stale temporary folder is removed only when its lock is free and older than this (a
 /// fit that has just created its lock file may not hold the lock yet).
@@ -30,17 +44,18 @@ const STALE_AFTER: Duration = Duration::from_secs(10);
 
 /// Refuse a destination the tool did not make: an existing file, or a folder with anything
 /// but an earlier fit's results.
-pub fn check_destination(out: &Path) -> Result<()> {
+pub fn check_destination(out: &Path, kind: &Contents) -> Result<()> {
     if !out.exists() {
         return Ok(());
     }
     if !out.is_dir() {
         bail!(
-            "cannot write the results to {}: a file of that name exists",
+            "cannot write the {} to {}: a file of that name exists",
+            kind.what,
             out.display()
         );
     }
-    if !is_earlier_fit(out)? {
+    if !is_earlier_output(out, out, kind)? {
         bail!(
             "{} exists and holds files fabricfit did not write: move them, or choose another output folder",
             out.display()
@@ -49,12 +64,25 @@ pub fn check_destination(out: &Path) -> Result<()> {
     Ok(())
 }
 
-fn is_earlier_fit(dir: &Path) -> Result<bool> {
+fn is_earlier_output(root: &Path, dir: &Path, kind: &Contents) -> Result<bool> {
     for e in std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))? {
         let e = e.with_context(|| format!("cannot read {}", dir.display()))?;
-        let name = e.file_name();
-        let ours = name.to_str().is_some_and(|n| RESULT_FILES.contains(&n));
-        if !ours || !e.file_type().map(|t| t.is_file()).unwrap_or(false) {
+        let path = e.path();
+        let rel = path
+            .strip_prefix(root)
+            .ok()
+            .and_then(|r| r.to_str())
+            .map(|r| r.replace('\\', "/"));
+        let Some(rel) = rel else { return Ok(false) };
+        let Ok(t) = e.file_type() else { return Ok(false) };
+        let ours = if t.is_file() {
+            kind.files.contains(&rel.as_str())
+        } else if t.is_dir() {
+            kind.dirs.contains(&rel.as_str()) && is_earlier_output(root, &path, kind)?
+        } else {
+            false
+        };
+        if !ours {
             return Ok(false);
         }
     }
@@ -64,8 +92,8 @@ fn is_earlier_fit(dir: &Path) -> Result<bool> {
 
 /// Write the results folder `out` with `fill` (which writes into the folder it is given),
 /// creating the folder it goes in if needed.
-pub fn write(out: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    check_destination(out)?;
+pub fn write(out: &Path, kind: &Contents, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    check_destination(out, kind)?;
     let parent = crate::io::parent_dir(out);
     std::fs::create_dir_all(&parent)
         .with_context(|| format!("cannot create {}", parent.display()))?;
@@ -79,8 +107,9 @@ pub fn write(out: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
         .with_context(|| format!("cannot lock {}", lock_path.display()))?;
     let result = (|| {
         std::fs::create_dir(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-        fill(&tmp).with_context(|| format!("cannot write the results to {}", out.display()))?;
-        install(&tmp, out)
+        fill(&tmp)
+            .with_context(|| format!("cannot write the {} to {}", kind.what, out.display()))?;
+        install(&tmp, out, kind)
     })();
     let _ = std::fs::remove_dir_all(&tmp);
     drop(lock);
@@ -95,13 +124,13 @@ fn lock_path(tmp: &Path) -> PathBuf {
 }
 
 /// Put the finished folder `tmp` at `out`; earlier results there end up at `tmp`.
-fn install(tmp: &Path, out: &Path) -> Result<()> {
+fn install(tmp: &Path, out: &Path, kind: &Contents) -> Result<()> {
     if !out.exists() {
         return std::fs::rename(tmp, out)
             .with_context(|| format!("cannot write {}", out.display()));
     }
-    // Checked again just before the swap: only an earlier fit's results are replaced.
-    check_destination(out)?;
+    // Checked again just before the swap: only the same command's earlier output is replaced.
+    check_destination(out, kind)?;
     exchange(tmp, out).with_context(|| format!("cannot replace {}", out.display()))
 }
 
@@ -194,7 +223,7 @@ mod tests {
 
     fn fill_with(text: &'static str) -> impl FnOnce(&Path) -> Result<()> {
         move |d: &Path| {
-            for f in RESULT_FILES {
+            for f in FIT.files {
                 std::fs::write(d.join(f), text)?;
             }
             Ok(())
@@ -205,14 +234,14 @@ mod tests {
     fn earlier_results_are_replaced_and_foreign_files_refused() {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("a.fit");
-        write(&out, fill_with("one")).unwrap();
-        write(&out, fill_with("two")).unwrap();
+        write(&out, &FIT, fill_with("one")).unwrap();
+        write(&out, &FIT, fill_with("two")).unwrap();
         assert_eq!(
             std::fs::read_to_string(out.join("report.json")).unwrap(),
             "two"
         );
         std::fs::write(out.join("notes.txt"), "mine").unwrap();
-        let e = write(&out, fill_with("three")).unwrap_err().to_string();
+        let e = write(&out, &FIT, fill_with("three")).unwrap_err().to_string();
         assert!(e.contains("did not write"), "{e}");
         assert_eq!(
             std::fs::read_to_string(out.join("notes.txt")).unwrap(),
@@ -231,11 +260,33 @@ mod tests {
     }
 
     #[test]
+    fn sub_folders_are_checked_too() {
+        const KIND: Contents = Contents {
+            what: "export",
+            files: &["a.txt", "sub/b.txt"],
+            dirs: &["sub"],
+        };
+        let fill = |d: &Path| -> Result<()> {
+            std::fs::create_dir(d.join("sub"))?;
+            std::fs::write(d.join("a.txt"), "a")?;
+            std::fs::write(d.join("sub/b.txt"), "b")?;
+            Ok(())
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("x");
+        write(&out, &KIND, fill).unwrap();
+        write(&out, &KIND, fill).unwrap();
+        std::fs::write(out.join("sub/mine.txt"), "mine").unwrap();
+        assert!(write(&out, &KIND, fill).is_err());
+        assert!(out.join("sub/mine.txt").exists());
+    }
+
+    #[test]
     fn a_failed_write_leaves_the_earlier_results() {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("a.fit");
-        write(&out, fill_with("one")).unwrap();
-        assert!(write(&out, |_| bail!("render failed")).is_err());
+        write(&out, &FIT, fill_with("one")).unwrap();
+        assert!(write(&out, &FIT, |_| bail!("render failed")).is_err());
         assert_eq!(
             std::fs::read_to_string(out.join("report.json")).unwrap(),
             "one"

@@ -144,7 +144,7 @@ fn output_dirs(args: &FitArgs) -> Result<Vec<PathBuf>> {
         }
     }
     for d in &dirs {
-        results_dir::check_destination(d)?;
+        results_dir::check_destination(d, &results_dir::FIT)?;
     }
     Ok(dirs)
 }
@@ -202,7 +202,7 @@ fn fit_one(
     let result = fit(&photo, scene, &opts)?;
     bar.set_position(96);
     bar.set_detail("writing".into());
-    results_dir::write(out, |dir| {
+    results_dir::write(out, &results_dir::FIT, |dir| {
         write_results(&result, &photo, photo_path, dir, args.seed)
     })?;
     bar.finish_and_clear();

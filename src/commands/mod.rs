@@ -1,4 +1,6 @@
 pub mod brdf;
+pub mod compare;
+pub mod export;
 pub mod fit;
 pub mod generate;
 pub mod render;

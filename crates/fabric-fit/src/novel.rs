@@ -44,6 +44,17 @@ pub fn novel_view_error(
     let st = RenderSettings::full(&ps, SPP, seed);
     let a = render(answer, &ps, &st, None)?;
     let b = render(reference, &ps, &st, None)?;
+    Ok(image_difference(&a, &b))
+}
+
+/// `a` against the reference `b`, two linear renders of one view (coverage in [0, 1]): the
+/// relative RMS over the 8×8 blocks both cover fully, and the spectrum correlation of the
+/// centre crops. The novel view's measure, also what `fabricfit compare` prints.
+///
+/// # Panics
+/// When the two images differ in size.
+pub fn image_difference(a: &fabric_model::Image, b: &fabric_model::Image) -> NovelViewError {
+    assert_eq!((a.width, a.height), (b.width, b.height), "images differ in size");
     let (w, h) = (a.width as usize, a.height as usize);
     let (bw, bh) = (w / BLOCK, h / BLOCK);
     let (mut diff, mut norm) = (0.0, 0.0);
@@ -55,7 +66,8 @@ pub fn novel_view_error(
             for y in by * BLOCK..(by + 1) * BLOCK {
                 for x in bx * BLOCK..(bx + 1) * BLOCK {
                     let i = y * w + x;
-                    covered &= a.coverage[i] >= 1.0;
+                    // Renders with other samplers reach full coverage to within rounding.
+                    covered &= a.coverage[i] >= 0.999 && b.coverage[i] >= 0.999;
                     for c in 0..3 {
                         sa[c] += a.rgb[i][c] as f64;
                         sb[c] += b.rgb[i][c] as f64;
@@ -84,10 +96,10 @@ pub fn novel_view_error(
             .map(|(x, y)| luminance(img.rgb[y * w + x]) as f64)
             .collect()
     };
-    Ok(NovelViewError {
+    NovelViewError {
         relative_rms,
-        spectrum_correlation: spectrum_correlation(&crop(&a), &crop(&b), n),
-    })
+        spectrum_correlation: spectrum_correlation(&crop(a), &crop(b), n),
+    }
 }
 
 #[cfg(test)]

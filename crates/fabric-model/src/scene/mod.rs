@@ -311,6 +311,27 @@ mod tests {
     }
 
     #[test]
+    fn surface_points_carry_the_hit_frame() {
+        for ps in [
+            Scene::default_cylinder().prepare().unwrap(),
+            plane_scene().prepare().unwrap(),
+        ] {
+            for (px, py) in [(256.3, 256.1), (300.0, 100.5), (180.2, 400.9)] {
+                let h = ps.surface.hit(ps.camera_pos, ps.ray(px, py)).unwrap();
+                let p = ps.surface.surface_point_at(h.x_mm, h.y_mm).unwrap();
+                // The hit's f32 atan2 (cylinder.rs) moves it by nanometres.
+                assert!((p.position - h.position).length() < 1e-7);
+                for (a, b) in [(p.e_x, h.e_x), (p.e_y, h.e_y), (p.normal, h.normal)] {
+                    assert!((a - b).length() < 1e-6, "{a} vs {b}");
+                }
+            }
+            let [w, h] = ps.surface.sample_size_mm();
+            assert!(ps.surface.surface_point_at(w * 0.5 + 1.0, 0.0).is_none());
+            assert!(ps.surface.surface_point_at(0.0, h * 0.5 - 1.0).is_some());
+        }
+    }
+
+    #[test]
     fn pixel_at_inverts_hit() {
         for ps in [
             Scene::default_cylinder().prepare().unwrap(),

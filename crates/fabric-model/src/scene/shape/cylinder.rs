@@ -26,7 +26,7 @@ pub struct PreparedCylinder {
     side: DVec3,
     radius: f64,
     warp: CylinderWarp,
-    half: [f64; 2],
+    pub(super) half: [f64; 2],
 }
 
 impl PreparedCylinder {
@@ -119,7 +119,7 @@ impl PreparedCylinder {
     }
 
     /// The world point at sample coordinates (mm), `None` outside the sample.
-    pub fn point_at(&self, x_mm: f64, y_mm: f64) -> Option<DVec3> {
+    pub fn point_at(&self, x_mm: f64, y_mm: f64) -> Option<SurfacePoint> {
         let (arc_mm, along_mm) = match self.warp {
             CylinderWarp::AlongAxis => (x_mm, y_mm),
             CylinderWarp::AroundAxis => (y_mm, -x_mm),
@@ -129,10 +129,21 @@ impl PreparedCylinder {
         }
         let angle = arc_mm / (self.radius * 1000.0);
         let radial = self.front * angle.cos() + self.side * angle.sin();
-        Some(self.center + self.axis * (along_mm * 1e-3) + radial * self.radius)
+        let e_u = self.axis.cross(radial);
+        let (e_x, e_y) = match self.warp {
+            CylinderWarp::AlongAxis => (e_u, self.axis),
+            CylinderWarp::AroundAxis => (-self.axis, e_u),
+        };
+        Some(SurfacePoint {
+            position: self.center + self.axis * (along_mm * 1e-3) + radial * self.radius,
+            x_mm,
+            y_mm,
+            e_x,
+            e_y,
+            normal: radial,
+        })
     }
 
-    /// Radius in metres and axis direction (for registration).
     pub fn radius(&self) -> f64 {
         self.radius
     }

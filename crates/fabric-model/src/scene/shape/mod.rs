@@ -106,10 +106,25 @@ impl PreparedSurface {
     /// The world point at sample coordinates (mm, before the weave rotation), `None`
     /// outside the sample: the inverse of [`hit`](Self::hit).
     pub fn point_at(&self, x_mm: f64, y_mm: f64) -> Option<DVec3> {
+        self.surface_point_at(x_mm, y_mm).map(|p| p.position)
+    }
+
+    /// The point at sample coordinates with its frame, as [`hit`](Self::hit) gives it there:
+    /// what a mesh of the surface (the export) is built from.
+    pub fn surface_point_at(&self, x_mm: f64, y_mm: f64) -> Option<SurfacePoint> {
         match self {
             PreparedSurface::Plane(p) => p.point_at(x_mm, y_mm),
             PreparedSurface::Cylinder(c) => c.point_at(x_mm, y_mm),
         }
+    }
+
+    /// The sample's size (mm) across and along the warp, before the weave's rotation.
+    pub fn sample_size_mm(&self) -> [f64; 2] {
+        let h = match self {
+            PreparedSurface::Plane(p) => p.half,
+            PreparedSurface::Cylinder(c) => c.half,
+        };
+        [h[0] * 2.0, h[1] * 2.0]
     }
 
     /// Intersect the ray `o + t·dir`; `None` where it misses the sample.

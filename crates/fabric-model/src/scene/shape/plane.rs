@@ -11,7 +11,7 @@ pub struct PreparedPlane {
     e_x: DVec3,
     e_y: DVec3,
     normal: DVec3,
-    half: [f64; 2],
+    pub(super) half: [f64; 2],
 }
 
 impl PreparedPlane {
@@ -70,10 +70,17 @@ impl PreparedPlane {
     }
 
     /// The world point at sample coordinates (mm), `None` outside the sample.
-    pub fn point_at(&self, x_mm: f64, y_mm: f64) -> Option<DVec3> {
+    pub fn point_at(&self, x_mm: f64, y_mm: f64) -> Option<SurfacePoint> {
         if x_mm.abs() > self.half[0] || y_mm.abs() > self.half[1] {
             return None;
         }
-        Some(self.center + (self.e_x * x_mm + self.e_y * y_mm) * 1e-3)
+        Some(SurfacePoint {
+            position: self.center + (self.e_x * x_mm + self.e_y * y_mm) * 1e-3,
+            x_mm,
+            y_mm,
+            e_x: self.e_x,
+            e_y: self.e_y,
+            normal: self.normal,
+        })
     }
 }
