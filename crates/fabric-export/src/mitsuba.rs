@@ -157,7 +157,7 @@ fn sensor_element(
         <transform name="to_world">
             <lookat origin="{}" target="{}" up="{}"/>
         </transform>
-        <sampler type="independent">
+        <sampler type="multijitter">
             <integer name="sample_count" value="{spp}"/>
         </sampler>
         <film type="hdrfilm">
