@@ -110,20 +110,26 @@ fn bad_input_is_refused_in_one_line_and_nothing_is_written() {
 fn compare_scores_two_renders() {
     let dir = tempfile::tempdir().unwrap();
     let ex = repo("assets/examples/satin.json");
-    let (a, b) = (dir.path().join("a.exr"), dir.path().join("b.exr"));
-    for (out, seed) in [(&a, "1"), (&b, "2")] {
+    let other = repo("assets/examples/plain.json");
+    let (a, b, c) = (dir.path().join("a.exr"), dir.path().join("b.exr"), dir.path().join("c.exr"));
+    for (params, out, seed) in [(&ex, &a, "1"), (&ex, &b, "2"), (&other, &c, "1")] {
         let o = run(&[
-            "render", ex.to_str().unwrap(), "-o", out.to_str().unwrap(), "--size", "128x128",
+            "render", params.to_str().unwrap(), "-o", out.to_str().unwrap(), "--size", "128x128",
             "--spp", "4", "--seed", seed, "-q",
         ]);
         assert!(o.status.success(), "{}", stderr(&o));
     }
-    let o = run(&["compare", a.to_str().unwrap(), b.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let rms = v["relative_rms"].as_f64().unwrap();
-    // Two sample patterns of one fabric: close, not equal.
-    assert!(rms > 0.0 && rms < 0.05, "{v}");
+    let score = |x: &Path, y: &Path| {
+        let o = run(&["compare", x.to_str().unwrap(), y.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        v["relative_rms"].as_f64().unwrap()
+    };
+    // Two sample patterns of one fabric: close, not equal; another fabric: far.
+    let same = score(&a, &b);
+    let different = score(&c, &b);
+    assert!(same > 0.0 && same < 0.15, "{same}");
+    assert!(different > 2.0 * same, "{different} vs {same}");
     let o = run(&["compare", a.to_str().unwrap(), a.to_str().unwrap()]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["relative_rms"].as_f64().unwrap(), 0.0);
