@@ -18,7 +18,7 @@ const validator = require("gltf-validator");
     const report = await validator.validateBytes(new Uint8Array(fs.readFileSync(file)));
     const i = report.issues;
     console.log(JSON.stringify({file, errors: i.numErrors, warnings: i.numWarnings, infos: i.numInfos, hints: i.numHints,
-      messages: i.messages.filter(m => m.severity <= 1).map(m => `${m.code} ${m.pointer || ""}: ${m.message}`)}));
+      messages: i.messages.filter(m => m.severity <= 2).map(m => `${m.code} ${m.pointer || ""}: ${m.message}`)}));
     failed = failed || i.numErrors > 0;
   }
   process.exit(failed ? 1 : 0);

@@ -74,7 +74,9 @@ fn is_earlier_output(root: &Path, dir: &Path, kind: &Contents) -> Result<bool> {
             .and_then(|r| r.to_str())
             .map(|r| r.replace('\\', "/"));
         let Some(rel) = rel else { return Ok(false) };
-        let Ok(t) = e.file_type() else { return Ok(false) };
+        let Ok(t) = e.file_type() else {
+            return Ok(false);
+        };
         let ours = if t.is_file() {
             kind.files.contains(&rel.as_str())
         } else if t.is_dir() {
@@ -241,7 +243,9 @@ mod tests {
             "two"
         );
         std::fs::write(out.join("notes.txt"), "mine").unwrap();
-        let e = write(&out, &FIT, fill_with("three")).unwrap_err().to_string();
+        let e = write(&out, &FIT, fill_with("three"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("did not write"), "{e}");
         assert_eq!(
             std::fs::read_to_string(out.join("notes.txt")).unwrap(),

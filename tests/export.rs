@@ -6,7 +6,13 @@ use common::{listing, repo, run, stderr};
 use std::path::Path;
 
 fn export(params: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
-    let mut args = vec!["export", params.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q"];
+    let mut args = vec![
+        "export",
+        params.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "-q",
+    ];
     args.extend_from_slice(extra);
     run(&args)
 }
@@ -18,7 +24,12 @@ fn files_under(root: &Path, dir: &Path, out: &mut Vec<String>) {
         if p.is_dir() {
             files_under(root, &p, out);
         } else {
-            out.push(p.strip_prefix(root).unwrap().to_string_lossy().replace('\\', "/"));
+            out.push(
+                p.strip_prefix(root)
+                    .unwrap()
+                    .to_string_lossy()
+                    .replace('\\', "/"),
+            );
         }
     }
 }
@@ -28,7 +39,11 @@ fn exports_every_file_and_replaces_only_its_own() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("twill.export");
     let ex = repo("assets/examples/twill.json");
-    let o = export(&ex, &out, &["--texels-per-cell", "8", "--drape-size", "60x40"]);
+    let o = export(
+        &ex,
+        &out,
+        &["--texels-per-cell", "8", "--drape-size", "60x40"],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let mut files = Vec::new();
     files_under(&out, &out, &mut files);
@@ -41,10 +56,17 @@ fn exports_every_file_and_replaces_only_its_own() {
     // The glb is a glTF 2.0 binary.
     let glb = std::fs::read(out.join("fabric.glb")).unwrap();
     assert_eq!(&glb[..4], b"glTF");
-    assert_eq!(u32::from_le_bytes(glb[8..12].try_into().unwrap()) as usize, glb.len());
+    assert_eq!(
+        u32::from_le_bytes(glb[8..12].try_into().unwrap()) as usize,
+        glb.len()
+    );
 
     // Again: the earlier export is replaced; nothing temporary is left beside it.
-    let o = export(&ex, &out, &["--texels-per-cell", "4", "--drape-size", "60x40"]);
+    let o = export(
+        &ex,
+        &out,
+        &["--texels-per-cell", "4", "--drape-size", "60x40"],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(listing(dir.path()), vec!["twill.export".to_string()]);
 
@@ -76,16 +98,34 @@ fn bad_input_is_refused_in_one_line_and_nothing_is_written() {
     v["warp"]["density"] = 400.0.into();
     std::fs::write(&huge, v.to_string()).unwrap();
     let cases: Vec<(Vec<String>, &str)> = vec![
-        (vec![dir.path().join("missing.json").display().to_string()], "missing.json"),
+        (
+            vec![dir.path().join("missing.json").display().to_string()],
+            "missing.json",
+        ),
         (vec![bad_params.display().to_string()], "bad.json"),
         (vec![scene_as_params.display().to_string()], "scene"),
         (
-            vec![huge.display().to_string(), "--drape-size".into(), "4000x300".into()],
+            vec![
+                huge.display().to_string(),
+                "--drape-size".into(),
+                "4000x300".into(),
+            ],
             "yarn cells",
         ),
-        (vec![ex.display().to_string(), "--texels-per-cell".into(), "0".into()], "texels-per-cell"),
         (
-            vec![ex.display().to_string(), "--scene".into(), ex.display().to_string()],
+            vec![
+                ex.display().to_string(),
+                "--texels-per-cell".into(),
+                "0".into(),
+            ],
+            "texels-per-cell",
+        ),
+        (
+            vec![
+                ex.display().to_string(),
+                "--scene".into(),
+                ex.display().to_string(),
+            ],
             "parameter file",
         ),
     ];
@@ -97,10 +137,15 @@ fn bad_input_is_refused_in_one_line_and_nothing_is_written() {
         let o = run(&a);
         assert!(!o.status.success(), "{a:?} succeeded");
         let e = stderr(&o);
-        assert!(e.trim().lines().count() <= 2 && e.contains(word), "{a:?}: {e}");
+        assert!(
+            e.trim().lines().count() <= 2 && e.contains(word),
+            "{a:?}: {e}"
+        );
         assert!(!out.exists(), "{a:?} left {}", out.display());
         assert!(
-            listing(dir.path()).iter().all(|n| !n.starts_with(".fabricfit")),
+            listing(dir.path())
+                .iter()
+                .all(|n| !n.starts_with(".fabricfit")),
             "{a:?} left a temporary folder"
         );
     }
@@ -111,11 +156,24 @@ fn compare_scores_two_renders() {
     let dir = tempfile::tempdir().unwrap();
     let ex = repo("assets/examples/satin.json");
     let other = repo("assets/examples/plain.json");
-    let (a, b, c) = (dir.path().join("a.exr"), dir.path().join("b.exr"), dir.path().join("c.exr"));
+    let (a, b, c) = (
+        dir.path().join("a.exr"),
+        dir.path().join("b.exr"),
+        dir.path().join("c.exr"),
+    );
     for (params, out, seed) in [(&ex, &a, "1"), (&ex, &b, "2"), (&other, &c, "1")] {
         let o = run(&[
-            "render", params.to_str().unwrap(), "-o", out.to_str().unwrap(), "--size", "128x128",
-            "--spp", "4", "--seed", seed, "-q",
+            "render",
+            params.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--size",
+            "128x128",
+            "--spp",
+            "4",
+            "--seed",
+            seed,
+            "-q",
         ]);
         assert!(o.status.success(), "{}", stderr(&o));
     }

@@ -15,7 +15,10 @@ const EXPORT: Contents = Contents {
 };
 
 pub fn run(args: &ExportArgs) -> Result<()> {
-    let out = args.output.clone().unwrap_or_else(|| default_output(&args.params));
+    let out = args
+        .output
+        .clone()
+        .unwrap_or_else(|| default_output(&args.params));
     results_dir::check_destination(&out, &EXPORT)?;
     let params = io::read_params(&args.params)?;
     let scene = io::read_scene(args.scene.as_deref())?;
@@ -47,7 +50,6 @@ pub fn run(args: &ExportArgs) -> Result<()> {
     );
     Ok(())
 }
-
 
 /// Beside the parameters: `PHOTO.export` for a fit's `PHOTO.fit/params.json`, else
 /// `NAME.export` for `NAME.json`.

@@ -205,7 +205,9 @@ pub struct BakedFabric {
 impl BakedFabric {
     /// Bake `params` over the cells `range` at `texels_per_cell` texels per cell in the tile.
     pub fn bake(params: &FabricParams, range: CellRange, texels_per_cell: usize) -> Result<Self> {
-        params.validate().map_err(fabric_model::ModelError::Params)?;
+        params
+            .validate()
+            .map_err(fabric_model::ModelError::Params)?;
         if !(1..=256).contains(&texels_per_cell) {
             return Err(ExportError::Options(format!(
                 "{texels_per_cell} texels per cell is out of range [1, 256]"
@@ -223,7 +225,12 @@ impl BakedFabric {
     }
 
     /// Cell coordinates of fabric coordinates (mm): the texture coordinates the meshes carry.
-    pub fn cell_coordinates(warp_density: f64, weft_density: f64, s_mm: f64, t_mm: f64) -> [f64; 2] {
+    pub fn cell_coordinates(
+        warp_density: f64,
+        weft_density: f64,
+        s_mm: f64,
+        t_mm: f64,
+    ) -> [f64; 2] {
         [
             s_mm * warp_density / MM_PER_INCH,
             t_mm * weft_density / MM_PER_INCH,
@@ -338,15 +345,20 @@ mod tests {
                 let mut rng = Lcg(3);
                 for _ in 0..400 {
                     // A texel centre, in cell coordinates, then in mm.
-                    let u = ((rng.next() * 70.0 - 35.0) * n as f64).floor() / n as f64 + 0.5 / n as f64;
-                    let v = ((rng.next() * 50.0 - 25.0) * n as f64).floor() / n as f64 + 0.5 / n as f64;
+                    let u =
+                        ((rng.next() * 70.0 - 35.0) * n as f64).floor() / n as f64 + 0.5 / n as f64;
+                    let v =
+                        ((rng.next() * 50.0 - 25.0) * n as f64).floor() / n as f64 + 0.5 / n as f64;
                     let s = u * MM_PER_INCH / p.warp.density;
                     let t = v * MM_PER_INCH / p.weft.density;
                     let wi = direction(rng.next() - 0.5, rng.next() - 0.5, rng.next() + 0.1);
                     let wo = direction(rng.next() - 0.5, rng.next() - 0.5, rng.next() + 0.1);
                     let a = baked.eval(u, v, wi, wo);
                     let b = model(&p, s, t, wi, wo);
-                    assert!(close(a, b, 2e-4), "{pattern} Q{q} at ({u}, {v}): {a:?} vs {b:?}");
+                    assert!(
+                        close(a, b, 2e-4),
+                        "{pattern} Q{q} at ({u}, {v}): {a:?} vs {b:?}"
+                    );
                 }
             }
         }
@@ -357,7 +369,12 @@ mod tests {
     #[test]
     fn random_points_average_to_the_model() {
         let p = example("twill", 5);
-        let baked = BakedFabric::bake(&p, CellRange::covering([-60.0, 60.0], [-60.0, 60.0]).unwrap(), 32).unwrap();
+        let baked = BakedFabric::bake(
+            &p,
+            CellRange::covering([-60.0, 60.0], [-60.0, 60.0]).unwrap(),
+            32,
+        )
+        .unwrap();
         let mut rng = Lcg(11);
         let (mut sa, mut sb) = ([0.0; 3], [0.0; 3]);
         let wi = direction(0.1, 0.05, 1.0);
@@ -365,7 +382,13 @@ mod tests {
         for _ in 0..20000 {
             let (u, v) = (rng.next() * 100.0 - 50.0, rng.next() * 100.0 - 50.0);
             let a = baked.eval(u, v, wi, wo);
-            let b = model(&p, u * MM_PER_INCH / p.warp.density, v * MM_PER_INCH / p.weft.density, wi, wo);
+            let b = model(
+                &p,
+                u * MM_PER_INCH / p.warp.density,
+                v * MM_PER_INCH / p.weft.density,
+                wi,
+                wo,
+            );
             for c in 0..3 {
                 sa[c] += a[c];
                 sb[c] += b[c];
@@ -390,7 +413,8 @@ mod tests {
     #[test]
     fn tile_wraps_negative_coordinates() {
         let p = example("twill", 0);
-        let baked = BakedFabric::bake(&p, CellRange::covering([0.0, 1.0], [0.0, 1.0]).unwrap(), 8).unwrap();
+        let baked =
+            BakedFabric::bake(&p, CellRange::covering([0.0, 1.0], [0.0, 1.0]).unwrap(), 8).unwrap();
         let t = &baked.tile;
         assert_eq!(t.texel(-0.01, -0.01), (4 * 8 - 1, 4 * 8 - 1));
         assert_eq!(t.texel(4.0, 8.0), (0, 0));

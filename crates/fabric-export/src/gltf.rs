@@ -55,12 +55,21 @@ impl Binary {
 
     /// A float accessor of `kind` ("VEC2", "VEC3", "VEC4") over `rows`.
     fn floats<const N: usize>(&mut self, rows: &[[f32; N]], kind: &str, bounds: bool) -> usize {
-        let data: Vec<u8> = rows.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
+        let data: Vec<u8> = rows
+            .iter()
+            .flatten()
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
         let view = self.view(&data, Some(ARRAY_BUFFER));
-        let mut a = json!({"bufferView": view, "componentType": FLOAT, "count": rows.len(), "type": kind});
+        let mut a =
+            json!({"bufferView": view, "componentType": FLOAT, "count": rows.len(), "type": kind});
         if bounds {
-            let min: Vec<f32> = (0..N).map(|c| rows.iter().map(|r| r[c]).fold(f32::INFINITY, f32::min)).collect();
-            let max: Vec<f32> = (0..N).map(|c| rows.iter().map(|r| r[c]).fold(f32::NEG_INFINITY, f32::max)).collect();
+            let min: Vec<f32> = (0..N)
+                .map(|c| rows.iter().map(|r| r[c]).fold(f32::INFINITY, f32::min))
+                .collect();
+            let max: Vec<f32> = (0..N)
+                .map(|c| rows.iter().map(|r| r[c]).fold(f32::NEG_INFINITY, f32::max))
+                .collect();
             a["min"] = json!(min);
             a["max"] = json!(max);
         }
@@ -69,7 +78,11 @@ impl Binary {
     }
 
     fn indices(&mut self, triangles: &[[u32; 3]]) -> usize {
-        let data: Vec<u8> = triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
+        let data: Vec<u8> = triangles
+            .iter()
+            .flatten()
+            .flat_map(|i| i.to_le_bytes())
+            .collect();
         let view = self.view(&data, Some(ELEMENT_ARRAY_BUFFER));
         self.accessors.push(json!({
             "bufferView": view, "componentType": UNSIGNED_INT,
@@ -104,12 +117,17 @@ fn srgb_encode(linear: f64) -> f64 {
 /// The material's five textures over one weave repeat, as PNG: base colour, metallic-
 /// roughness, normal, anisotropy, specular colour.
 fn material_textures(params: &FabricParams, texels_per_cell: usize) -> Result<[Vec<u8>; 5]> {
-    let fabric = BakedFabric::bake(params, CellRange::covering([0.0, 1.0], [0.0, 1.0])?, texels_per_cell)?;
+    let fabric = BakedFabric::bake(
+        params,
+        CellRange::covering([0.0, 1.0], [0.0, 1.0])?,
+        texels_per_cell,
+    )?;
     let tile = &fabric.tile;
     let (w, h) = (tile.normal.width, tile.normal.height);
     let top = |x: usize, y: usize| tile.top[y * w + x];
     let yarn = |x: usize, y: usize| params.yarn(top(x, y));
-    let mean_k = |x: usize, y: usize| yarn(x, y).heightfield_scale - 0.025 * params.noise_level() as f64;
+    let mean_k =
+        |x: usize, y: usize| yarn(x, y).heightfield_scale - 0.025 * params.noise_level() as f64;
     let max_ks = [&params.warp, &params.weft]
         .iter()
         .flat_map(|y| y.specular)
@@ -128,12 +146,19 @@ fn material_textures(params: &FabricParams, texels_per_cell: usize) -> Result<[V
             YarnKind::Warp => [1.0, 0.5, 1.0],
             YarnKind::Weft => [0.5, 1.0, 1.0],
         })?,
-        png(w, h, |x, y| yarn(x, y).specular.map(|c| srgb_encode(c / max_ks)))?,
+        png(w, h, |x, y| {
+            yarn(x, y).specular.map(|c| srgb_encode(c / max_ks))
+        })?,
     ])
 }
 
 /// Write `mesh` (the drape) with the fabric's approximating material as a binary glTF.
-pub fn write_glb(params: &FabricParams, mesh: &Mesh, texels_per_cell: usize, path: &Path) -> Result<()> {
+pub fn write_glb(
+    params: &FabricParams,
+    mesh: &Mesh,
+    texels_per_cell: usize,
+    path: &Path,
+) -> Result<()> {
     let bytes = glb(params, mesh, texels_per_cell)?;
     std::fs::write(path, bytes).map_err(|e| ExportError::write(path, e))
 }
@@ -145,14 +170,19 @@ pub fn glb(params: &FabricParams, mesh: &Mesh, texels_per_cell: usize) -> Result
     let f32x3 = |v: &[f64; 3]| v.map(|x| x as f32);
     let positions: Vec<[f32; 3]> = mesh.positions.iter().map(f32x3).collect();
     let normals: Vec<[f32; 3]> = mesh.normals.iter().map(f32x3).collect();
-    let tangents: Vec<[f32; 4]> = mesh.s_axis.iter().map(|s| [s[0] as f32, s[1] as f32, s[2] as f32, 1.0]).collect();
+    let tangents: Vec<[f32; 4]> = mesh
+        .s_axis
+        .iter()
+        .map(|s| [s[0] as f32, s[1] as f32, s[2] as f32, 1.0])
+        .collect();
     // Texture coordinates in weave repeats (the textures wrap); v runs down the image, as t
     // runs down the tile's rows.
     let uvs: Vec<[f32; 2]> = mesh
         .fabric_mm
         .iter()
         .map(|&[s, t]| {
-            let [u, v] = BakedFabric::cell_coordinates(params.warp.density, params.weft.density, s, t);
+            let [u, v] =
+                BakedFabric::cell_coordinates(params.warp.density, params.weft.density, s, t);
             [(u / warps) as f32, (v / wefts) as f32]
         })
         .collect();
@@ -167,8 +197,13 @@ pub fn glb(params: &FabricParams, mesh: &Mesh, texels_per_cell: usize) -> Result
         .iter()
         .map(|png| json!({"bufferView": bin.view(png, None), "mimeType": "image/png"}))
         .collect();
-    let textures: Vec<Value> = (0..images.len()).map(|i| json!({"sampler": 0, "source": i})).collect();
-    let max_ks = [&params.warp, &params.weft].iter().flat_map(|y| y.specular).fold(1e-6f64, f64::max);
+    let textures: Vec<Value> = (0..images.len())
+        .map(|i| json!({"sampler": 0, "source": i}))
+        .collect();
+    let max_ks = [&params.warp, &params.weft]
+        .iter()
+        .flat_map(|y| y.specular)
+        .fold(1e-6f64, f64::max);
     let f0 = max_ks / DIELECTRIC_F0;
     let doc = json!({
         "asset": {"version": "2.0", "generator": "fabricfit export"},
@@ -246,8 +281,14 @@ mod tests {
         let blob = g.blob.as_deref().unwrap();
         let prim = g.meshes().next().unwrap().primitives().next().unwrap();
         let reader = prim.reader(|_| Some(blob));
-        assert_eq!(reader.read_positions().unwrap().count(), mesh.positions.len());
-        assert_eq!(reader.read_tangents().unwrap().count(), mesh.positions.len());
+        assert_eq!(
+            reader.read_positions().unwrap().count(),
+            mesh.positions.len()
+        );
+        assert_eq!(
+            reader.read_tangents().unwrap().count(),
+            mesh.positions.len()
+        );
         let tri = reader.read_indices().unwrap().into_u32().count();
         assert_eq!(tri, mesh.triangles.len() * 3);
         // Texture coordinates: one weave repeat (4 × 4 cells) per unit.
@@ -266,7 +307,9 @@ mod tests {
         assert!(m.normal_texture().is_some());
         // The images are PNGs of one repeat at 8 texels per cell.
         let img = g.images().next().unwrap();
-        let ::gltf::image::Source::View { view, .. } = img.source() else { panic!() };
+        let ::gltf::image::Source::View { view, .. } = img.source() else {
+            panic!()
+        };
         let png = &blob[view.offset()..view.offset() + view.length()];
         let decoded = image::load_from_memory(png).unwrap();
         assert_eq!((decoded.width(), decoded.height()), (32, 32));
@@ -285,7 +328,10 @@ mod tests {
             let a = aniso.get_pixel(x, y).0;
             let across_s = a[0] > a[1];
             assert_eq!(across_s, top == YarnKind::Warp, "cell {j},{k}");
-            let kd = p.yarn(top).diffuse.map(|c| (srgb_encode(c) * 255.0).round() as u8);
+            let kd = p
+                .yarn(top)
+                .diffuse
+                .map(|c| (srgb_encode(c) * 255.0).round() as u8);
             assert_eq!(base.get_pixel(x, y).0, kd);
         }
     }

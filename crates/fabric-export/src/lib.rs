@@ -59,7 +59,9 @@ pub fn export(
     dir: &Path,
 ) -> Result<ExportSummary> {
     if options.spp == 0 {
-        return Err(ExportError::Options("samples per pixel must be at least 1".into()));
+        return Err(ExportError::Options(
+            "samples per pixel must be at least 1".into(),
+        ));
     }
     let mut summary = ExportSummary {
         warnings: scene_warnings(scene),
@@ -82,7 +84,10 @@ pub fn export(
     mitsuba::write_ply(&drape, &on_drape, &mi_dir.join("drape.ply"))?;
     let text_files = [
         (mitsuba::PLUGIN_FILE, mitsuba::PLUGIN_SOURCE.to_string()),
-        ("scene.xml", mitsuba::scene_xml(scene, &on_surface, options.spp)),
+        (
+            "scene.xml",
+            mitsuba::scene_xml(scene, &on_surface, options.spp),
+        ),
         (
             "drape.xml",
             mitsuba::drape_xml(&on_drape, &mitsuba::DrapeView::default(), options.spp),
@@ -94,7 +99,12 @@ pub fn export(
         let path = mi_dir.join(name);
         std::fs::write(&path, text).map_err(|e| ExportError::write(&path, e))?;
     }
-    gltf::write_glb(params, &drape, options.gltf_texels_per_cell, &dir.join("fabric.glb"))?;
+    gltf::write_glb(
+        params,
+        &drape,
+        options.gltf_texels_per_cell,
+        &dir.join("fabric.glb"),
+    )?;
     summary.files = list_files(dir, dir);
     Ok(summary)
 }
@@ -107,7 +117,9 @@ fn scene_warnings(scene: &PreparedScene) -> Vec<String> {
         w.push("the scene's vignetting is not in scene.xml (multiply the render by it)".into());
     }
     if im.background.iter().any(|&b| b != 0.0) {
-        w.push("the scene's background colour is not in scene.xml (its background is black)".into());
+        w.push(
+            "the scene's background colour is not in scene.xml (its background is black)".into(),
+        );
     }
     w
 }

@@ -61,7 +61,9 @@ impl Mesh {
                     fabric_model::scene::CylinderWarp::AlongAxis => w,
                     fabric_model::scene::CylinderWarp::AroundAxis => h,
                 };
-                let n = (arc / (radius * 1000.0) / MAX_SEGMENT_ANGLE).ceil().max(1.0) as usize;
+                let n = (arc / (radius * 1000.0) / MAX_SEGMENT_ANGLE)
+                    .ceil()
+                    .max(1.0) as usize;
                 match warp {
                     fabric_model::scene::CylinderWarp::AlongAxis => (n, 1),
                     fabric_model::scene::CylinderWarp::AroundAxis => (1, n),
@@ -99,8 +101,7 @@ impl Mesh {
     /// ψ(a) is a sum of sines), so the surface is developable and its texture coordinates are
     /// exact millimetres of cloth: yarns keep their pitch on every fold.
     pub fn drape(width_mm: f64, height_mm: f64) -> Result<Self> {
-        if !(width_mm.is_finite() && height_mm.is_finite() && width_mm > 0.0 && height_mm > 0.0)
-        {
+        if !(width_mm.is_finite() && height_mm.is_finite() && width_mm > 0.0 && height_mm > 0.0) {
             return Err(ExportError::Options(format!(
                 "the cloth size {width_mm} x {height_mm} mm must be positive"
             )));
@@ -210,7 +211,10 @@ mod tests {
                 let world = length(m.positions[a], m.positions[b]) * 1000.0;
                 let (da, db) = (m.fabric_mm[a], m.fabric_mm[b]);
                 let fabric = ((da[0] - db[0]).powi(2) + (da[1] - db[1]).powi(2)).sqrt();
-                assert!((world - fabric).abs() < 1e-3 * fabric.max(1.0), "{world} {fabric}");
+                assert!(
+                    (world - fabric).abs() < 1e-3 * fabric.max(1.0),
+                    "{world} {fabric}"
+                );
             }
         }
         for (n, s) in m.normals.iter().zip(&m.s_axis) {

@@ -62,11 +62,7 @@ pub fn write_ply(mesh: &Mesh, fabric: &BakedFabric, path: &Path) -> Result<()> {
     for i in 0..mesh.positions.len() {
         let [s, t] = mesh.fabric_mm[i];
         let uv = BakedFabric::cell_coordinates(fabric.warp_density, fabric.weft_density, s, t);
-        for x in mesh.positions[i]
-            .iter()
-            .chain(&mesh.normals[i])
-            .chain(&uv)
-        {
+        for x in mesh.positions[i].iter().chain(&mesh.normals[i]).chain(&uv) {
             bytes.extend_from_slice(&(*x as f32).to_le_bytes());
         }
     }
@@ -86,8 +82,14 @@ pub fn write_textures(fabric: &BakedFabric, dir: &Path, prefix: &str, tile: bool
         write_map(&fabric.tile.normal, &dir.join("tile_normal.exr"))?;
         write_map(&fabric.tile.tangent, &dir.join("tile_tangent.exr"))?;
     }
-    write_map(&fabric.cells.diffuse, &dir.join(format!("{prefix}_diffuse.exr")))?;
-    write_map(&fabric.cells.specular, &dir.join(format!("{prefix}_specular.exr")))?;
+    write_map(
+        &fabric.cells.diffuse,
+        &dir.join(format!("{prefix}_diffuse.exr")),
+    )?;
+    write_map(
+        &fabric.cells.specular,
+        &dir.join(format!("{prefix}_specular.exr")),
+    )?;
     write_map(&fabric.cells.yarn, &dir.join(format!("{prefix}_yarn.exr")))
 }
 
@@ -216,7 +218,10 @@ pub fn scene_xml(scene: &PreparedScene, fabric: &BakedFabric, spp: u32) -> Strin
          <rgb name=\"intensity\" value=\"{intensity:.9}\"/>\n    </emitter>\n",
         scene.light_pos.x, scene.light_pos.y, scene.light_pos.z
     );
-    x.push_str(&shape_element("surface.ply", &bsdf_element(fabric, "scene_cells")));
+    x.push_str(&shape_element(
+        "surface.ply",
+        &bsdf_element(fabric, "scene_cells"),
+    ));
     x.push_str("</scene>\n");
     x
 }
@@ -252,7 +257,10 @@ pub fn drape_xml(fabric: &BakedFabric, view: &DrapeView, spp: u32) -> String {
          <emitter type=\"constant\">\n        <rgb name=\"radiance\" value=\"{:.9}\"/>\n    </emitter>\n",
         flash[0], flash[1], flash[2], view.flash_intensity, view.environment_radiance
     );
-    x.push_str(&shape_element("drape.ply", &bsdf_element(fabric, "drape_cells")));
+    x.push_str(&shape_element(
+        "drape.ply",
+        &bsdf_element(fabric, "drape_cells"),
+    ));
     x.push_str("</scene>\n");
     x
 }
@@ -332,7 +340,11 @@ mod tests {
         let path = dir.path().join("m.ply");
         write_ply(&m, &fabric, &path).unwrap();
         let bytes = std::fs::read(&path).unwrap();
-        let end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        let end = bytes
+            .windows(11)
+            .position(|w| w == b"end_header\n")
+            .unwrap()
+            + 11;
         let expect = m.positions.len() * 8 * 4 + m.triangles.len() * 13;
         assert_eq!(bytes.len() - end, expect);
     }

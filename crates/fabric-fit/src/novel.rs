@@ -54,7 +54,11 @@ pub fn novel_view_error(
 /// # Panics
 /// When the two images differ in size.
 pub fn image_difference(a: &fabric_model::Image, b: &fabric_model::Image) -> NovelViewError {
-    assert_eq!((a.width, a.height), (b.width, b.height), "images differ in size");
+    assert_eq!(
+        (a.width, a.height),
+        (b.width, b.height),
+        "images differ in size"
+    );
     let (w, h) = (a.width as usize, a.height as usize);
     let (bw, bh) = (w / BLOCK, h / BLOCK);
     let (mut diff, mut norm) = (0.0, 0.0);
