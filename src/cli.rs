@@ -85,6 +85,20 @@ pub struct FitArgs {
     /// The capture scene; default: the bundled cylinder scene.
     #[arg(long)]
     pub scene: Option<PathBuf>,
+    /// A photo of the fabric lying flat, the phone parallel above it, flash on: no scene file
+    /// needed (field of view from the EXIF, else a 26 mm lens; docs/capture.md).
+    #[arg(long, conflicts_with = "scene")]
+    pub flat: bool,
+    /// With --flat: camera to fabric, with its unit (25cm, 250mm, 0.25m; default 25cm). The
+    /// yarn densities scale with it.
+    #[arg(long, requires = "flat", value_parser = parse_distance, conflicts_with = "mm_per_pixel")]
+    pub distance: Option<f64>,
+    /// With --flat: millimetres of fabric per photo pixel at the centre, instead of --distance.
+    #[arg(long, requires = "flat", value_parser = parse_positive)]
+    pub mm_per_pixel: Option<f64>,
+    /// With --flat: the lens's 35 mm equivalent focal length in mm (overrides the EXIF).
+    #[arg(long = "focal-35mm", requires = "flat", value_parser = parse_positive)]
+    pub focal_35mm: Option<f64>,
     /// Output folder (with several photos: one sub-folder per photo inside it); default: a
     /// folder beside each photo, named after it (photo.jpg → photo.fit/).
     #[arg(short = 'o', long = "output")]
@@ -381,6 +395,31 @@ fn parse_hold(s: &str) -> Result<Hold, String> {
             spec.valid.max,
             value.trim()
         )),
+    }
+}
+
+/// A length with its unit (mm, cm or m), in metres.
+fn parse_distance(s: &str) -> Result<f64, String> {
+    let t = s.trim();
+    let (number, scale) = if let Some(n) = t.strip_suffix("mm") {
+        (n, 1e-3)
+    } else if let Some(n) = t.strip_suffix("cm") {
+        (n, 1e-2)
+    } else if let Some(n) = t.strip_suffix('m') {
+        (n, 1.0)
+    } else {
+        return Err(format!("\"{s}\" needs a unit: e.g. 25cm, 250mm or 0.25m"));
+    };
+    match number.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v * scale),
+        _ => Err(format!("\"{s}\" is not a positive length such as 25cm")),
+    }
+}
+
+fn parse_positive(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("\"{s}\" is not a positive number")),
     }
 }
 

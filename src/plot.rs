@@ -1,5 +1,6 @@
-//! Plots that people would rather see than read: loss curves and a confusion matrix, drawn
-//! straight into an RGB image (no plotting dependency).
+//! Plots that people would rather see than read: loss curves, a confusion matrix and the
+//! fitted yarn lattice over the photo, drawn straight into an RGB image (no plotting
+//! dependency).
 
 use image::{Rgb, RgbImage};
 
@@ -100,6 +101,63 @@ pub fn confusion(m: &[[usize; 5]; 5], cell: u32) -> RgbImage {
                     img.put_pixel(p as u32 * cell + x, t as u32 * cell + y, colour);
                 }
             }
+        }
+    }
+    img
+}
+
+/// Output side of [`lattice_overlay`], and the photo pixels it magnifies.
+const LATTICE_SIDE: u32 = 768;
+const LATTICE_CROP: u32 = 128;
+
+/// The fitted yarn lattice over the photo's centre crop (128 pixels magnified 6×), so that a
+/// person can check the densities and the registration: warp boundaries (lines along the
+/// warp) in yellow, weft boundaries in cyan, where the fitted scene and densities put them.
+pub fn lattice_overlay(
+    photo: &fabric_fit::Photo,
+    scene: &fabric_model::PreparedScene,
+    params: &fabric_model::FabricParams,
+    enc: fabric_model::scene::Encoding,
+) -> RgbImage {
+    use fabric_model::yarn::MM_PER_INCH;
+    let n = LATTICE_SIDE;
+    let crop = LATTICE_CROP.min(photo.side);
+    let c0 = (photo.side - crop) as f64 / 2.0;
+    let step = crop as f64 / n as f64;
+    // Cell coordinates at every output pixel's centre (None off the fabric).
+    let cells: Vec<Option<(i64, i64)>> = (0..n * n)
+        .map(|k| {
+            let (i, j) = ((k % n) as f64, (k / n) as f64);
+            let (px, py) = (c0 + (i + 0.5) * step, c0 + (j + 0.5) * step);
+            scene.hit(scene.ray(px, py)).map(|h| {
+                let u = h.s_mm * params.warp.density / MM_PER_INCH;
+                let v = h.t_mm * params.weft.density / MM_PER_INCH;
+                (u.floor() as i64, v.floor() as i64)
+            })
+        })
+        .collect();
+    let to8 = |v: f32| (fabric_data::image_io::encode(v, enc) * 255.0).round() as u8;
+    let mut img = RgbImage::new(n, n);
+    for j in 0..n {
+        for i in 0..n {
+            let (x, y) = ((c0 + (i as f64 + 0.5) * step) as u32, (c0 + (j as f64 + 0.5) * step) as u32);
+            let mut c = photo.at(x.min(photo.side - 1), y.min(photo.side - 1)).map(to8);
+            let here = cells[(j * n + i) as usize];
+            let right = (i + 1 < n).then(|| cells[(j * n + i + 1) as usize]).flatten();
+            let below = (j + 1 < n).then(|| cells[((j + 1) * n + i) as usize]).flatten();
+            if let Some((u, v)) = here {
+                let warp_edge = [right, below].iter().flatten().any(|&(u2, _)| u2 != u);
+                let weft_edge = [right, below].iter().flatten().any(|&(_, v2)| v2 != v);
+                let mark = match (warp_edge, weft_edge) {
+                    (true, _) => Some([255u8, 220, 0]),
+                    (false, true) => Some([0u8, 220, 255]),
+                    _ => None,
+                };
+                if let Some(m) = mark {
+                    c = [0, 1, 2].map(|k| ((c[k] as u16 * 2 + m[k] as u16 * 3) / 5) as u8);
+                }
+            }
+            img.put_pixel(i, j, Rgb(c));
         }
     }
     img

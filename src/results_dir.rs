@@ -33,6 +33,7 @@ pub const FIT: Contents = Contents {
         "scene.json",
         "render.png",
         "compare.png",
+        "lattice.png",
         "report.json",
     ],
     dirs: &[],

@@ -49,6 +49,7 @@ fn round_trip_on_the_bundled_sample() {
         "scene.json",
         "render.png",
         "compare.png",
+        "lattice.png",
         "report.json",
     ] {
         assert!(out.join(f).exists(), "{f} missing");

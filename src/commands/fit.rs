@@ -9,6 +9,8 @@ use crate::ui;
 use anyhow::{bail, Context, Result};
 use fabric_data::image_io::encode;
 use fabric_fit::fit::Progress as FitProgress;
+use fabric_fit::flat::{flat_capture, FlatCapture, FlatScale};
+use fabric_model::scene::Encoding;
 
 use fabric_fit::{fit, Budget, FitOptions, FitResult, Method, Photo, Verdict};
 use fabric_model::param_table::CONTINUOUS;
@@ -156,7 +158,17 @@ fn fit_one(
     photo_path: &Path,
     out: &Path,
 ) -> Result<()> {
-    let photo = Photo::load(photo_path, scene.image.encoding)?;
+    let encoding = if args.flat {
+        Encoding::Srgb
+    } else {
+        scene.image.encoding
+    };
+    let photo = Photo::load(photo_path, encoding)?;
+    let flat = args
+        .flat
+        .then(|| flat_capture(&photo, flat_scale(args), args.focal_35mm))
+        .transpose()?;
+    let scene = flat.as_ref().map_or(scene, |f| &f.scene);
 
     let bar = ui::progress(100, "fit", args.quiet);
     let on_progress = |p: &FitProgress| {
@@ -203,13 +215,23 @@ fn fit_one(
     bar.set_position(96);
     bar.set_detail("writing".into());
     results_dir::write(out, &results_dir::FIT, |dir| {
-        write_results(&result, &photo, photo_path, dir, args.seed)
+        write_results(&result, &photo, photo_path, flat.as_ref(), dir, args.seed)
     })?;
     bar.finish_and_clear();
 
     let r = &result.report;
     for w in &r.warnings {
         ui::note(args.quiet, &format!("warning: {w}"));
+    }
+    if let Some(f) = flat.as_ref().filter(|f| f.distance_from == "default") {
+        ui::note(
+            args.quiet,
+            &format!(
+                "note: the densities assume the camera {:.0} cm from the fabric (a default): \
+                 give --distance or --mm-per-pixel, or --hold a density you know",
+                f.distance_m * 100.0
+            ),
+        );
     }
     if !args.quiet {
         eprintln!("{}", summary(&result, given.truth, photo_path, out));
@@ -221,6 +243,15 @@ fn fit_one(
         println!("{}", serde_json::to_string(&v)?);
     }
     Ok(())
+}
+
+/// The scale a flat photo is fitted at, from the flags.
+fn flat_scale(args: &FitArgs) -> FlatScale {
+    match (args.distance, args.mm_per_pixel) {
+        (Some(d), _) => FlatScale::Distance(d),
+        (None, Some(m)) => FlatScale::MmPerPixel(m),
+        (None, None) => FlatScale::Unknown,
+    }
 }
 
 /// `--hold` values: the continuous ones, and the noise level.
@@ -241,6 +272,7 @@ fn write_results(
     res: &FitResult,
     photo: &Photo,
     photo_path: &Path,
+    flat: Option<&FlatCapture>,
     dir: &Path,
     seed: u64,
 ) -> Result<()> {
@@ -248,6 +280,9 @@ fn write_results(
     std::fs::write(dir.join("scene.json"), res.scene.to_json_pretty() + "\n")?;
     let mut report = serde_json::to_value(&res.report)?;
     report["photo"] = photo_path.display().to_string().into();
+    if let Some(f) = flat {
+        report["capture"] = serde_json::json!({"flat": f});
+    }
     std::fs::write(
         dir.join("report.json"),
         serde_json::to_string_pretty(&report)? + "\n",
@@ -263,6 +298,8 @@ fn write_results(
     )?;
     let cmp = comparison(photo, &img, ps.scene.image.encoding);
     io::write_rgb_png(&cmp, &dir.join("compare.png"))?;
+    let lattice = crate::plot::lattice_overlay(photo, &ps, &res.params, ps.scene.image.encoding);
+    io::write_rgb_png(&lattice, &dir.join("lattice.png"))?;
     Ok(())
 }
 

@@ -18,6 +18,7 @@
 use crate::bake::{BakedFabric, CellRange};
 use crate::error::{ExportError, Result};
 use crate::mesh::Mesh;
+use fabric_model::scene::Encoding;
 use fabric_model::{FabricParams, YarnKind};
 use serde_json::{json, Value};
 use std::path::Path;
@@ -105,13 +106,9 @@ fn png(width: usize, height: usize, texel: impl Fn(usize, usize) -> [f64; 3]) ->
     Ok(out)
 }
 
+/// Linear to sRGB, as fabricfit's PNG output encodes.
 fn srgb_encode(linear: f64) -> f64 {
-    let c = linear.clamp(0.0, 1.0);
-    if c <= 0.003_130_8 {
-        12.92 * c
-    } else {
-        1.055 * c.powf(1.0 / 2.4) - 0.055
-    }
+    fabric_data::image_io::encode(linear.clamp(0.0, 1.0) as f32, Encoding::Srgb) as f64
 }
 
 /// The material's five textures over one weave repeat, as PNG: base colour, metallic-

@@ -141,6 +141,23 @@ pub struct FitResult {
 /// against small loss differences and still lets a clearly better loss overrule it.
 pub const PATTERN_TEMPERATURE: f64 = 0.02;
 
+/// Densities (not held by the user) that ended within 0.5 % of a bound of the accepted
+/// range, worded "warp.density 407.5 yarns/inch".
+pub fn densities_at_bound(params: &FabricParams, hold: &[(usize, f64)]) -> Vec<String> {
+    use fabric_model::param_table::{Quantity, CONTINUOUS};
+    let values = params.continuous();
+    CONTINUOUS
+        .iter()
+        .enumerate()
+        .filter(|(i, spec)| spec.quantity == Quantity::Density && !hold.iter().any(|h| h.0 == *i))
+        .filter(|(i, spec)| {
+            let v = values[*i];
+            v <= spec.valid.min * 1.005 || v >= spec.valid.max * 0.995
+        })
+        .map(|(i, spec)| format!("{} {:.1} {}", spec.name, values[i], spec.unit))
+        .collect()
+}
+
 /// Thresholds of a poor fit (stated in docs/fit.md): the whole view's residual against the
 /// photo's own contrast, and the crop's texture spectrum.
 pub const POOR_RESIDUAL_OVER_CONTRAST: f64 = 0.5;
@@ -363,8 +380,21 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         |t| &mut t.quality_s,
         |_| quality(photo, &out_scene.prepare()?, &chosen.params, opts.seed),
     )?;
+    let mut quality = quality;
     if let Some(w) = &quality.warning {
         log.warn(w.clone());
+    }
+    let at_bound = densities_at_bound(&chosen.params, &opts.hold);
+    if !at_bound.is_empty() {
+        // A density at its bound is the optimiser pushing against a wall, not a measurement.
+        quality.poor = true;
+        quality.lattice_found = false;
+        log.warn(format!(
+            "the yarn lattice was not found: {} at the bound of the accepted range; the densities \
+             and the weave are not measured (check lattice.png; a sharper or closer photo, or \
+             --hold with a density you know, helps)",
+            at_bound.join(" and ")
+        ));
     }
     log.timings.total_s = t_all.elapsed().as_secs_f64();
     let params = chosen.params.clone();
@@ -1124,6 +1154,7 @@ fn quality(photo: &Photo, ps: &PreparedScene, params: &FabricParams, seed: u64) 
         spectrum_correlation,
         residual_over_contrast,
         poor,
+        lattice_found: true,
         warning,
     })
 }
@@ -1157,6 +1188,20 @@ fn residual_over_contrast(photo: &[[f32; 3]], render: &[[f32; 3]], mask: &[bool]
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn densities_at_a_bound_are_named_unless_held() {
+        let mut p = FabricParams::example_twill();
+        assert!(densities_at_bound(&p, &[]).is_empty());
+        let range = fabric_model::param_table::CONTINUOUS[0].valid;
+        p.warp.density = range.max;
+        let named = densities_at_bound(&p, &[]);
+        assert_eq!(named.len(), 1);
+        assert!(named[0].starts_with("warp.density"), "{named:?}");
+        assert!(densities_at_bound(&p, &[(0, range.max)]).is_empty());
+        p.weft.density = range.min;
+        assert_eq!(densities_at_bound(&p, &[]).len(), 2);
+    }
 
     #[test]
     fn same_scene_tolerates_rounding_and_pixel_count() {

@@ -16,8 +16,10 @@
 
 pub mod colours;
 pub mod error;
+pub mod exif;
 pub mod fft;
 pub mod fit;
+pub mod flat;
 pub mod metrics;
 pub mod novel;
 pub mod objective;

@@ -5,6 +5,7 @@
 //! the texture terms of the fit see every photo pixel (docs/fit.md).
 
 use crate::error::{FitError, Result};
+use crate::exif::{lens_info, LensInfo};
 use fabric_data::image_io::decode;
 use fabric_data::ViewSpec;
 use fabric_model::limits::MAX_IMAGE_SIDE;
@@ -21,6 +22,10 @@ pub const MIN_PHOTO_SIDE: u32 = 256;
 pub struct Photo {
     pub side: u32,
     pub rgb: Vec<[f32; 3]>,
+    /// The file's size before the centred square was cut (after its EXIF orientation).
+    pub original_size: (u32, u32),
+    /// What the EXIF says about the lens (a flat capture's field of view).
+    pub lens: LensInfo,
 }
 
 fn photo_error(path: &Path, message: impl Into<String>) -> FitError {
@@ -46,6 +51,12 @@ impl Photo {
         let orientation = decoder
             .orientation()
             .unwrap_or(image::metadata::Orientation::NoTransforms);
+        let lens = decoder
+            .exif_metadata()
+            .ok()
+            .flatten()
+            .map(|e| lens_info(&e))
+            .unwrap_or_default();
         let mut img = image::DynamicImage::from_decoder(decoder)
             .map_err(|e| photo_error(path, format!("cannot decode the photo: {e}")))?;
         img.apply_orientation(orientation);
@@ -93,13 +104,23 @@ impl Photo {
                 })
             })
             .collect();
-        Ok(Self { side, rgb })
+        Ok(Self {
+            side,
+            rgb,
+            original_size: (w, h),
+            lens,
+        })
     }
 
     /// Build from linear pixels (tests, synthetic photos).
     pub fn from_linear(side: u32, rgb: Vec<[f32; 3]>) -> Self {
         assert_eq!(rgb.len(), (side * side) as usize);
-        Self { side, rgb }
+        Self {
+            side,
+            rgb,
+            original_size: (side, side),
+            lens: LensInfo::default(),
+        }
     }
 
     pub fn at(&self, x: u32, y: u32) -> [f32; 3] {

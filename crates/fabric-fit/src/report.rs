@@ -78,6 +78,9 @@ pub struct Quality {
     /// own contrast there (its RMS deviation from its mean, floored at 5 % of the mean).
     pub residual_over_contrast: f64,
     pub poor: bool,
+    /// False when a fitted density ended at a bound of its range: the lattice was not found
+    /// (then `poor` too).
+    pub lattice_found: bool,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
 }
