@@ -140,11 +140,20 @@ pub fn lattice_overlay(
     let mut img = RgbImage::new(n, n);
     for j in 0..n {
         for i in 0..n {
-            let (x, y) = ((c0 + (i as f64 + 0.5) * step) as u32, (c0 + (j as f64 + 0.5) * step) as u32);
-            let mut c = photo.at(x.min(photo.side - 1), y.min(photo.side - 1)).map(to8);
+            let (x, y) = (
+                (c0 + (i as f64 + 0.5) * step) as u32,
+                (c0 + (j as f64 + 0.5) * step) as u32,
+            );
+            let mut c = photo
+                .at(x.min(photo.side - 1), y.min(photo.side - 1))
+                .map(to8);
             let here = cells[(j * n + i) as usize];
-            let right = (i + 1 < n).then(|| cells[(j * n + i + 1) as usize]).flatten();
-            let below = (j + 1 < n).then(|| cells[((j + 1) * n + i) as usize]).flatten();
+            let right = (i + 1 < n)
+                .then(|| cells[(j * n + i + 1) as usize])
+                .flatten();
+            let below = (j + 1 < n)
+                .then(|| cells[((j + 1) * n + i) as usize])
+                .flatten();
             if let Some((u, v)) = here {
                 let warp_edge = [right, below].iter().flatten().any(|&(u2, _)| u2 != u);
                 let weft_edge = [right, below].iter().flatten().any(|&(_, v2)| v2 != v);

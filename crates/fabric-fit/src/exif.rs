@@ -178,7 +178,12 @@ mod tests {
     fn falls_back_to_focal_length_and_sensor_size() {
         // 4.25 mm lens, 4000 px across at 5000 px/cm: a 8 mm wide sensor → 19.1 mm equivalent.
         let b = exif_le(
-            &[(0x920A, 5, 1, 0), (0xA20E, 5, 1, 0), (0xA210, 3, 1, 3), (0xA002, 4, 1, 4000)],
+            &[
+                (0x920A, 5, 1, 0),
+                (0xA20E, 5, 1, 0),
+                (0xA210, 3, 1, 3),
+                (0xA002, 4, 1, 4000),
+            ],
             &[(425, 100), (5000, 1)],
         );
         let f = lens_info(&b).focal_35mm.unwrap();
@@ -187,7 +192,12 @@ mod tests {
 
     #[test]
     fn malformed_blocks_say_nothing() {
-        for b in [&b""[..], b"II", b"XX*\0\x08\0\0\0", &[0x49, 0x49, 42, 0, 200, 0, 0, 0][..]] {
+        for b in [
+            &b""[..],
+            b"II",
+            b"XX*\0\x08\0\0\0",
+            &[0x49, 0x49, 42, 0, 200, 0, 0, 0][..],
+        ] {
             assert_eq!(lens_info(b), LensInfo::default());
         }
         let truncated = exif_le(&[(0xA405, 3, 1, 26)], &[]);

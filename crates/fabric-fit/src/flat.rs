@@ -53,12 +53,18 @@ pub struct FlatCapture {
 }
 
 /// The flat scene for `photo`; `focal_35mm` overrides the EXIF.
-pub fn flat_capture(photo: &Photo, scale: FlatScale, focal_35mm: Option<f64>) -> Result<FlatCapture> {
+pub fn flat_capture(
+    photo: &Photo,
+    scale: FlatScale,
+    focal_35mm: Option<f64>,
+) -> Result<FlatCapture> {
     let positive = |v: f64, what: &str| {
         if v.is_finite() && v > 0.0 {
             Ok(v)
         } else {
-            Err(FitError::Invalid(format!("{what} must be a positive number, not {v}")))
+            Err(FitError::Invalid(format!(
+                "{what} must be a positive number, not {v}"
+            )))
         }
     };
     let (focal, focal_from) = match (focal_35mm, photo.lens.focal_35mm) {
@@ -136,7 +142,12 @@ mod tests {
 
     #[test]
     fn millimetres_per_pixel_round_trip_through_the_distance() {
-        let c = flat_capture(&photo(LensInfo::default()), FlatScale::MmPerPixel(0.05), None).unwrap();
+        let c = flat_capture(
+            &photo(LensInfo::default()),
+            FlatScale::MmPerPixel(0.05),
+            None,
+        )
+        .unwrap();
         assert!((c.mm_per_pixel - 0.05).abs() < 1e-12);
         assert_eq!(c.distance_from, "mm-per-pixel");
         // The scene's centre pixel covers that much fabric.
