@@ -79,7 +79,7 @@ pub struct ExportArgs {
 
 #[derive(Args, Debug)]
 pub struct FitArgs {
-    /// Photos (PNG or JPEG); each is fitted in turn.
+    /// Photos (PNG, JPEG or BMP); each is fitted in turn.
     #[arg(required = true)]
     pub photos: Vec<PathBuf>,
     /// The capture scene; default: the bundled cylinder scene.

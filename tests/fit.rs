@@ -282,7 +282,7 @@ fn an_interrupted_fit_leaves_no_output() {
     let full = t.elapsed().as_secs_f64();
     let whole = |p: &Path| {
         let files = listing(p);
-        files.len() == 5
+        files.len() == 6
             && files
                 .iter()
                 .all(|f| p.join(f).metadata().unwrap().len() > 0)
@@ -424,4 +424,85 @@ fn known_parameters_and_rotation_are_held() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("±180"), "{}", stderr(&o));
+}
+
+/// `--flat`: a photo of a flat sample fitted without a scene file, its scale reported.
+#[test]
+fn a_flat_photo_is_fitted_without_a_scene_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The scene --flat builds for a 512² photo 5 cm above the fabric (26 mm lens).
+    let fov = 2.0
+        * (43.266_615_305_567_875 / 2f64.sqrt() / 52.0)
+            .atan()
+            .to_degrees();
+    let scene = format!(
+        r#"{{"camera": {{"position": [0, 0, 0.05], "target": [0, 0, 0], "up": [0, 1, 0],
+        "fov_y_deg": {fov}, "width": 512, "height": 512}},
+        "light": {{"flash_offset": [0.01, 0, 0], "intensity": 0.0031887755}},
+        "surface": {{"type": "plane", "center": [0, 0, 0], "normal": [0, 0, 1],
+        "warp_direction": [0, 1, 0], "sample_size_mm": [200, 200]}}}}"#
+    );
+    std::fs::write(d.join("flat.json"), scene).unwrap();
+    let photo = d.join("flat.png");
+    let ex = repo("assets/examples/plain.json");
+    let o = run(&[
+        "render",
+        ex.to_str().unwrap(),
+        "--scene",
+        d.join("flat.json").to_str().unwrap(),
+        "--spp",
+        "4",
+        "-o",
+        photo.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = d.join("fits");
+    let o = run(&[
+        "fit",
+        photo.to_str().unwrap(),
+        "--flat",
+        "--distance",
+        "5cm",
+        "--budget",
+        "fast",
+        "-o",
+        out.to_str().unwrap(),
+        "--json",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = read_json(&out.join("flat.fit/report.json"));
+    let c = &report["capture"]["flat"];
+    assert_eq!(c["distance_from"], "given");
+    assert!((c["distance_m"].as_f64().unwrap() - 0.05).abs() < 1e-12);
+    assert_eq!(c["focal_from"], "default");
+    assert_eq!(c["scale_dependent"][0], "warp.density");
+    // The densities are measured at the given scale.
+    let fitted = read_json(&out.join("flat.fit/params.json"));
+    let truth = read_json(&ex);
+    for y in ["warp", "weft"] {
+        let (a, b) = (
+            fitted[y]["density"].as_f64().unwrap(),
+            truth[y]["density"].as_f64().unwrap(),
+        );
+        assert!((a / b - 1.0).abs() < 0.03, "{y}: {a} vs {b}");
+    }
+    // Flags that need --flat, and lengths without a unit, are refused in one line.
+    for args in [
+        vec!["fit", photo.to_str().unwrap(), "--distance", "5cm"],
+        vec!["fit", photo.to_str().unwrap(), "--flat", "--distance", "5"],
+        vec![
+            "fit",
+            photo.to_str().unwrap(),
+            "--flat",
+            "--mm-per-pixel",
+            "-1",
+        ],
+    ] {
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(!stderr(&o).trim().is_empty());
+    }
 }

@@ -223,15 +223,22 @@ fn fit_one(
     for w in &r.warnings {
         ui::note(args.quiet, &format!("warning: {w}"));
     }
-    if let Some(f) = flat.as_ref().filter(|f| f.distance_from == "default") {
-        ui::note(
-            args.quiet,
-            &format!(
-                "note: the densities assume the camera {:.0} cm from the fabric (a default): \
-                 give --distance or --mm-per-pixel, or --hold a density you know",
-                f.distance_m * 100.0
-            ),
-        );
+    if let Some(f) = flat.as_ref() {
+        let why = match f.distance_from {
+            "default" => "a default",
+            "lattice" => "chosen so that the yarns read as about 120 per inch",
+            _ => "",
+        };
+        if !why.is_empty() {
+            ui::note(
+                args.quiet,
+                &format!(
+                    "note: the densities assume the camera {:.1} cm from the fabric ({why}): \
+                     give --distance or --mm-per-pixel, or --hold a density you know",
+                    f.distance_m * 100.0
+                ),
+            );
+        }
     }
     if !args.quiet {
         eprintln!("{}", summary(&result, given.truth, photo_path, out));

@@ -10,7 +10,8 @@
 
 use crate::error::{FitError, Result};
 use crate::exif::field_of_view_deg;
-use crate::photo::Photo;
+use crate::photo::{luminance, Photo};
+use fabric_model::yarn::MM_PER_INCH;
 use fabric_model::Scene;
 use serde::Serialize;
 
@@ -20,6 +21,14 @@ pub const DEFAULT_FOCAL_35MM: f64 = 26.0;
 pub const DEFAULT_DISTANCE_M: f64 = 0.25;
 /// Flash beside the lens.
 pub const FLASH_OFFSET_M: f64 = 0.01;
+/// With no scale given, the distance is chosen so that the photo's yarn period reads as
+/// this density (the middle of Table 2's 45–335 yarns per inch, geometrically): a flat photo
+/// fixes only period × distance, and a default distance can put the lattice far outside
+/// the densities the fit searches (a close-up at 25 cm read as 12 yarns per inch).
+pub const TYPICAL_DENSITY: f64 = 120.0;
+/// The lattice period is looked for between these (photo pixels).
+const PERIOD_PX: (f64, f64) = (2.5, 64.0);
+
 /// The numbers that scale with the assumed distance.
 pub const SCALE_DEPENDENT: [&str; 2] = ["warp.density", "weft.density"];
 
@@ -44,8 +53,11 @@ pub struct FlatCapture {
     /// "exif", "given" or "default".
     pub focal_from: &'static str,
     pub distance_m: f64,
-    /// "given", "mm-per-pixel" or "default".
+    /// "given", "mm-per-pixel", "lattice" (the yarn period read as [`TYPICAL_DENSITY`]) or
+    /// "default".
     pub distance_from: &'static str,
+    /// The dominant yarn periods of the photo along x and y (pixels), when found.
+    pub lattice_period_px: Option<[f64; 2]>,
     pub mm_per_pixel: f64,
     pub field_of_view_deg: f64,
     /// Parameters whose values scale with the distance.
@@ -73,6 +85,7 @@ pub fn flat_capture(
         (None, None) => (DEFAULT_FOCAL_35MM, "default"),
     };
     let (w, h) = photo.original_size;
+    let period = lattice_period_px(photo);
     let fov = field_of_view_deg(focal, w, h, w.min(h));
     let half_tan = (fov.to_radians() * 0.5).tan();
     // The square the fit sees spans 2·d·tan(fov/2) at distance d.
@@ -82,7 +95,18 @@ pub fn flat_capture(
             let m = positive(m, "the millimetres per pixel")?;
             (m * photo.side as f64 / (2000.0 * half_tan), "mm-per-pixel")
         }
-        FlatScale::Unknown => (DEFAULT_DISTANCE_M, "default"),
+        FlatScale::Unknown => match period {
+            Some([px, py]) => {
+                // Density at distance d: 25.4 / (mm_per_px(d) · period), mm_per_px ∝ d.
+                let mm_per_px_per_m = 2000.0 * half_tan / photo.side as f64;
+                let period = (px * py).sqrt();
+                (
+                    MM_PER_INCH / (TYPICAL_DENSITY * mm_per_px_per_m * period),
+                    "lattice",
+                )
+            }
+            None => (DEFAULT_DISTANCE_M, "default"),
+        },
     };
     let mm_per_pixel = 2000.0 * distance * half_tan / photo.side as f64;
     // A sample larger than the view, so the fabric fills the frame; the light's intensity
@@ -107,7 +131,57 @@ pub fn flat_capture(
         mm_per_pixel,
         field_of_view_deg: fov,
         scale_dependent: SCALE_DEPENDENT.to_vec(),
+        lattice_period_px: period,
     })
+}
+
+/// The strongest periods of the photo's centre crop along x and y: the peak of each axis's
+/// marginal power spectrum (Hann-windowed luminance, mean removed) between [`PERIOD_PX`].
+pub fn lattice_period_px(photo: &Photo) -> Option<[f64; 2]> {
+    let n = [512usize, 256]
+        .into_iter()
+        .find(|&n| n <= photo.side as usize)?;
+    let c0 = (photo.side as usize - n) / 2;
+    let hann = crate::fft::hann(n);
+    let mut img: Vec<f64> = (0..n * n)
+        .map(|k| luminance(photo.at((c0 + k % n) as u32, (c0 + k / n) as u32)) as f64)
+        .collect();
+    let mean = img.iter().sum::<f64>() / img.len() as f64;
+    for (k, v) in img.iter_mut().enumerate() {
+        *v = (*v - mean) * hann[k % n] * hann[k / n];
+    }
+    let power = crate::fft::power_spectrum_2d(&img, n);
+    let peak = |along_x: bool| -> Option<f64> {
+        let (k_lo, k_hi) = (
+            (n as f64 / PERIOD_PX.1).ceil() as usize,
+            (n as f64 / PERIOD_PX.0) as usize,
+        );
+        let bands: Vec<(usize, f64)> = (k_lo.max(1)..=k_hi.min(n / 2 - 1))
+            .map(|k| {
+                let e: f64 = (0..n)
+                    .map(|o| {
+                        if along_x {
+                            power[o * n + k]
+                        } else {
+                            power[k * n + o]
+                        }
+                    })
+                    .sum();
+                (k, e)
+            })
+            .collect();
+        let mut sorted: Vec<f64> = bands.iter().map(|b| b.1).collect();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        let total: f64 = sorted.iter().sum();
+        // A peak, not the largest of a flat (or empty) spectrum.
+        bands
+            .into_iter()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .filter(|&(_, e)| e > 4.0 * median && e > 1e-9 * total.max(1e-300) && total > 1e-20)
+            .map(|(k, _)| n as f64 / k as f64)
+    };
+    Some([peak(true)?, peak(false)?])
 }
 
 #[cfg(test)]
@@ -125,6 +199,7 @@ mod tests {
     #[test]
     fn defaults_exif_and_given_values_are_used_and_reported() {
         let c = flat_capture(&photo(LensInfo::default()), FlatScale::Unknown, None).unwrap();
+        // A uniform photo: no lattice, so the default distance.
         assert_eq!((c.focal_from, c.distance_from), ("default", "default"));
         assert_eq!(c.distance_m, DEFAULT_DISTANCE_M);
         let exif = LensInfo {
@@ -138,6 +213,38 @@ mod tests {
         assert_eq!(c3.focal_from, "given");
         assert!(flat_capture(&photo(exif), FlatScale::Distance(-1.0), None).is_err());
         assert!(flat_capture(&photo(exif), FlatScale::MmPerPixel(f64::NAN), None).is_err());
+    }
+
+    #[test]
+    fn without_a_scale_the_yarn_period_reads_as_a_typical_density() {
+        // Stripes 8 pixels apart along x, 12 along y.
+        let side = 512u32;
+        let rgb = (0..side * side)
+            .map(|k| {
+                let (x, y) = ((k % side) as f64, (k / side) as f64);
+                let v = 0.5
+                    + 0.2 * (x * std::f64::consts::TAU / 8.0).sin()
+                    + 0.2 * (y * std::f64::consts::TAU / 12.0).sin();
+                [v as f32; 3]
+            })
+            .collect();
+        let p = Photo::from_linear(side, rgb);
+        let [px, py] = lattice_period_px(&p).unwrap();
+        assert!(
+            (px - 8.0).abs() < 0.2 && (py - 12.0).abs() < 0.3,
+            "{px} {py}"
+        );
+        let c = flat_capture(&p, FlatScale::Unknown, None).unwrap();
+        assert_eq!(c.distance_from, "lattice");
+        let density = MM_PER_INCH / (c.mm_per_pixel * (px * py).sqrt());
+        assert!((density - TYPICAL_DENSITY).abs() < 1e-6, "{density}");
+        // A featureless photo has no lattice: the default distance.
+        let blank = Photo::from_linear(side, vec![[0.5; 3]; (side * side) as usize]);
+        let c = flat_capture(&blank, FlatScale::Unknown, None).unwrap();
+        assert_eq!(
+            (c.distance_from, c.distance_m),
+            ("default", DEFAULT_DISTANCE_M)
+        );
     }
 
     #[test]

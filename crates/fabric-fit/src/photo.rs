@@ -43,7 +43,7 @@ impl Photo {
             .with_guessed_format()
             .map_err(|e| photo_error(path, format!("cannot read the photo: {}", io_words(&e))))?;
         if reader.format().is_none() {
-            return Err(photo_error(path, "is not a PNG or JPEG image"));
+            return Err(photo_error(path, "is not a PNG, JPEG or BMP image"));
         }
         let mut decoder = reader
             .into_decoder()
@@ -290,7 +290,7 @@ mod tests {
         std::fs::write(&text, "hello").unwrap();
         let e = Photo::load(&text, Encoding::Srgb).unwrap_err().to_string();
         assert!(
-            e.contains("not a PNG or JPEG") || e.contains("cannot decode"),
+            e.contains("not a PNG, JPEG or BMP") || e.contains("cannot decode"),
             "{e}"
         );
         let small = write(
