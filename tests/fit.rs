@@ -431,15 +431,16 @@ fn known_parameters_and_rotation_are_held() {
 fn a_flat_photo_is_fitted_without_a_scene_file() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    // The scene --flat builds for a 512² photo 5 cm above the fabric (26 mm lens).
+    // The scene --flat builds for a 512² photo 2 cm above the fabric (26 mm lens): 4 pixels
+    // per yarn.
     let fov = 2.0
         * (43.266_615_305_567_875 / 2f64.sqrt() / 52.0)
             .atan()
             .to_degrees();
     let scene = format!(
-        r#"{{"camera": {{"position": [0, 0, 0.05], "target": [0, 0, 0], "up": [0, 1, 0],
+        r#"{{"camera": {{"position": [0, 0, 0.02], "target": [0, 0, 0], "up": [0, 1, 0],
         "fov_y_deg": {fov}, "width": 512, "height": 512}},
-        "light": {{"flash_offset": [0.01, 0, 0], "intensity": 0.0031887755}},
+        "light": {{"flash_offset": [0.01, 0, 0], "intensity": 0.00051020408}},
         "surface": {{"type": "plane", "center": [0, 0, 0], "normal": [0, 0, 1],
         "warp_direction": [0, 1, 0], "sample_size_mm": [200, 200]}}}}"#
     );
@@ -476,7 +477,7 @@ fn a_flat_photo_is_fitted_without_a_scene_file() {
     let report = read_json(&out.join("flat.fit/report.json"));
     let c = &report["capture"]["flat"];
     assert_eq!(c["distance_from"], "given");
-    assert!((c["distance_m"].as_f64().unwrap() - 0.05).abs() < 1e-12);
+    assert!((c["distance_m"].as_f64().unwrap() - 0.02).abs() < 1e-12);
     assert_eq!(c["focal_from"], "default");
     assert_eq!(c["scale_dependent"][0], "warp.density");
     // The densities are measured at the given scale.
