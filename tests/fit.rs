@@ -465,7 +465,7 @@ fn a_flat_photo_is_fitted_without_a_scene_file() {
         photo.to_str().unwrap(),
         "--flat",
         "--distance",
-        "5cm",
+        "2cm",
         "--budget",
         "fast",
         "-o",
