@@ -224,16 +224,11 @@ fn fit_one(
         ui::note(args.quiet, &format!("warning: {w}"));
     }
     if let Some(f) = flat.as_ref() {
-        let why = match f.distance_from {
-            "default" => "a default",
-            "lattice" => "chosen so that the yarns read as about 120 per inch",
-            _ => "",
-        };
-        if !why.is_empty() {
+        if f.distance_from == "default" {
             ui::note(
                 args.quiet,
                 &format!(
-                    "note: the densities assume the camera {:.1} cm from the fabric ({why}): \
+                    "note: the densities assume the camera {:.0} cm from the fabric (a default): \
                      give --distance or --mm-per-pixel, or --hold a density you know",
                     f.distance_m * 100.0
                 ),

@@ -11,7 +11,6 @@
 use crate::error::{FitError, Result};
 use crate::exif::field_of_view_deg;
 use crate::photo::{luminance, Photo};
-use fabric_model::yarn::MM_PER_INCH;
 use fabric_model::Scene;
 use serde::Serialize;
 
@@ -21,11 +20,6 @@ pub const DEFAULT_FOCAL_35MM: f64 = 26.0;
 pub const DEFAULT_DISTANCE_M: f64 = 0.25;
 /// Flash beside the lens.
 pub const FLASH_OFFSET_M: f64 = 0.01;
-/// With no scale given, the distance is chosen so that the photo's yarn period reads as
-/// this density (the middle of Table 2's 45–335 yarns per inch, geometrically): a flat photo
-/// fixes only period × distance, and a default distance can put the lattice far outside
-/// the densities the fit searches (a close-up at 25 cm read as 12 yarns per inch).
-pub const TYPICAL_DENSITY: f64 = 120.0;
 /// The lattice period is looked for between these (photo pixels).
 const PERIOD_PX: (f64, f64) = (2.5, 64.0);
 
@@ -53,10 +47,11 @@ pub struct FlatCapture {
     /// "exif", "given" or "default".
     pub focal_from: &'static str,
     pub distance_m: f64,
-    /// "given", "mm-per-pixel", "lattice" (the yarn period read as [`TYPICAL_DENSITY`]) or
-    /// "default".
+    /// "given", "mm-per-pixel" or "default".
     pub distance_from: &'static str,
-    /// The dominant yarn periods of the photo along x and y (pixels), when found.
+    /// The photo's strongest periods along x and y (pixels), when one stands out: for a
+    /// person to set the scale by (measured: choosing the distance from them did worse
+    /// than the default, docs/capture.md).
     pub lattice_period_px: Option<[f64; 2]>,
     pub mm_per_pixel: f64,
     pub field_of_view_deg: f64,
@@ -95,18 +90,7 @@ pub fn flat_capture(
             let m = positive(m, "the millimetres per pixel")?;
             (m * photo.side as f64 / (2000.0 * half_tan), "mm-per-pixel")
         }
-        FlatScale::Unknown => match period {
-            Some([px, py]) => {
-                // Density at distance d: 25.4 / (mm_per_px(d) · period), mm_per_px ∝ d.
-                let mm_per_px_per_m = 2000.0 * half_tan / photo.side as f64;
-                let period = (px * py).sqrt();
-                (
-                    MM_PER_INCH / (TYPICAL_DENSITY * mm_per_px_per_m * period),
-                    "lattice",
-                )
-            }
-            None => (DEFAULT_DISTANCE_M, "default"),
-        },
+        FlatScale::Unknown => (DEFAULT_DISTANCE_M, "default"),
     };
     let mm_per_pixel = 2000.0 * distance * half_tan / photo.side as f64;
     // A sample larger than the view, so the fabric fills the frame; the light's intensity
@@ -216,7 +200,7 @@ mod tests {
     }
 
     #[test]
-    fn without_a_scale_the_yarn_period_reads_as_a_typical_density() {
+    fn the_strongest_periods_are_found_and_reported() {
         // Stripes 8 pixels apart along x, 12 along y.
         let side = 512u32;
         let rgb = (0..side * side)
@@ -235,16 +219,14 @@ mod tests {
             "{px} {py}"
         );
         let c = flat_capture(&p, FlatScale::Unknown, None).unwrap();
-        assert_eq!(c.distance_from, "lattice");
-        let density = MM_PER_INCH / (c.mm_per_pixel * (px * py).sqrt());
-        assert!((density - TYPICAL_DENSITY).abs() < 1e-6, "{density}");
-        // A featureless photo has no lattice: the default distance.
-        let blank = Photo::from_linear(side, vec![[0.5; 3]; (side * side) as usize]);
-        let c = flat_capture(&blank, FlatScale::Unknown, None).unwrap();
+        assert_eq!(c.lattice_period_px, Some([px, py]));
         assert_eq!(
             (c.distance_from, c.distance_m),
             ("default", DEFAULT_DISTANCE_M)
         );
+        // A featureless photo has no period that stands out.
+        let blank = Photo::from_linear(side, vec![[0.5; 3]; (side * side) as usize]);
+        assert_eq!(lattice_period_px(&blank), None);
     }
 
     #[test]
