@@ -121,6 +121,9 @@ pub fn write_exr(img: &Image, path: &Path) -> Result<()> {
 /// A linear EXR's first layer as an image: RGB, and alpha as coverage (1 where absent).
 pub fn read_exr(path: &Path) -> Result<Image> {
     use exr::prelude::{read_first_rgba_layer_from_file, Vec2};
+    if !path.is_file() {
+        bail!("cannot read {}: no such file", path.display());
+    }
     let img = read_first_rgba_layer_from_file(
         path,
         |res: Vec2<usize>, _| Image {

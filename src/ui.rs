@@ -23,7 +23,10 @@ fn describe(e: &anyhow::Error) -> String {
             parts.push(format!("{}: {message}", option.flag()));
             break;
         }
-        let text = cause.to_string();
+        let text = match cause.downcast_ref::<std::io::Error>() {
+            Some(io) => io_words(io),
+            None => cause.to_string(),
+        };
         // anyhow's chain repeats a source's text inside its parent's for transparent errors.
         if parts.last().is_none_or(|last| !last.ends_with(&text)) {
             parts.push(text);
@@ -33,6 +36,24 @@ fn describe(e: &anyhow::Error) -> String {
         }
     }
     parts.join(": ")
+}
+
+/// An operating-system error in words, without Rust's "(os error N)".
+fn io_words(e: &std::io::Error) -> String {
+    use std::io::ErrorKind;
+    match e.kind() {
+        ErrorKind::NotFound => "no such file or folder".into(),
+        ErrorKind::PermissionDenied => "permission denied".into(),
+        ErrorKind::IsADirectory => "is a folder, not a file".into(),
+        ErrorKind::AlreadyExists => "already exists".into(),
+        _ => {
+            let t = e.to_string();
+            match t.find(" (os error") {
+                Some(i) => t[..i].to_string(),
+                None => t,
+            }
+        }
+    }
 }
 
 /// Print a command-line usage error from clap as one line (without the usage block).
