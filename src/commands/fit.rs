@@ -9,7 +9,7 @@ use crate::ui;
 use anyhow::{bail, Context, Result};
 use fabric_data::image_io::encode;
 use fabric_fit::fit::Progress as FitProgress;
-use fabric_fit::flat::{flat_capture, scale_candidates, FlatCapture, FlatScale};
+use fabric_fit::flat::{flat_capture, FlatCapture, FlatScale};
 use fabric_model::scene::Encoding;
 
 use fabric_fit::{fit, Budget, FitOptions, FitResult, Method, Photo, Verdict};
@@ -168,6 +168,7 @@ fn fit_one(
         .flat
         .then(|| flat_capture(&photo, flat_scale(args), args.focal_35mm))
         .transpose()?;
+    let scene = flat.as_ref().map_or(scene, |f| &f.scene);
 
     let bar = ui::progress(100, "fit", args.quiet);
     let on_progress = |p: &FitProgress| {
@@ -210,14 +211,6 @@ fn fit_one(
         truth: given.truth,
         progress: Some(&on_progress),
     };
-    let flat = match flat {
-        Some(f) if f.distance_from == "default" && !holds_a_density(&opts.hold) => {
-            bar.set_detail("scale search".into());
-            Some(search_flat_scale(&photo, f, &opts, args.focal_35mm)?)
-        }
-        other => other,
-    };
-    let scene = flat.as_ref().map_or(scene, |f| &f.scene);
     let result = fit(&photo, scene, &opts)?;
     bar.set_position(96);
     bar.set_detail("writing".into());
@@ -231,16 +224,11 @@ fn fit_one(
         ui::note(args.quiet, &format!("warning: {w}"));
     }
     if let Some(f) = flat.as_ref() {
-        let why = match f.distance_from {
-            "default" => "a default",
-            "searched" => "the scale whose fast fit had the lowest loss",
-            _ => "",
-        };
-        if !why.is_empty() {
+        if f.distance_from == "default" {
             ui::note(
                 args.quiet,
                 &format!(
-                    "note: the densities assume the camera {:.1} cm from the fabric ({why}): \
+                    "note: the densities assume the camera {:.0} cm from the fabric (a default): \
                      give --distance or --mm-per-pixel, or --hold a density you know",
                     f.distance_m * 100.0
                 ),
@@ -257,57 +245,6 @@ fn fit_one(
         println!("{}", serde_json::to_string(&v)?);
     }
     Ok(())
-}
-
-/// A density the user gives fixes a flat photo's scale.
-fn holds_a_density(hold: &[(usize, f64)]) -> bool {
-    use fabric_model::param_table::Quantity;
-    hold.iter()
-        .any(|&(i, _)| CONTINUOUS[i].quantity == Quantity::Density)
-}
-
-/// A flat photo of unknown scale: a fast fit at each candidate distance
-/// (`fabric_fit::flat::scale_candidates`), the lowest loss's distance kept.
-fn search_flat_scale(
-    photo: &Photo,
-    base: FlatCapture,
-    opts: &FitOptions,
-    focal_35mm: Option<f64>,
-) -> Result<FlatCapture> {
-    let candidates = scale_candidates(&base);
-    if candidates.len() < 2 {
-        return Ok(base);
-    }
-    let mut tried = Vec::new();
-    let mut best: Option<(f64, FlatCapture)> = None;
-    for d in candidates {
-        let capture = flat_capture(photo, FlatScale::Distance(d), focal_35mm)?;
-        let quick = FitOptions {
-            budget: Budget::Fast,
-            method: opts.method,
-            seed: opts.seed,
-            predictor: opts.predictor,
-            fit_gain: opts.fit_gain,
-            iterations: None,
-            texture_weight: opts.texture_weight,
-            no_refine: opts.no_refine,
-            rotation_deg: opts.rotation_deg,
-            hold: opts.hold.clone(),
-            pattern: opts.pattern.clone(),
-            noise_level: opts.noise_level,
-            truth: None,
-            progress: None,
-        };
-        let loss = fit(photo, &capture.scene, &quick)?.report.loss.total;
-        tried.push([d, loss]);
-        if best.as_ref().is_none_or(|b| loss < b.0) {
-            best = Some((loss, capture));
-        }
-    }
-    let (_, mut chosen) = best.expect("at least two candidates");
-    chosen.distance_from = "searched";
-    chosen.scale_search = tried;
-    Ok(chosen)
 }
 
 /// The scale a flat photo is fitted at, from the flags.

@@ -47,12 +47,8 @@ pub struct FlatCapture {
     /// "exif", "given" or "default".
     pub focal_from: &'static str,
     pub distance_m: f64,
-    /// "given", "mm-per-pixel", "searched" (the lowest loss of [`scale_candidates`]) or
-    /// "default".
+    /// "given", "mm-per-pixel" or "default".
     pub distance_from: &'static str,
-    /// With "searched": each candidate distance (m) and the loss a fast fit reached there.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub scale_search: Vec<[f64; 2]>,
     /// The photo's strongest periods along x and y (pixels), when one stands out: for a
     /// person to set the scale by (measured: choosing the distance from them did worse
     /// than the default, docs/capture.md).
@@ -120,31 +116,7 @@ pub fn flat_capture(
         field_of_view_deg: fov,
         scale_dependent: SCALE_DEPENDENT.to_vec(),
         lattice_period_px: period,
-        scale_search: Vec::new(),
     })
-}
-
-/// Densities at which the scale search reads the photo's strongest period (yarns per inch):
-/// Table 2's range, in octaves.
-pub const SEARCH_DENSITIES: [f64; 3] = [60.0, 120.0, 240.0];
-
-/// Distances (m) worth a fast fit when the scale is unknown: the default, and where the
-/// photo's strongest period reads as each of [`SEARCH_DENSITIES`]. Only the default when no
-/// period stands out.
-pub fn scale_candidates(capture: &FlatCapture) -> Vec<f64> {
-    let mut out = vec![DEFAULT_DISTANCE_M];
-    if let Some([px, py]) = capture.lattice_period_px {
-        // Density at distance d: 25.4 / (mm_per_px(d) · period), and mm_per_px ∝ d.
-        let mm_per_px_per_m = capture.mm_per_pixel / capture.distance_m;
-        let period = (px * py).sqrt();
-        for rho in SEARCH_DENSITIES {
-            let d = fabric_model::yarn::MM_PER_INCH / (rho * mm_per_px_per_m * period);
-            if d.is_finite() && d > 0.005 && d < 2.0 && (d / DEFAULT_DISTANCE_M - 1.0).abs() > 0.1 {
-                out.push(d);
-            }
-        }
-    }
-    out
 }
 
 /// The strongest periods of the photo's centre crop along x and y: the peak of each axis's
