@@ -42,7 +42,7 @@ struct Binary {
 
 impl Binary {
     fn view(&mut self, data: &[u8], target: Option<u32>) -> usize {
-        while self.bytes.len() % 4 != 0 {
+        while !self.bytes.len().is_multiple_of(4) {
             self.bytes.push(0);
         }
         let mut v = json!({"buffer": 0, "byteOffset": self.bytes.len(), "byteLength": data.len()});
@@ -245,10 +245,10 @@ pub fn glb(params: &FabricParams, mesh: &Mesh, texels_per_cell: usize) -> Result
 /// The GLB container: header, JSON chunk (space-padded), BIN chunk (zero-padded).
 fn pack(doc: &Value, mut bin: Vec<u8>) -> Vec<u8> {
     let mut text = serde_json::to_vec(doc).expect("JSON serialises");
-    while text.len() % 4 != 0 {
+    while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + text.len() + 8 + bin.len();
