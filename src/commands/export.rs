@@ -44,7 +44,7 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         &format!(
             "wrote {} ({} files: mitsuba/scene.xml, mitsuba/drape.xml, fabric.glb, ...) in {:.2} s",
             out.display(),
-            summary.files.len(),
+            fabric_export::FILES.len(),
             start.elapsed().as_secs_f64()
         ),
     );

@@ -108,7 +108,15 @@ fn png(width: usize, height: usize, texel: impl Fn(usize, usize) -> [f64; 3]) ->
 
 /// Linear to sRGB, as fabricfit's PNG output encodes.
 fn srgb_encode(linear: f64) -> f64 {
-    fabric_data::image_io::encode(linear.clamp(0.0, 1.0) as f32, Encoding::Srgb) as f64
+    fabric_data::image_io::encode(linear as f32, Encoding::Srgb) as f64
+}
+
+/// The largest k_s of either yarn: the specular texture is relative to it.
+fn max_specular(params: &FabricParams) -> f64 {
+    [&params.warp, &params.weft]
+        .iter()
+        .flat_map(|y| y.specular)
+        .fold(1e-6f64, f64::max)
 }
 
 /// The material's five textures over one weave repeat, as PNG: base colour, metallic-
@@ -125,10 +133,7 @@ fn material_textures(params: &FabricParams, texels_per_cell: usize) -> Result<[V
     let yarn = |x: usize, y: usize| params.yarn(top(x, y));
     let mean_k =
         |x: usize, y: usize| yarn(x, y).heightfield_scale - 0.025 * params.noise_level() as f64;
-    let max_ks = [&params.warp, &params.weft]
-        .iter()
-        .flat_map(|y| y.specular)
-        .fold(1e-6f64, f64::max);
+    let max_ks = max_specular(params);
     Ok([
         png(w, h, |x, y| yarn(x, y).diffuse.map(srgb_encode))?,
         png(w, h, |x, y| [0.0, yarn(x, y).roughness.sqrt(), 0.0])?,
@@ -197,10 +202,7 @@ pub fn glb(params: &FabricParams, mesh: &Mesh, texels_per_cell: usize) -> Result
     let textures: Vec<Value> = (0..images.len())
         .map(|i| json!({"sampler": 0, "source": i}))
         .collect();
-    let max_ks = [&params.warp, &params.weft]
-        .iter()
-        .flat_map(|y| y.specular)
-        .fold(1e-6f64, f64::max);
+    let max_ks = max_specular(params);
     let f0 = max_ks / DIELECTRIC_F0;
     let doc = json!({
         "asset": {"version": "2.0", "generator": "fabricfit export"},

@@ -43,11 +43,9 @@ impl Default for ExportOptions {
     }
 }
 
-/// What an export wrote, and what it could not carry over.
+/// What an export could not carry over (it writes [`FILES`]).
 #[derive(Clone, Debug, Default)]
 pub struct ExportSummary {
-    /// Paths relative to the export folder.
-    pub files: Vec<String>,
     pub warnings: Vec<String>,
 }
 
@@ -63,9 +61,8 @@ pub fn export(
             "samples per pixel must be at least 1".into(),
         ));
     }
-    let mut summary = ExportSummary {
+    let summary = ExportSummary {
         warnings: scene_warnings(scene),
-        ..Default::default()
     };
     let surface = Mesh::of_surface(scene)?;
     let drape = Mesh::drape(options.drape_size_mm[0], options.drape_size_mm[1])?;
@@ -105,7 +102,6 @@ pub fn export(
         options.gltf_texels_per_cell,
         &dir.join("fabric.glb"),
     )?;
-    summary.files = list_files(dir, dir);
     Ok(summary)
 }
 
@@ -122,24 +118,6 @@ fn scene_warnings(scene: &PreparedScene) -> Vec<String> {
         );
     }
     w
-}
-
-fn list_files(root: &Path, dir: &Path) -> Vec<String> {
-    let mut out = Vec::new();
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return out;
-    };
-    let mut entries: Vec<_> = entries.flatten().collect();
-    entries.sort_by_key(|e| e.file_name());
-    for e in entries {
-        let p = e.path();
-        if p.is_dir() {
-            out.extend(list_files(root, &p));
-        } else if let Ok(rel) = p.strip_prefix(root) {
-            out.push(rel.to_string_lossy().replace('\\', "/"));
-        }
-    }
-    out
 }
 
 /// Every file [`export`] writes, relative to its folder.

@@ -375,12 +375,11 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
 
     let mut out_scene = fit_scene.clone();
     out_scene.image.exposure *= chosen.gain;
-    let quality = timed(
+    let mut quality = timed(
         &mut log,
         |t| &mut t.quality_s,
         |_| quality(photo, &out_scene.prepare()?, &chosen.params, opts.seed),
     )?;
-    let mut quality = quality;
     if let Some(w) = &quality.warning {
         log.warn(w.clone());
     }
