@@ -290,39 +290,84 @@ fn write_results(
         serde_json::to_string_pretty(&report)? + "\n",
     )?;
     let ps = res.scene.prepare()?;
-    let st = RenderSettings::full(&ps, 2, seed);
-    let img = render(&res.params, &ps, &st, None)?;
+    let preview = render_preview(&res.params, &ps, seed)?;
     io::write_png(
-        &img,
+        &preview,
         ps.scene.image.encoding,
         false,
         &dir.join("render.png"),
     )?;
-    let cmp = comparison(photo, &img, ps.scene.image.encoding);
+    let crop = render_crop(&res.params, &ps, COMPARE_CROP.min(photo.side), seed)?;
+    let cmp = comparison(photo, &preview, &crop, ps.scene.image.encoding);
     io::write_rgb_png(&cmp, &dir.join("compare.png"))?;
     let lattice = crate::plot::lattice_overlay(photo, &ps, &res.params, ps.scene.image.encoding);
     io::write_rgb_png(&lattice, &dir.join("lattice.png"))?;
     Ok(())
 }
 
+/// The side of `render.png`: a preview, the photo's resolution up to this. Rendering and
+/// encoding the full 3072² took 5.4 s of a 45 s command (docs/results.md);
+/// `fabricfit render params.json --scene scene.json` renders it at the photo's own size.
+pub const PREVIEW_SIDE: u32 = 1024;
+
+/// Photo pixels of the centre crop magnified in `compare.png`'s bottom row.
+const COMPARE_CROP: u32 = 128;
+
+/// The fit's render of the whole view at (at most) [`PREVIEW_SIDE`]², each pixel averaging
+/// the photo pixels it covers.
+fn render_preview(
+    params: &FabricParams,
+    ps: &fabric_model::PreparedScene,
+    seed: u64,
+) -> Result<fabric_model::Image> {
+    let mut st = RenderSettings::full(ps, 4, seed);
+    let side = ps.width().max(ps.height());
+    if side > PREVIEW_SIDE {
+        let k = PREVIEW_SIDE as f64 / side as f64;
+        st.width = ((ps.width() as f64 * k).round() as u32).max(1);
+        st.height = ((ps.height() as f64 * k).round() as u32).max(1);
+    }
+    Ok(render(params, ps, &st, None)?)
+}
+
+/// The centre `crop`² pixels of the view at the photo's resolution.
+fn render_crop(
+    params: &FabricParams,
+    ps: &fabric_model::PreparedScene,
+    crop: u32,
+    seed: u64,
+) -> Result<fabric_model::Image> {
+    let st = RenderSettings {
+        window: fabric_fit::objective::crop_window(ps.width(), crop),
+        width: crop,
+        height: crop,
+        ..RenderSettings::full(ps, 4, seed)
+    };
+    Ok(render(params, ps, &st, None)?)
+}
+
 /// Photo | render | difference (×4), for the whole image (top row) and the centre crop at
-/// full resolution, magnified (bottom row).
+/// full resolution, magnified (bottom row). `preview` is the whole view at any resolution,
+/// `crop` the centre crop at the photo's.
 fn comparison(
     photo: &Photo,
-    render: &fabric_model::Image,
+    preview: &fabric_model::Image,
+    crop_render: &fabric_model::Image,
     enc: fabric_model::scene::Encoding,
 ) -> image::RgbImage {
     const CELL: u32 = 384;
     let side = photo.side;
     let mut out = image::RgbImage::new(3 * CELL, 2 * CELL);
-    let render_at = |x: u32, y: u32| render.rgb[(y * render.width + x) as usize];
+    let crop = crop_render.width;
+    let crop_at = |i: u32, j: u32| crop_render.rgb[(j * crop + i) as usize];
     let to8 = |v: f32| (encode(v, enc) * 255.0).round() as u8;
-    let crop = (CELL / 3).min(side);
     let c0 = (side - crop) / 2;
     // The whole image area-averaged (as the loss sees it), the crop magnified.
     let full = [0.0, 0.0, side as f64, side as f64];
     let photo_small = photo.area_resample(full, CELL);
-    let render_small = Photo::from_linear(side, render.rgb.clone()).area_resample(full, CELL);
+    let ps = preview.width as f64;
+    let render_small = Photo::from_linear(preview.width, preview.rgb.clone())
+        .area_resample([0.0, 0.0, ps, ps], CELL);
     for row in 0..2u32 {
         for j in 0..CELL {
             for i in 0..CELL {
@@ -330,8 +375,8 @@ fn comparison(
                     let k = (j * CELL + i) as usize;
                     (photo_small[k], render_small[k])
                 } else {
-                    let (x, y) = (c0 + i * crop / CELL, c0 + j * crop / CELL);
-                    (photo.at(x, y), render_at(x, y))
+                    let (ci, cj) = (i * crop / CELL, j * crop / CELL);
+                    (photo.at(c0 + ci, c0 + cj), crop_at(ci, cj))
                 };
                 let d = [0, 1, 2].map(|c| ((p[c] - r[c]).abs() * 4.0).min(1.0));
                 let px = [p, r, d];

@@ -1,7 +1,12 @@
-//! A small radix-2 FFT: the spectrum estimator needs one 2-D power spectrum per photo and per
-//! candidate, of a power-of-two patch.
+//! The 2-D FFT of real images (the texture bands and the density spectrum) and the shared
+//! helpers of every power spectrum here: the Hann window and bilinear taps.
 
+use realfft::num_complex::Complex;
+use realfft::{RealFftPlanner, RealToComplex};
+use rustfft::FftPlanner;
+use std::collections::HashMap;
 use std::f64::consts::PI;
+use std::sync::{Arc, Mutex, OnceLock};
 
 /// The periodic-centred Hann window of `n` samples (sample centres at i + ½): the taper of
 /// every power spectrum here (the texture bands, the density and rotation spectrum).
@@ -28,63 +33,66 @@ pub fn bilinear_taps(x: f64, y: f64, w: usize, h: usize) -> [((usize, usize), f6
     ]
 }
 
-/// In-place complex FFT of `re`/`im` (length a power of two).
-pub fn fft(re: &mut [f64], im: &mut [f64]) {
-    let n = re.len();
-    assert!(n.is_power_of_two() && im.len() == n);
-    let mut j = 0;
-    for i in 1..n {
-        let mut bit = n >> 1;
-        while j & bit != 0 {
-            j ^= bit;
-            bit >>= 1;
-        }
-        j |= bit;
-        if i < j {
-            re.swap(i, j);
-            im.swap(i, j);
-        }
-    }
-    let mut len = 2;
-    while len <= n {
-        let ang = -2.0 * PI / len as f64;
-        let (wr, wi) = (ang.cos(), ang.sin());
-        for start in (0..n).step_by(len) {
-            let (mut cr, mut ci) = (1.0, 0.0);
-            for k in 0..len / 2 {
-                let (a, b) = (start + k, start + k + len / 2);
-                let tr = re[b] * cr - im[b] * ci;
-                let ti = re[b] * ci + im[b] * cr;
-                re[b] = re[a] - tr;
-                im[b] = im[a] - ti;
-                re[a] += tr;
-                im[a] += ti;
-                let nr = cr * wr - ci * wi;
-                ci = cr * wi + ci * wr;
-                cr = nr;
-            }
-        }
-        len <<= 1;
-    }
+/// The FFT plans of one size, made once per process: planning costs more than a 128² transform.
+struct Plans {
+    rows: Arc<dyn RealToComplex<f64>>,
+    columns: Arc<dyn rustfft::Fft<f64>>,
 }
 
-/// 2-D FFT of a real n×n image (row-major): (re, im), unshifted.
+fn plans(n: usize) -> Arc<Plans> {
+    static CACHE: OnceLock<Mutex<HashMap<usize, Arc<Plans>>>> = OnceLock::new();
+    let mut cache = CACHE
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    cache
+        .entry(n)
+        .or_insert_with(|| {
+            Arc::new(Plans {
+                rows: RealFftPlanner::<f64>::new().plan_fft_forward(n),
+                columns: FftPlanner::<f64>::new().plan_fft_forward(n),
+            })
+        })
+        .clone()
+}
+
+/// 2-D FFT of a real n×n image (row-major): (re, im), unshifted, every bin.
+///
+/// `realfft`/`rustfft` (SIMD, real input: the rows' transforms are half-length complex ones)
+/// replaced a radix-2 FFT of our own: 4× faster at 128² and 512² (docs/results.md). The
+/// columns are transformed for the n/2 + 1 non-negative row frequencies only; the rest follow
+/// from a real image's symmetry F(−k) = conj F(k).
 pub fn fft2_real(img: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
-    let mut re = img.to_vec();
-    let mut im = vec![0.0; n * n];
+    assert!(n >= 2 && img.len() == n * n);
+    let plans = plans(n);
+    let h = n / 2 + 1;
+    // Rows: n real → h complex, stored column-major (h columns of n) for the second pass.
+    let mut columns = vec![Complex::new(0.0, 0.0); h * n];
+    let mut row = vec![0.0; n];
+    let mut spectrum = plans.rows.make_output_vec();
+    let mut scratch = plans.rows.make_scratch_vec();
     for r in 0..n {
-        fft(&mut re[r * n..(r + 1) * n], &mut im[r * n..(r + 1) * n]);
-    }
-    let (mut cr, mut ci) = (vec![0.0; n], vec![0.0; n]);
-    for c in 0..n {
-        for r in 0..n {
-            cr[r] = re[r * n + c];
-            ci[r] = im[r * n + c];
+        row.copy_from_slice(&img[r * n..(r + 1) * n]);
+        plans
+            .rows
+            .process_with_scratch(&mut row, &mut spectrum, &mut scratch)
+            .expect("buffer sizes come from the plan");
+        for (kx, v) in spectrum.iter().enumerate() {
+            columns[kx * n + r] = *v;
         }
-        fft(&mut cr, &mut ci);
-        for r in 0..n {
-            re[r * n + c] = cr[r];
-            im[r * n + c] = ci[r];
+    }
+    // Columns: one batched call over all h columns.
+    plans.columns.process(&mut columns);
+    let (mut re, mut im) = (vec![0.0; n * n], vec![0.0; n * n]);
+    for ky in 0..n {
+        for kx in 0..n {
+            let v = if kx < h {
+                columns[kx * n + ky]
+            } else {
+                columns[(n - kx) * n + (n - ky) % n].conj()
+            };
+            re[ky * n + kx] = v.re;
+            im[ky * n + kx] = v.im;
         }
     }
     (re, im)
@@ -135,22 +143,28 @@ mod tests {
         assert!((hann(9)[4] - 1.0).abs() < 1e-15);
     }
 
+    /// Every bin of the 2-D transform against the direct DFT, on a size that is not a power
+    /// of two too.
     #[test]
     fn matches_the_direct_dft() {
-        let n = 16;
-        let x: Vec<f64> = (0..n)
-            .map(|i| ((i * 7 % 5) as f64).sin() + i as f64 * 0.1)
-            .collect();
-        let (mut re, mut im) = (x.clone(), vec![0.0; n]);
-        fft(&mut re, &mut im);
-        for k in 0..n {
-            let (mut a, mut b) = (0.0, 0.0);
-            for (t, v) in x.iter().enumerate() {
-                let ang = -2.0 * PI * (k * t) as f64 / n as f64;
-                a += v * ang.cos();
-                b += v * ang.sin();
+        for n in [8usize, 12] {
+            let x: Vec<f64> = (0..n * n)
+                .map(|i| ((i * 7 % 5) as f64).sin() + (i % n) as f64 * 0.1 - (i / n) as f64 * 0.03)
+                .collect();
+            let (re, im) = fft2_real(&x, n);
+            for ky in 0..n {
+                for kx in 0..n {
+                    let (mut a, mut b) = (0.0, 0.0);
+                    for (t, v) in x.iter().enumerate() {
+                        let (tx, ty) = (t % n, t / n);
+                        let ang = -2.0 * PI * ((kx * tx + ky * ty) % n) as f64 / n as f64;
+                        a += v * ang.cos();
+                        b += v * ang.sin();
+                    }
+                    let k = ky * n + kx;
+                    assert!((a - re[k]).abs() < 1e-9 && (b - im[k]).abs() < 1e-9, "{n}: {kx},{ky}");
+                }
             }
-            assert!((a - re[k]).abs() < 1e-9 && (b - im[k]).abs() < 1e-9);
         }
     }
 }

@@ -24,7 +24,7 @@ pub use crate::report::{
     Budget, CandidateReport, Plan, Quality, Report, RotationInfo, StartInfo, Timings, TruthCheck,
     Verdict,
 };
-use crate::spectrum::{estimate_rotation, fit_densities, measure, patch_geometry};
+use crate::spectrum::{estimate_rotation, fit_densities, measure, patch_geometry, ModelPatch};
 use crate::spectrum::{DensityEstimate, Marginals, PatchGeometry};
 use crate::uncertainty::{apply_holds, laplace, to_hold, Held, Uncertainty};
 use fabric_data::image_io::encode;
@@ -577,7 +577,7 @@ fn measure_densities(
         log.warn("the spectrum could not be measured (the scene's centre shows no fabric): the densities are the start's");
         return;
     };
-    let Some(m) = photo_marginals(photo, ps, &g) else {
+    let (Some(m), Some(model)) = (photo_marginals(photo, ps, &g), ModelPatch::new(ps, &g)) else {
         log.warn("the spectrum could not be measured at the photo's centre: the densities are the start's");
         return;
     };
@@ -588,7 +588,7 @@ fn measure_densities(
     };
     let mut unmatched = Vec::new();
     for s in starts.iter_mut() {
-        s.spectrum = fit_densities(&mut s.params, ps, &g, &m, held, wide);
+        s.spectrum = fit_densities(&mut s.params, &model, &m, held, wide);
         if s.spectrum.is_none() {
             unmatched.push(s.params.pattern.name());
         }

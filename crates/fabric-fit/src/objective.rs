@@ -19,7 +19,8 @@ use crate::texture::Bands;
 use fabric_model::param_table::{Quantity, CONTINUOUS};
 use fabric_model::render::{render_jacobian_f64, RenderSettings, Window};
 use fabric_model::{
-    render, render_jacobian, FabricParams, PreparedScene, SensorClamp, CONTINUOUS_COUNT,
+    render, render_cached, render_jacobian, render_jacobian_cached, FabricParams, PreparedScene,
+    SampleGeometry, SensorClamp, CONTINUOUS_COUNT,
 };
 use serde::Serialize;
 
@@ -104,6 +105,8 @@ pub struct Objective {
     /// Normalisers of the colour statistics: the mean level, then the total variance.
     colour_scale: [f64; 2],
     pub render_seed: u64,
+    /// The shading points of the views' samples (all spp and Jacobian spp), made once.
+    geometry: Vec<SampleGeometry>,
 }
 
 /// The crop's colour statistics: the three channel means, then the six entries of the colour
@@ -235,6 +238,16 @@ impl Objective {
         let crop_eps = std::array::from_fn(|c| {
             1e-3 * crop_target[c].iter().sum::<f64>() / crop_target[c].len() as f64 + 1e-12
         });
+        let div = settings.jacobian_spp_divisor.max(1);
+        let mut geometry = Vec::new();
+        for view in [lf, crop] {
+            for spp in [view.spp, (view.spp / div).max(1)] {
+                if geometry.iter().any(|g: &SampleGeometry| g.settings().spp == spp && g.settings().window == view.window) {
+                    continue;
+                }
+                geometry.push(SampleGeometry::new(&scene, &RenderSettings { spp, ..view })?);
+            }
+        }
         Ok(Self {
             scene,
             clamp,
@@ -250,6 +263,7 @@ impl Objective {
             colour_target,
             colour_scale,
             render_seed: seed,
+            geometry,
         })
     }
 
@@ -309,13 +323,21 @@ impl Objective {
         st: &RenderSettings,
         jac: bool,
     ) -> Result<(Vec<[f64; 3]>, Option<PixelJacobians>)> {
+        let unclamped = RenderSettings { clamp: None, ..*st };
+        let cached = self.geometry.iter().find(|g| *g.settings() == unclamped);
         Ok(match (jac, self.settings.precise) {
             (false, false) => {
-                let img = render(p, &self.scene, st, None)?;
+                let img = match cached {
+                    Some(g) => render_cached(p, &self.scene, g, st.clamp)?,
+                    None => render(p, &self.scene, st, None)?,
+                };
                 (img.rgb.iter().map(|v| v.map(|x| x as f64)).collect(), None)
             }
             (true, false) => {
-                let img = render_jacobian(p, &self.scene, st, None)?;
+                let img = match cached {
+                    Some(g) => render_jacobian_cached(p, &self.scene, g, st.clamp)?,
+                    None => render_jacobian(p, &self.scene, st, None)?,
+                };
                 (
                     img.image.rgb.iter().map(|v| v.map(|x| x as f64)).collect(),
                     Some(
@@ -362,9 +384,13 @@ impl Objective {
         }
     }
 
-    /// The texture residuals alone, values only.
-    fn texture_residuals(&self, p: &FabricParams, gain: f64) -> Result<Vec<f64>> {
-        let (v, _) = self.view(p, &self.clamped(&self.crop, gain, false), false)?;
+    /// The texture residuals alone, values only, from 1/`div` of the crop's samples.
+    fn texture_residuals(&self, p: &FabricParams, gain: f64, div: u32) -> Result<Vec<f64>> {
+        let st = RenderSettings {
+            spp: (self.crop.spp / div.max(1)).max(1),
+            ..self.crop
+        };
+        let (v, _) = self.view_with(p, &self.clamped(&st, gain, false), false, 1)?;
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         let mut out = Vec::with_capacity(3 * nb);
@@ -523,7 +549,10 @@ impl Objective {
         terms.total = terms.low_frequency + terms.texture + terms.gain_prior;
 
         // Texture density columns by central differences: a density moves the yarn cells'
-        // boundaries across the crop, and a forward-mode derivative has no boundary term. The
+        // boundaries across the crop, and a forward-mode derivative has no boundary term.
+        // Like the other columns they come from 1/`div` of the samples (the same samples at
+        // both ends, so the difference is smooth): four crop renders at full sampling were
+        // half of an evaluation's samples (docs/results.md). The
         // low-frequency view averages over many cells, where the boundary terms cancel in
         // expectation, and keeps its forward-mode column (see the test below).
         if jac {
@@ -539,7 +568,7 @@ impl Objective {
                     v[pi] = x;
                     let mut q = p.clone();
                     q.set_continuous(&v);
-                    self.texture_residuals(&q, gain)
+                    self.texture_residuals(&q, gain, div)
                 };
                 let (rp, rm) = (at(v0[pi] + h)?, at(v0[pi] - h)?);
                 for (i, (a, b)) in rp.iter().zip(&rm).enumerate() {

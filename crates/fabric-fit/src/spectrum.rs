@@ -11,7 +11,9 @@
 //! density to a fraction of a percent (docs/fit.md).
 
 use crate::fft::power_spectrum_2d;
-use fabric_model::{render, FabricParams, PreparedScene, RenderSettings, Scene, Window};
+use fabric_model::{
+    render, render_cached, FabricParams, PreparedScene, RenderSettings, SampleGeometry, Window,
+};
 use serde::Serialize;
 
 /// Largest patch side (samples).
@@ -139,6 +141,11 @@ pub fn measure(
     lum: &dyn Fn(f64, f64) -> f64,
 ) -> Option<Marginals> {
     let px = patch_pixels(ps, g)?;
+    Some(measure_at(&px, g, lum))
+}
+
+/// [`measure`] at the patch's image positions `px` (from [`patch_pixels`]).
+fn measure_at(px: &[(f64, f64)], g: &PatchGeometry, lum: &dyn Fn(f64, f64) -> f64) -> Marginals {
     let n = g.n;
     let vals: Vec<f64> = px.iter().map(|&(x, y)| lum(x, y)).collect();
     let hann = crate::fft::hann(n);
@@ -172,12 +179,12 @@ pub fn measure(
             }
         }
     }
-    Some(Marginals {
+    Marginals {
         n,
         spacing_mm: g.spacing_mm,
         axes: [s_axis, t_axis],
         power,
-    })
+    }
 }
 
 /// Parabolic interpolation of ln(power) around bin k: the peak's position in bins.
@@ -370,6 +377,33 @@ pub fn estimate_rotation(m: &Marginals) -> (f64, f64) {
     (ang, score(ang) / s0)
 }
 
+/// One sample per pixel over `window`, at its own pixel size.
+fn raster_settings(window: Window, seed: u64) -> RenderSettings {
+    RenderSettings {
+        window,
+        width: (window.x1 - window.x0).round() as u32,
+        height: (window.y1 - window.y0).round() as u32,
+        spp: 1,
+        seed,
+        clamp: None,
+    }
+}
+
+/// The luminance of a render of `window` ([`raster_settings`]).
+fn raster_of(img: &fabric_model::Image, window: Window) -> Raster {
+    Raster {
+        x0: window.x0,
+        y0: window.y0,
+        width: img.width as usize,
+        height: img.height as usize,
+        lum: img
+            .rgb
+            .iter()
+            .map(|p| crate::photo::luminance(*p))
+            .collect(),
+    }
+}
+
 /// Luminance of a linear-RGB render over a window, for [`measure`].
 pub fn render_raster(
     params: &FabricParams,
@@ -377,48 +411,47 @@ pub fn render_raster(
     window: Window,
     seed: u64,
 ) -> Option<Raster> {
-    let (w, h) = (
-        (window.x1 - window.x0).round() as u32,
-        (window.y1 - window.y0).round() as u32,
-    );
-    let st = RenderSettings {
-        window,
-        width: w,
-        height: h,
-        spp: 1,
-        seed,
-        clamp: None,
-    };
-    let img = render(params, ps, &st, None).ok()?;
-    Some(Raster {
-        x0: window.x0,
-        y0: window.y0,
-        width: w as usize,
-        height: h as usize,
-        lum: img
-            .rgb
-            .iter()
-            .map(|p| crate::photo::luminance(*p))
-            .collect(),
-    })
+    let img = render(params, ps, &raster_settings(window, seed), None).ok()?;
+    Some(raster_of(&img, window))
 }
 
-/// The candidate's own spectrum over the same patch: rendered under the scene turned by the
-/// patch's rotation, and read through the same geometry as the photo.
-fn model_marginals(
-    params: &FabricParams,
-    ps: &PreparedScene,
-    g: &PatchGeometry,
-) -> Option<Marginals> {
-    let mut scene: Scene = ps.scene.clone();
-    let (fabric_model::scene::Surface::Cylinder { rotation_deg, .. }
-    | fabric_model::scene::Surface::Plane { rotation_deg, .. }) = &mut scene.surface;
-    *rotation_deg += g.rotation_deg;
-    let rotated = scene.prepare().ok()?;
-    let mut g0 = *g;
-    g0.rotation_deg = 0.0;
-    let raster = render_raster(params, &rotated, g.window, 7)?;
-    measure(&rotated, &g0, &|x, y| raster.bilinear(x, y))
+/// The candidates' side of the spectrum: the patch rendered under the scene turned by the
+/// patch's rotation, and read through the same geometry as the photo. Its samples' shading
+/// points and the patch's image positions are made once, for the dozen renders of each
+/// candidate (the wide match, the octave check's nine lattices, the narrow matches).
+pub struct ModelPatch {
+    scene: PreparedScene,
+    geometry: SampleGeometry,
+    /// The patch at rotation 0 in the turned scene, and its image positions.
+    patch: PatchGeometry,
+    pixels: Vec<(f64, f64)>,
+}
+
+impl ModelPatch {
+    pub fn new(ps: &PreparedScene, g: &PatchGeometry) -> Option<Self> {
+        let scene = crate::fit::with_rotation(&ps.scene, g.rotation_deg)
+            .prepare()
+            .ok()?;
+        let mut patch = *g;
+        patch.rotation_deg = 0.0;
+        let pixels = patch_pixels(&scene, &patch)?;
+        let geometry = SampleGeometry::new(&scene, &raster_settings(g.window, 7)).ok()?;
+        Some(Self {
+            scene,
+            geometry,
+            patch,
+            pixels,
+        })
+    }
+
+    /// The candidate's own spectrum over the patch.
+    fn marginals(&self, params: &FabricParams) -> Option<Marginals> {
+        let img = render_cached(params, &self.scene, &self.geometry, None).ok()?;
+        let raster = raster_of(&img, self.patch.window);
+        Some(measure_at(&self.pixels, &self.patch, &|x, y| {
+            raster.bilinear(x, y)
+        }))
+    }
 }
 
 /// What the spectrum said about one candidate.
@@ -434,12 +467,11 @@ pub struct DensityEstimate {
 /// under the scene, and scale them by the photo/model spectral ratio of each axis.
 pub fn estimate_densities(
     params: &FabricParams,
-    ps: &PreparedScene,
-    g: &PatchGeometry,
+    patch: &ModelPatch,
     photo: &Marginals,
     ratio_range: (f64, f64),
 ) -> Option<DensityEstimate> {
-    let model = model_marginals(params, ps, g)?;
+    let model = patch.marginals(params)?;
     let prior = ratio_range.0 * ratio_range.1 > 0.9 && ratio_range.0 * ratio_range.1 < 1.1;
     let (rs, cs) = match_axis(&photo.axes[0], &model.axes[0], ratio_range, prior)?;
     let (rt, ct) = match_axis(&photo.axes[1], &model.axes[1], ratio_range, prior)?;
@@ -481,11 +513,10 @@ fn peak_map(m: &Marginals) -> Vec<f64> {
 /// the octave where the per-axis marginals cannot.
 pub fn lattice_match(
     params: &FabricParams,
-    ps: &PreparedScene,
-    g: &PatchGeometry,
+    patch: &ModelPatch,
     photo_peaks: &[f64],
 ) -> Option<f64> {
-    let model = model_marginals(params, ps, g)?;
+    let model = patch.marginals(params)?;
     let (a, b) = (photo_peaks, peak_map(&model));
     let n = model.n as i64;
     let (lo, hi) = (3.0, n as f64 * 0.45);
@@ -519,8 +550,7 @@ pub const MEASURABLE_DENSITY: (f64, f64) = (36.0, 400.0);
 /// could be matched.
 pub fn fit_densities(
     p: &mut FabricParams,
-    ps: &PreparedScene,
-    g: &PatchGeometry,
+    patch: &ModelPatch,
     photo: &Marginals,
     held: [bool; 2],
     wide: (f64, f64),
@@ -541,13 +571,13 @@ pub fn fit_densities(
     if !held[1] {
         p.weft.density = p.weft.density.clamp(45.0, 335.0);
     }
-    let mut est = estimate_densities(p, ps, g, photo, wide);
+    let mut est = estimate_densities(p, patch, photo, wide);
     if let Some(e) = &est {
         apply(p, e);
     }
-    *p = octave_check(p, ps, g, photo, held, &valid);
+    *p = octave_check(p, patch, photo, held, &valid);
     for _ in 0..2 {
-        if let Some(e) = estimate_densities(p, ps, g, photo, (0.9, 1.1)) {
+        if let Some(e) = estimate_densities(p, patch, photo, (0.9, 1.1)) {
             apply(p, &e);
             est = Some(e);
         }
@@ -561,8 +591,7 @@ pub fn fit_densities(
 /// per axis ([`lattice_match`]); a held axis stays.
 fn octave_check(
     p: &FabricParams,
-    ps: &PreparedScene,
-    g: &PatchGeometry,
+    patch: &ModelPatch,
     photo: &Marginals,
     held: [bool; 2],
     valid: &dyn Fn(f64) -> bool,
@@ -584,7 +613,7 @@ fn octave_check(
             if !valid(q.warp.density) || !valid(q.weft.density) {
                 continue;
             }
-            if let Some(c) = lattice_match(&q, ps, g, &photo_peaks) {
+            if let Some(c) = lattice_match(&q, patch, &photo_peaks) {
                 if c > best.0 + 1e-9 {
                     best = (c, q);
                 }
@@ -675,7 +704,8 @@ mod tests {
             let mut start = FabricParams::defaults(PatternSpec::Builtin(pattern));
             start.warp.density = warp * 0.8;
             start.weft.density = weft * 1.2;
-            let e = estimate_densities(&start, &ps, &g, &m, (0.6, 1.6)).unwrap();
+            let model = ModelPatch::new(&ps, &g).unwrap();
+            let e = estimate_densities(&start, &model, &m, (0.6, 1.6)).unwrap();
             let (ew, et) = (e.warp_density / warp - 1.0, e.weft_density / weft - 1.0);
             eprintln!(
                 "{pattern:?}: warp {:+.3}% weft {:+.3}% {:?}",

@@ -120,23 +120,100 @@ struct PixelOut {
     d: [[f64; CONTINUOUS_COUNT]; 3],
 }
 
+/// The shading point of sample `i` of output pixel (ix, iy), `None` where it misses the
+/// fabric: everything about a sample that the fabric's parameters do not change.
+fn sample_point(
+    scene: &PreparedScene,
+    st: &RenderSettings,
+    sampler: &PixelSampler,
+    ix: u32,
+    iy: u32,
+    i: u32,
+) -> Option<ShadingPoint> {
+    let w = &st.window;
+    let sx = (w.x1 - w.x0) / st.width as f64;
+    let sy = (w.y1 - w.y0) / st.height as f64;
+    let im = &scene.scene.image;
+    let (u, v) = sampler.sample(i);
+    let px = w.x0 + (ix as f64 + u) * sx;
+    let py = w.y0 + (iy as f64 + v) * sy;
+    let hit = scene.hit(scene.ray(px, py))?;
+    let to_light = scene.light_pos - hit.position;
+    let d2 = to_light.length_squared();
+    let mut irradiance = im.exposure * scene.scene.light.intensity / d2;
+    if let Some(s) = im.vignette_sigma_px {
+        let (cx, cy) = (scene.width() as f64 * 0.5, scene.height() as f64 * 0.5);
+        irradiance *= (-0.5 / (s * s) * ((px - cx).powi(2) + (py - cy).powi(2))).exp();
+    }
+    Some(ShadingPoint {
+        s_mm: hit.s_mm,
+        t_mm: hit.t_mm,
+        wi: hit.to_local(to_light / d2.sqrt()),
+        wo: hit.to_local((scene.camera_pos - hit.position).normalize()),
+        irradiance,
+    })
+}
+
+/// The shading points of every sample of a view, computed once: a fit renders the same
+/// views of the same scene hundreds of times with other parameters, and the camera ray,
+/// the surface hit and the light and view directions were a quarter of each render
+/// (docs/results.md). Rendering through it gives the same pixels as rendering directly.
+pub struct SampleGeometry {
+    /// The view (its clamp is not part of the geometry: it is given per render).
+    settings: RenderSettings,
+    /// `settings.spp` points per pixel, pixels row-major; `None` for a sample that misses.
+    points: Vec<Option<ShadingPoint>>,
+}
+
+impl SampleGeometry {
+    pub fn new(scene: &PreparedScene, st: &RenderSettings) -> Result<Self, ModelError> {
+        st.validate()?;
+        let (w, n) = (st.width, st.spp);
+        let points = (0..st.height)
+            .into_par_iter()
+            .flat_map_iter(|iy| {
+                (0..w).flat_map(move |ix| {
+                    let sampler = PixelSampler::new(st.seed, ix, iy, n);
+                    (0..n).map(move |i| sample_point(scene, st, &sampler, ix, iy, i))
+                })
+            })
+            .collect();
+        Ok(Self {
+            settings: RenderSettings { clamp: None, ..*st },
+            points,
+        })
+    }
+
+    /// The view it was made for (without a clamp).
+    pub fn settings(&self) -> &RenderSettings {
+        &self.settings
+    }
+
+    fn pixel(&self, ix: u32, iy: u32) -> &[Option<ShadingPoint>] {
+        let n = self.settings.spp as usize;
+        let k = (iy as usize * self.settings.width as usize + ix as usize) * n;
+        &self.points[k..k + n]
+    }
+}
+
+/// Where a render's samples come from: computed as it goes, or a view's cached geometry.
+#[derive(Clone, Copy)]
+enum Samples<'a> {
+    Direct(&'a PreparedScene),
+    Cached(&'a SampleGeometry),
+}
+
 /// Render one pixel at output position (ix, iy).
 fn render_pixel<R: Partials>(
     sh: &Shader<R>,
     scene: &PreparedScene,
+    samples: Samples,
     st: &RenderSettings,
     ix: u32,
     iy: u32,
     cache: &mut NoiseCache,
 ) -> PixelOut {
-    let w = &st.window;
-    let sx = (w.x1 - w.x0) / st.width as f64;
-    let sy = (w.y1 - w.y0) / st.height as f64;
     let im = &scene.scene.image;
-    let (cx, cy) = (scene.width() as f64 * 0.5, scene.height() as f64 * 0.5);
-    let vignette = im.vignette_sigma_px.map(|s| -0.5 / (s * s));
-    let gain = im.exposure * scene.scene.light.intensity;
-    let sampler = PixelSampler::new(st.seed, ix, iy, st.spp);
     let n = st.spp;
     let sample_clamp = st.clamp.filter(|c| c.per_sample).map(|c| c.level);
     // The pixel's clamps, strictest first: this render's own (per pixel), then the scene's.
@@ -151,28 +228,9 @@ fn render_pixel<R: Partials>(
         d: [[0.0; CONTINUOUS_COUNT]; 3],
     };
     let mut hits = 0u32;
-    for i in 0..n {
-        let (u, v) = sampler.sample(i);
-        let px = w.x0 + (ix as f64 + u) * sx;
-        let py = w.y0 + (iy as f64 + v) * sy;
-        let Some(hit) = scene.hit(scene.ray(px, py)) else {
-            continue;
-        };
+    let mut add = |pt: &ShadingPoint| {
         hits += 1;
-        let to_light = scene.light_pos - hit.position;
-        let d2 = to_light.length_squared();
-        let mut irradiance = gain / d2;
-        if let Some(k) = vignette {
-            irradiance *= (k * ((px - cx).powi(2) + (py - cy).powi(2))).exp();
-        }
-        let pt = ShadingPoint {
-            s_mm: hit.s_mm,
-            t_mm: hit.t_mm,
-            wi: hit.to_local(to_light / d2.sqrt()),
-            wo: hit.to_local((scene.camera_pos - hit.position).normalize()),
-            irradiance,
-        };
-        let (kind, rgb) = shade(sh, &pt, cache);
+        let (kind, rgb) = shade(sh, pt, cache);
         // Only a Jacobian render scatters partials: value renders skip the table.
         let map = (R::COUNT > 0).then(|| local_to_global(kind));
         for c in 0..3 {
@@ -188,6 +246,17 @@ fn render_pixel<R: Partials>(
                 }
             }
         }
+    };
+    match samples {
+        Samples::Direct(scene) => {
+            let sampler = PixelSampler::new(st.seed, ix, iy, n);
+            for i in 0..n {
+                if let Some(pt) = sample_point(scene, st, &sampler, ix, iy, i) {
+                    add(&pt);
+                }
+            }
+        }
+        Samples::Cached(g) => g.pixel(ix, iy).iter().flatten().for_each(&mut add),
     }
     let inv = 1.0 / n as f64;
     out.coverage = hits as f64 * inv;
@@ -227,9 +296,11 @@ fn prepare<R: Partials>(
 
 /// Render into preallocated row-major buffers, one rayon task per row. `jacobian`, when
 /// given, receives ∂pixel/∂θ (R must then carry partials).
+#[allow(clippy::too_many_arguments)]
 fn render_into<R: Partials>(
     sh: &Shader<R>,
     scene: &PreparedScene,
+    samples: Samples,
     st: &RenderSettings,
     progress: Progress,
     rgb: &mut [[f32; 3]],
@@ -243,7 +314,7 @@ fn render_into<R: Partials>(
                mut jac: Option<&mut [[[f32; CONTINUOUS_COUNT]; 3]]>| {
         let mut cache = NoiseCache::default();
         for ix in 0..w {
-            let p = render_pixel(sh, scene, st, ix as u32, iy as u32, &mut cache);
+            let p = render_pixel(sh, scene, samples, st, ix as u32, iy as u32, &mut cache);
             rgb[ix] = p.value.map(|v| v as f32);
             cov[ix] = p.coverage as f32;
             if let Some(j) = jac.as_deref_mut() {
@@ -283,18 +354,7 @@ pub fn render(
     st: &RenderSettings,
     progress: Progress,
 ) -> Result<Image, ModelError> {
-    let sh = prepare::<f32>(params, st)?;
-    let mut img = blank_image(st);
-    render_into(
-        &sh,
-        scene,
-        st,
-        progress,
-        &mut img.rgb,
-        &mut img.coverage,
-        None,
-    );
-    Ok(img)
+    render_values(params, scene, Samples::Direct(scene), st, progress)
 }
 
 /// Render values and ∂pixel/∂θ for every continuous parameter (f32 dual numbers).
@@ -304,12 +364,73 @@ pub fn render_jacobian(
     st: &RenderSettings,
     progress: Progress,
 ) -> Result<JacobianImage, ModelError> {
+    render_values_and_jacobian(params, scene, Samples::Direct(scene), st, progress)
+}
+
+/// [`render`] of `geometry`'s view (made from `scene`), with the sensor clamp `clamp`.
+pub fn render_cached(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    geometry: &SampleGeometry,
+    clamp: Option<SensorClamp>,
+) -> Result<Image, ModelError> {
+    let st = RenderSettings {
+        clamp,
+        ..geometry.settings
+    };
+    render_values(params, scene, Samples::Cached(geometry), &st, None)
+}
+
+/// [`render_jacobian`] of `geometry`'s view (made from `scene`), with the sensor clamp `clamp`.
+pub fn render_jacobian_cached(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    geometry: &SampleGeometry,
+    clamp: Option<SensorClamp>,
+) -> Result<JacobianImage, ModelError> {
+    let st = RenderSettings {
+        clamp,
+        ..geometry.settings
+    };
+    render_values_and_jacobian(params, scene, Samples::Cached(geometry), &st, None)
+}
+
+fn render_values(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    samples: Samples,
+    st: &RenderSettings,
+    progress: Progress,
+) -> Result<Image, ModelError> {
+    let sh = prepare::<f32>(params, st)?;
+    let mut img = blank_image(st);
+    render_into(
+        &sh,
+        scene,
+        samples,
+        st,
+        progress,
+        &mut img.rgb,
+        &mut img.coverage,
+        None,
+    );
+    Ok(img)
+}
+
+fn render_values_and_jacobian(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    samples: Samples,
+    st: &RenderSettings,
+    progress: Progress,
+) -> Result<JacobianImage, ModelError> {
     let sh = prepare::<Dual32<LOCAL_COUNT>>(params, st)?;
     let mut image = blank_image(st);
     let mut jacobian = vec![[[0.0; CONTINUOUS_COUNT]; 3]; image.rgb.len()];
     render_into(
         &sh,
         scene,
+        samples,
         st,
         progress,
         &mut image.rgb,
@@ -332,7 +453,9 @@ fn render_pixels_f64<R: Partials>(
             let mut cache = NoiseCache::default();
             let sh = &sh;
             (0..st.width)
-                .map(move |ix| render_pixel(sh, scene, st, ix, iy, &mut cache))
+                .map(move |ix| {
+                    render_pixel(sh, scene, Samples::Direct(scene), st, ix, iy, &mut cache)
+                })
                 .collect::<Vec<_>>()
         })
         .collect())
@@ -393,6 +516,43 @@ mod tests {
         assert_eq!(a, b);
         let c = render(&p, &sc, &RenderSettings { seed: 8, ..st }, None).unwrap();
         assert_ne!(a.rgb, c.rgb);
+    }
+
+    /// Through a view's cached geometry, values and Jacobians are the direct render's, bit
+    /// for bit, with and without a clamp.
+    #[test]
+    fn cached_geometry_renders_the_same_pixels() {
+        let p = FabricParams::example_twill();
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        let st = RenderSettings {
+            window: Window {
+                x0: 100.0,
+                y0: 80.0,
+                x1: 400.0,
+                y1: 380.0,
+            },
+            ..small(&sc, 24, 5)
+        };
+        let g = SampleGeometry::new(&sc, &st).unwrap();
+        for clamp in [
+            None,
+            Some(SensorClamp {
+                level: 0.2,
+                per_sample: true,
+            }),
+        ] {
+            let st = RenderSettings { clamp, ..st };
+            assert_eq!(
+                render(&p, &sc, &st, None).unwrap(),
+                render_cached(&p, &sc, &g, clamp).unwrap()
+            );
+            let (a, b) = (
+                render_jacobian(&p, &sc, &st, None).unwrap(),
+                render_jacobian_cached(&p, &sc, &g, clamp).unwrap(),
+            );
+            assert_eq!(a.image, b.image);
+            assert_eq!(a.jacobian, b.jacobian);
+        }
     }
 
     /// A per-sample clamp averages clamped samples (never above the level, below the
