@@ -290,45 +290,23 @@ fn write_results(
         serde_json::to_string_pretty(&report)? + "\n",
     )?;
     let ps = res.scene.prepare()?;
-    let preview = render_preview(&res.params, &ps, seed)?;
+    let preview = &res.preview;
     io::write_png(
-        &preview,
+        preview,
         ps.scene.image.encoding,
         false,
         &dir.join("render.png"),
     )?;
     let crop = render_crop(&res.params, &ps, COMPARE_CROP.min(photo.side), seed)?;
-    let cmp = comparison(photo, &preview, &crop, ps.scene.image.encoding);
+    let cmp = comparison(photo, preview, &crop, ps.scene.image.encoding);
     io::write_rgb_png(&cmp, &dir.join("compare.png"))?;
     let lattice = crate::plot::lattice_overlay(photo, &ps, &res.params, ps.scene.image.encoding);
     io::write_rgb_png(&lattice, &dir.join("lattice.png"))?;
     Ok(())
 }
 
-/// The side of `render.png`: a preview, the photo's resolution up to this. Rendering and
-/// encoding the full 3072² took 5.4 s of a 45 s command (docs/results.md);
-/// `fabricfit render params.json --scene scene.json` renders it at the photo's own size.
-pub const PREVIEW_SIDE: u32 = 1024;
-
 /// Photo pixels of the centre crop magnified in `compare.png`'s bottom row.
 const COMPARE_CROP: u32 = 128;
-
-/// The fit's render of the whole view at (at most) [`PREVIEW_SIDE`]², each pixel averaging
-/// the photo pixels it covers.
-fn render_preview(
-    params: &FabricParams,
-    ps: &fabric_model::PreparedScene,
-    seed: u64,
-) -> Result<fabric_model::Image> {
-    let mut st = RenderSettings::full(ps, 4, seed);
-    let side = ps.width().max(ps.height());
-    if side > PREVIEW_SIDE {
-        let k = PREVIEW_SIDE as f64 / side as f64;
-        st.width = ((ps.width() as f64 * k).round() as u32).max(1);
-        st.height = ((ps.height() as f64 * k).round() as u32).max(1);
-    }
-    Ok(render(params, ps, &st, None)?)
-}
 
 /// The centre `crop`² pixels of the view at the photo's resolution.
 fn render_crop(

@@ -31,8 +31,8 @@ use fabric_data::image_io::encode;
 use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS};
 use fabric_model::params::{PatternSpec, MAX_NOISE_LEVEL};
 use fabric_model::scene::Surface;
-use fabric_model::{render, FabricParams, PreparedScene, RenderSettings, Scene, SensorClamp};
-use fabric_model::{BuiltinPattern, Window, CONTINUOUS_COUNT};
+use fabric_model::{render, FabricParams, PreparedScene, RenderSettings, Scene};
+use fabric_model::{BuiltinPattern, CONTINUOUS_COUNT};
 use fabric_net::Predictor;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -133,6 +133,8 @@ pub struct FitResult {
     /// `fabricfit render params.json --scene scene.json` reproduces the fit.
     pub scene: Scene,
     pub report: Report,
+    /// The answer's render of the whole view, at most [`PREVIEW_SIDE`]² (`render.png`).
+    pub preview: fabric_model::Image,
 }
 
 /// Weight of FabricNet's pattern probability against the loss when candidates are compared
@@ -375,7 +377,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
 
     let mut out_scene = fit_scene.clone();
     out_scene.image.exposure *= chosen.gain;
-    let mut quality = timed(
+    let (mut quality, preview) = timed(
         &mut log,
         |t| &mut t.quality_s,
         |_| quality(photo, &out_scene.prepare()?, &chosen.params, opts.seed),
@@ -428,6 +430,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         },
         params,
         scene: out_scene,
+        preview,
     })
 }
 
@@ -1075,34 +1078,67 @@ fn colour_from_photo(objective: &Objective, p: &mut FabricParams) {
     }
 }
 
-/// Stage 10: photo and render compared: SSIM of the whole view and of the crop,
-/// phase-tolerant measures, and the poor-fit rule.
-fn quality(photo: &Photo, ps: &PreparedScene, params: &FabricParams, seed: u64) -> Result<Quality> {
-    let enc = ps.scene.image.encoding;
-    let side = photo.side;
-    let display = |p: [f32; 3]| encode(luminance(p.map(|v| v.clamp(0.0, 1.0))), enc) as f64;
-    // Whole view, 128², on fully covered pixels; 256 spp so that the render is as smooth as
-    // the photo's area average (16 spp leaves ~13 % noise, which SSIM would count), each
-    // sample saturating as a sensor pixel of the photo does.
-    let n = 128u32;
+/// The side of the whole-view preview (`render.png`): the photo's resolution up to this.
+/// Rendering and encoding the full 3072² took 5.4 s of a 45 s command (docs/results.md);
+/// `fabricfit render params.json --scene scene.json` renders it at the photo's own size.
+pub const PREVIEW_SIDE: u32 = 1024;
+
+/// Side of the whole-view comparison of [`quality`], and the samples behind each of its
+/// pixels: 256, so that the render is as smooth as the photo's area average (16 leave ~13 %
+/// noise, which SSIM would count).
+const QUALITY_SIDE: u32 = 128;
+const QUALITY_SAMPLES: u32 = 256;
+
+/// The answer's render of the whole view at (at most) [`PREVIEW_SIDE`]², with enough samples
+/// per pixel that its [`QUALITY_SIDE`]² average has [`QUALITY_SAMPLES`] behind each pixel.
+/// The scene's sensor clamp acts on each sample, each standing for one of the photo's finer
+/// pixels, so that a preview pixel is what the photo's pixels average to.
+pub fn render_preview(params: &FabricParams, ps: &PreparedScene, seed: u64) -> Result<fabric_model::Image> {
+    let side = ps.width().max(ps.height());
+    let k = (PREVIEW_SIDE as f64 / side as f64).min(1.0);
+    let (w, h) = (
+        ((ps.width() as f64 * k).round() as u32).max(1),
+        ((ps.height() as f64 * k).round() as u32).max(1),
+    );
+    let per_pixel = (QUALITY_SIDE as f64 / w.max(h) as f64).powi(2) * QUALITY_SAMPLES as f64;
     let st = RenderSettings {
-        window: Window::full(ps),
-        width: n,
-        height: n,
-        spp: 256,
-        seed,
-        clamp: ps.scene.image.clamp.map(|level| SensorClamp {
+        width: w,
+        height: h,
+        clamp: ps.scene.image.clamp.map(|level| fabric_model::SensorClamp {
             level,
             per_sample: true,
         }),
+        ..RenderSettings::full(ps, (per_pixel.ceil() as u32).max(4), seed)
     };
-    let img = render(params, ps, &st, None)?;
-    let mask: Vec<bool> = img.coverage.iter().map(|&c| c >= 1.0).collect();
+    Ok(render(params, ps, &st, None)?)
+}
+
+/// Stage 10: photo and render compared: SSIM of the whole view and of the crop,
+/// phase-tolerant measures, and the poor-fit rule; and the preview they were measured on.
+fn quality(
+    photo: &Photo,
+    ps: &PreparedScene,
+    params: &FabricParams,
+    seed: u64,
+) -> Result<(Quality, fabric_model::Image)> {
+    let enc = ps.scene.image.encoding;
+    let side = photo.side;
+    let display = |p: [f32; 3]| encode(luminance(p.map(|v| v.clamp(0.0, 1.0))), enc) as f64;
+    // Whole view, on fully covered pixels: the preview, area-averaged as the photo is.
+    let n = QUALITY_SIDE;
+    let preview = render_preview(params, ps, seed)?;
+    let whole = |rgb: Vec<[f32; 3]>| {
+        let s = preview.width as f64;
+        Photo::from_linear(preview.width, rgb).area_resample([0.0, 0.0, s, s], n)
+    };
+    let img_rgb = whole(preview.rgb.clone());
+    let coverage = whole(preview.coverage.iter().map(|&c| [c; 3]).collect());
+    let mask: Vec<bool> = coverage.iter().map(|c| c[0] >= 1.0 - 1e-4).collect();
     let photo_whole = photo.area_resample([0.0, 0.0, side as f64, side as f64], n);
     let pw: Vec<f64> = photo_whole.iter().map(|&p| display(p)).collect();
-    let rw: Vec<f64> = img.rgb.iter().map(|&p| display(p)).collect();
+    let rw: Vec<f64> = img_rgb.iter().map(|&p| display(p)).collect();
     let ssim_whole = ssim(&pw, &rw, n as usize, n as usize, Some(&mask));
-    let residual_over_contrast = residual_over_contrast(&photo_whole, &img.rgb, &mask);
+    let residual_over_contrast = residual_over_contrast(&photo_whole, &img_rgb, &mask);
     // Crop, full resolution.
     let c = 128u32.min(side);
     let win = crop_window(side, c);
@@ -1146,7 +1182,7 @@ fn quality(photo: &Photo, ps: &PreparedScene, params: &FabricParams, seed: u64) 
             POOR_SPECTRUM_CORRELATION
         )
     });
-    Ok(Quality {
+    let q = Quality {
         ssim_whole,
         ssim_crop,
         ssim_crop_best_shift,
@@ -1155,7 +1191,8 @@ fn quality(photo: &Photo, ps: &PreparedScene, params: &FabricParams, seed: u64) 
         poor,
         lattice_found: true,
         warning,
-    })
+    };
+    Ok((q, preview))
 }
 
 /// RMS of render − photo over the masked pixels (linear RGB), over the photo's RMS deviation
