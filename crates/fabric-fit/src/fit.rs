@@ -335,12 +335,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     );
     let kept = keep_candidates(&objective, &layout, &starts, from_net, plan.candidates);
 
-    let mut results = Vec::new();
-    for (i, start_loss) in kept {
-        results.push(refine_candidate(
-            &objective, &layout, &starts[i], start_loss, opts, &plan, &mut log,
-        )?);
-    }
+    let results = refine_candidates(&objective, &layout, &starts, kept, opts, &plan, &mut log)?;
     let (chosen, candidates) = choose(results, opts.no_refine);
 
     let held_given: Vec<Held> = opts
@@ -680,20 +675,81 @@ fn keep_candidates(
     scored
 }
 
-/// Stage 6: refine one candidate, search the noise level Q on the budget's grid (unless
-/// given), and polish at the chosen Q.
-fn refine_candidate(
+/// A candidate between the two halves of stage 6: its start, and where the noise-level
+/// search and the short runs left it.
+struct Head<'s> {
+    start: &'s Start,
+    start_loss: f64,
+    refined: Refined,
+}
+
+/// The candidate's score against the others: the loss as a negative log-likelihood at
+/// temperature [`PATTERN_TEMPERATURE`], FabricNet's probability as the prior.
+fn score(loss: f64, probability: Option<f64>) -> f64 {
+    loss - PATTERN_TEMPERATURE * probability.map_or(0.0, |p| p.max(1e-6).ln())
+}
+
+/// The lowest score `head` could still reach: a perfect fit's, its prior alone.
+fn best_possible_score(head: &Head) -> f64 {
+    score(0.0, head.start.probability)
+}
+
+/// Stage 6: refine every kept candidate (Gauss–Newton or L-BFGS), in two halves: the noise
+/// level and the short runs for all ([`refine_head`]), then the full refinement and the
+/// polish ([`refine_tail`]) for those that can still win. A candidate whose prior alone
+/// scores worse than another's score after its short runs is not refined further: the
+/// refinement only lowers a loss, so it could not have been chosen ([`choose`]), and the
+/// choice is the same as if it had been (it was a third of a fit's time, docs/results.md).
+fn refine_candidates(
     objective: &Objective,
     layout: &Layout,
-    start: &Start,
-    start_loss: f64,
+    starts: &[Start],
+    kept: Vec<(usize, f64)>,
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
-) -> Result<(Refined, CandidateReport)> {
-    let name = start.params.pattern.name();
+) -> Result<Vec<(Refined, CandidateReport)>> {
+    let mut heads = Vec::new();
+    for (i, start_loss) in kept {
+        let refined = refine_head(objective, layout, &starts[i], start_loss, opts, plan, log)?;
+        heads.push(Head {
+            start: &starts[i],
+            start_loss,
+            refined,
+        });
+    }
+    let bar = heads
+        .iter()
+        .map(|h| score(h.refined.terms.total, h.start.probability))
+        .fold(f64::INFINITY, f64::min);
+    let mut out = Vec::new();
+    for h in heads {
+        let pruned = !opts.no_refine && best_possible_score(&h) > bar;
+        let r = if opts.no_refine || pruned {
+            h.refined
+        } else {
+            refine_tail(objective, layout, h.start, h.refined, opts, plan, log)?
+        };
+        let report = CandidateReport {
+            pattern: h.start.params.pattern.name().to_string(),
+            probability: h.start.probability,
+            spectrum: h.start.spectrum.clone(),
+            start_loss: h.start_loss,
+            final_loss: r.terms,
+            noise_level: r.params.noise_level,
+            iterations: r.iterations,
+            evaluations: r.evaluations,
+            pruned,
+        };
+        out.push((r, report));
+    }
+    Ok(out)
+}
+
+/// A progress callback for the refinement of `name`.
+fn refine_progress<'a>(log: &Log<'a>, name: &'a str) -> impl Fn(usize, f64) + 'a {
     let progress = log.progress;
-    let cb = move |n: usize, l: f64| {
+    move |n: usize, l: f64| {
         if let Some(f) = progress {
             f(&Progress {
                 stage: "refine",
@@ -702,22 +758,35 @@ fn refine_candidate(
                 loss: l,
             });
         }
-    };
-    // The refinement holds the gain at the scene's calibration (1) and only the polish frees
-    // it: fitted from the start, the gain drifted to 1.1–1.6 with darker albedos on most
-    // held-out photos, a trap the polish does not leave (docs/fit.md §5).
-    let refine_layout = Layout {
+    }
+}
+
+/// The refinement holds the gain at the scene's calibration (1) and only the polish frees
+/// it: fitted from the start, the gain drifted to 1.1–1.6 with darker albedos on most
+/// held-out photos, a trap the polish does not leave (docs/fit.md §5).
+fn without_gain(layout: &Layout) -> Layout {
+    Layout {
         gain: false,
         ..layout.clone()
-    };
-    let polish_layout = layout;
-    let layout = &refine_layout;
+    }
+}
+
+/// Stage 6a: the noise level Q chosen at the start's parameters (unless given), and short
+/// runs at it and at the start's own Q (FabricNet's): FabricNet's Q is often 3–5 off, and
+/// the refinement adapts the other parameters to the Q it starts at, after which no search
+/// at the refined parameters finds the truth's Q again; the start's parameters are adapted
+/// to no Q (docs/fit.md §5). With `--no-refine`, the start itself.
+fn refine_head(
+    objective: &Objective,
+    layout: &Layout,
+    start: &Start,
+    start_loss: f64,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<Refined> {
+    let layout = &without_gain(layout);
     let mut start_params = start.params.clone();
-    // Short runs at the plan's levels and at the start's own Q (FabricNet's), beside the Q
-    // chosen at the start's parameters: FabricNet's Q is often 3–5 off, and the refinement
-    // adapts the other parameters to the Q it starts at, after which no search at the refined
-    // parameters finds the truth's Q again; the start's parameters are adapted to no Q
-    // (docs/fit.md §5).
     let mut run_levels: Vec<i64> = plan.start_noise_levels.iter().map(|&q| q as i64).collect();
     run_levels.push(start.params.noise_level);
     if opts.noise_level.is_none() && !opts.no_refine && !plan.start_noise_grid.is_empty() {
@@ -740,81 +809,83 @@ fn refine_candidate(
         )?;
     }
     let at_start = refine(objective, layout, &start_params, 1.0, opts.method, 0, None)?;
-    let mut r = if opts.no_refine {
-        at_start
-    } else {
-        // The best short run continues, so that its own chain gets the plan's iterations.
-        let (head, rest) = if opts.noise_level.is_none() {
-            let head = timed(
-                log,
-                |t| &mut t.noise_search_s,
-                |_| noise_level_runs(objective, layout, at_start, &run_levels, opts.method, plan),
-            )?;
-            (head, plan.iterations.saturating_sub(plan.start_iterations))
-        } else {
-            (at_start, plan.iterations)
-        };
-        let t = Instant::now();
-        let tail = refine(
-            objective,
-            layout,
-            &head.params,
-            head.gain,
-            opts.method,
-            rest,
-            Some(&cb),
-        )?;
-        log.timings.refine_s += t.elapsed().as_secs_f64();
-        merge(head, tail)
-    };
-    if !opts.no_refine {
-        let best_q = if opts.noise_level.is_some() {
-            r.params.noise_level
-        } else {
-            timed(
-                log,
-                |t| &mut t.noise_search_s,
-                |log| {
-                    let grid = &plan.noise_levels;
-                    search_noise_level(
-                        objective,
-                        layout,
-                        &r.params,
-                        r.gain,
-                        r.terms.total,
-                        grid,
-                        name,
-                        log,
-                    )
-                },
-            )?
-        };
-        let t = Instant::now();
-        let mut p = r.params.clone();
-        p.noise_level = best_q;
-        let polished = refine(
-            objective,
-            polish_layout,
-            &p,
-            r.gain,
-            opts.method,
-            plan.polish_iterations,
-            Some(&cb),
-        )?;
-        r = merge(r, polished);
-        log.timings.refine_s += t.elapsed().as_secs_f64();
+    if opts.no_refine || opts.noise_level.is_some() {
+        return Ok(at_start);
     }
-    let report = CandidateReport {
-        pattern: name.to_string(),
-        probability: start.probability,
-        spectrum: start.spectrum.clone(),
-        start_loss,
-        final_loss: r.terms,
-        noise_level: r.params.noise_level,
-        iterations: r.iterations,
-        evaluations: r.evaluations,
+    timed(
+        log,
+        |t| &mut t.noise_search_s,
+        |_| noise_level_runs(objective, layout, at_start, &run_levels, opts.method, plan),
+    )
+}
+
+/// Stage 6b: the best short run continued for the rest of the plan's iterations, Q searched
+/// again at the refined parameters (unless given), and a polish with the gain free.
+fn refine_tail(
+    objective: &Objective,
+    layout: &Layout,
+    start: &Start,
+    head: Refined,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<Refined> {
+    let name = start.params.pattern.name();
+    let cb = refine_progress(log, name);
+    let refine_layout = without_gain(layout);
+    let rest = if opts.noise_level.is_none() {
+        plan.iterations.saturating_sub(plan.start_iterations)
+    } else {
+        plan.iterations
     };
-    Ok((r, report))
+    let t = Instant::now();
+    let tail = refine(
+        objective,
+        &refine_layout,
+        &head.params,
+        head.gain,
+        opts.method,
+        rest,
+        Some(&cb),
+    )?;
+    log.timings.refine_s += t.elapsed().as_secs_f64();
+    let mut r = merge(head, tail);
+    let best_q = if opts.noise_level.is_some() {
+        r.params.noise_level
+    } else {
+        timed(
+            log,
+            |t| &mut t.noise_search_s,
+            |log| {
+                let grid = &plan.noise_levels;
+                search_noise_level(
+                    objective,
+                    &refine_layout,
+                    &r.params,
+                    r.gain,
+                    r.terms.total,
+                    grid,
+                    name,
+                    log,
+                )
+            },
+        )?
+    };
+    let t = Instant::now();
+    let mut p = r.params.clone();
+    p.noise_level = best_q;
+    let polished = refine(
+        objective,
+        layout,
+        &p,
+        r.gain,
+        opts.method,
+        plan.polish_iterations,
+        Some(&cb),
+    )?;
+    r = merge(r, polished);
+    log.timings.refine_s += t.elapsed().as_secs_f64();
+    Ok(r)
 }
 
 /// The refinement adapts the continuous parameters to whatever Q it starts at, and a later
@@ -918,11 +989,10 @@ fn choose(
     no_refine: bool,
 ) -> (Refined, Vec<CandidateReport>) {
     let score = |r: &(Refined, CandidateReport)| {
-        let prior = r.1.probability.map_or(0.0, |p| p.max(1e-6).ln());
         if no_refine && r.1.probability.is_some() {
-            -prior
+            -r.1.probability.map_or(0.0, |p| p.max(1e-6).ln())
         } else {
-            r.0.terms.total - PATTERN_TEMPERATURE * prior
+            score(r.0.terms.total, r.1.probability)
         }
     };
     let best = (0..results.len())

@@ -66,6 +66,9 @@ pub struct CandidateReport {
     pub noise_level: i64,
     pub iterations: u64,
     pub evaluations: usize,
+    /// Not refined beyond its short runs: its prior alone scored worse than another
+    /// candidate's score (docs/fit.md §5).
+    pub pruned: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
