@@ -53,21 +53,36 @@ impl SsimReference {
     /// the window leaves the image.
     fn pass(&self, x: &[f64], along_x: bool) -> Vec<f64> {
         let (w, h) = (self.w, self.h);
-        let (len, step) = if along_x { (w, 1) } else { (h, w) };
-        (0..w * h)
-            .map(|i| {
-                let pos = if along_x { i % w } else { i / w } as i64;
-                let (mut s, mut ws) = (0.0, 0.0);
-                for (j, kv) in self.kernel.iter().enumerate() {
-                    let q = pos + j as i64 - 5;
-                    if q >= 0 && (q as usize) < len {
-                        s += kv * x[(i as i64 + (q - pos) * step as i64) as usize];
-                        ws += kv;
+        let (len, step, lines, line_step) = if along_x { (w, 1, h, w) } else { (h, w, w, 1) };
+        // The whole window's weight, summed in the loop's order (the same bits as below).
+        let full = self.kernel.iter().fold(0.0, |a, k| a + k);
+        let mut out = vec![0.0; w * h];
+        for line in 0..lines {
+            for pos in 0..len {
+                let i = line * line_step + pos * step;
+                out[i] = if pos >= 5 && pos + 5 < len {
+                    // Inside: every tap, no bounds to check (most of the image).
+                    let first = i - 5 * step;
+                    let s = self
+                        .kernel
+                        .iter()
+                        .enumerate()
+                        .fold(0.0, |s, (j, kv)| s + kv * x[first + j * step]);
+                    s / full
+                } else {
+                    let (mut s, mut ws) = (0.0, 0.0);
+                    for (j, kv) in self.kernel.iter().enumerate() {
+                        let q = pos as i64 + j as i64 - 5;
+                        if q >= 0 && (q as usize) < len {
+                            s += kv * x[(i as i64 + (q - pos as i64) * step as i64) as usize];
+                            ws += kv;
+                        }
                     }
-                }
-                s / ws
-            })
-            .collect()
+                    s / ws
+                };
+            }
+        }
+        out
     }
 
     fn blur(&self, x: &[f64]) -> Vec<f64> {

@@ -129,21 +129,31 @@ impl Bands {
                     * norm
             })
             .collect();
+        // ∂|F_k|²/∂θ_p = 2 Re(F̄_k ∂F_k/∂θ_p), bin-major so that each tap adds one
+        // contiguous row of all the columns (the column-major sums were a twentieth of a fit).
+        let cols = dfs.len();
+        let mut dpow = vec![0.0; n2 as usize * cols];
+        for (p, (dr, di)) in dfs.iter().enumerate() {
+            if dr.is_empty() {
+                continue;
+            }
+            for k in 0..n2 as usize {
+                dpow[k * cols + p] = 2.0 * (re[k] * dr[k] + im[k] * di[k]);
+            }
+        }
         let de = self
             .taps
             .iter()
             .map(|t| {
-                dfs.iter()
-                    .map(|(dr, di)| {
-                        if dr.is_empty() {
-                            return 0.0;
-                        }
-                        t.iter()
-                            .map(|&(k, w)| w * 2.0 * (re[k] * dr[k] + im[k] * di[k]))
-                            .sum::<f64>()
-                            * norm
-                    })
-                    .collect()
+                let mut acc = vec![0.0; cols];
+                for &(k, w) in t {
+                    let row = &dpow[k * cols..(k + 1) * cols];
+                    for (a, d) in acc.iter_mut().zip(row) {
+                        *a += w * d;
+                    }
+                }
+                acc.iter_mut().for_each(|a| *a *= norm);
+                acc
             })
             .collect();
         (e, de)
