@@ -2,11 +2,13 @@
 //!
 //! 1. [`register_camera`]: the camera from the cylinder's silhouette;
 //! 2. [`sample_rotation`]: the sample's in-plane rotation from the spectrum;
-//! 3. [`starts`]: FabricNet's candidates (or every pattern at its defaults);
-//! 4. [`measure_densities`]: the yarn densities of each start from the spectrum, and
-//!    [`colour_starts`]: the yarn colours from the photo's two colour clusters;
-//! 5. [`keep_candidates`]: the starts worth refining;
-//! 6. [`refine_candidate`]: Gauss–Newton (or L-BFGS), the noise level, a polish;
+//! 3. [`make_starts`]: FabricNet's candidates (or every pattern at its defaults);
+//! 4. [`StartMeasures`]: the yarn densities of each start from the spectrum, and its yarn
+//!    colours from the photo's two colour clusters ([`colour_start`]);
+//! 5. [`keep_candidates`]: without FabricNet, the starts worth refining;
+//! 6. [`refine_candidates`]: per candidate the noise level and short runs
+//!    ([`refine_head`]), then, for those that can still win, Gauss–Newton (or L-BFGS) and a
+//!    polish ([`refine_tail`]);
 //! 7. [`choose`]: the pattern, the loss against FabricNet's prior;
 //! 8. [`hold_unconstrained`]: hold what the photo cannot tell, if that costs no fit;
 //! 9. [`check_truth`]: on a synthetic photo, the objective at the truth;
@@ -323,19 +325,26 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         }
     }
 
-    timed(
+    let measures = timed(
         &mut log,
         |t| &mut t.spectrum_s,
-        |log| measure_densities(photo, &ps, &mut starts, &opts.hold, from_net, log),
+        |log| StartMeasures::new(photo, &ps, &opts.hold, from_net, log),
     );
-    timed(
-        &mut log,
-        |t| &mut t.start_s,
-        |_| colour_starts(photo, &objective, &layout, &mut starts, &opts.hold),
-    );
-    let kept = keep_candidates(&objective, &layout, &starts, from_net, plan.candidates);
-
-    let results = refine_candidates(&objective, &layout, &starts, kept, opts, &plan, &mut log)?;
+    // FabricNet's order stands, and each candidate is measured only when it is refined
+    // (one may be pruned first, stage 6); without it every start is measured and the ones
+    // that explain the photo best are kept.
+    let order = if from_net {
+        starts.truncate(plan.candidates.max(2).min(starts.len()));
+        (0..starts.len()).collect()
+    } else {
+        for s in starts.iter_mut() {
+            measures.apply(&objective, &layout, s, &opts.hold, &mut log);
+        }
+        keep_candidates(&objective, &layout, &starts, plan.candidates)
+    };
+    let results = refine_candidates(
+        &objective, &layout, &measures, starts, order, !from_net, opts, &plan, &mut log,
+    )?;
     let (chosen, candidates) = choose(results, opts.no_refine);
 
     let held_given: Vec<Held> = opts
@@ -559,128 +568,152 @@ fn make_starts(
     ))
 }
 
-/// Stage 4: each start's densities from the spectrum (`spectrum::fit_densities`). FabricNet's
-/// densities are trusted to ×1.67; defaults are not (×0.4 to ×3.5).
-fn measure_densities(
-    photo: &Photo,
-    ps: &PreparedScene,
-    starts: &mut [Start],
-    hold: &[(usize, f64)],
-    from_net: bool,
-    log: &mut Log,
-) {
-    let held = [System::Warp, System::Weft]
-        .map(|y| hold.iter().any(|h| h.0 == index_of(y, Quantity::Density)));
-    let Some(g) = patch_geometry(ps, 0.0) else {
-        log.warn("the spectrum could not be measured (the scene's centre shows no fabric): the densities are the start's");
-        return;
-    };
-    let (Some(m), Some(model)) = (photo_marginals(photo, ps, &g), ModelPatch::new(ps, &g)) else {
-        log.warn("the spectrum could not be measured at the photo's centre: the densities are the start's");
-        return;
-    };
-    let wide = if from_net {
-        (0.6, 1.0 / 0.6)
-    } else {
-        (0.4, 3.5)
-    };
-    let mut unmatched = Vec::new();
-    for s in starts.iter_mut() {
-        s.spectrum = fit_densities(&mut s.params, &model, &m, held, wide);
-        if s.spectrum.is_none() {
-            unmatched.push(s.params.pattern.name());
+/// Stage 4: what the photo tells every start, measured once: the spectrum's patch (the
+/// photo's marginals, and the model's patch that candidates are rendered on) and the crop's
+/// two colour clusters.
+struct StartMeasures {
+    spectrum: Option<(Marginals, ModelPatch)>,
+    colours: Option<([f64; 3], [f64; 3])>,
+    /// Densities given by the user (warp, weft): neither measured nor octave-checked.
+    held: [bool; 2],
+    /// How far the spectrum may move a start's densities: FabricNet's are trusted to ×1.67,
+    /// defaults are not (×0.4 to ×3.5).
+    wide: (f64, f64),
+}
+
+impl StartMeasures {
+    fn new(
+        photo: &Photo,
+        ps: &PreparedScene,
+        hold: &[(usize, f64)],
+        from_net: bool,
+        log: &mut Log,
+    ) -> Self {
+        let held = [System::Warp, System::Weft]
+            .map(|y| hold.iter().any(|h| h.0 == index_of(y, Quantity::Density)));
+        let spectrum = match patch_geometry(ps, 0.0) {
+            None => {
+                log.warn("the spectrum could not be measured (the scene's centre shows no fabric): the densities are the start's");
+                None
+            }
+            Some(g) => match (photo_marginals(photo, ps, &g), ModelPatch::new(ps, &g)) {
+                (Some(m), Some(model)) => Some((m, model)),
+                _ => {
+                    log.warn("the spectrum could not be measured at the photo's centre: the densities are the start's");
+                    None
+                }
+            },
+        };
+        let c = 128u32.min(photo.side);
+        let w = crop_window(photo.side, c);
+        let pixels: Vec<[f64; 3]> = (w.y0 as u32..w.y1 as u32)
+            .flat_map(|y| (w.x0 as u32..w.x1 as u32).map(move |x| (x, y)))
+            .map(|(x, y)| photo.at(x, y).map(|v| v as f64))
+            .collect();
+        let colours = crate::colours::two_colours(&pixels).map(|(a, b, _)| (a, b));
+        let wide = if from_net {
+            (0.6, 1.0 / 0.6)
+        } else {
+            (0.4, 3.5)
+        };
+        Self {
+            spectrum,
+            colours,
+            held,
+            wide,
         }
     }
-    if !unmatched.is_empty() {
-        log.warn(format!(
-            "the spectrum matched no yarn lattice for {}: those densities are the start's",
-            unmatched.join(", ")
-        ));
+
+    /// A start's densities ([`fit_densities`]), then its colours ([`colour_start`]).
+    fn apply(
+        &self,
+        objective: &Objective,
+        layout: &Layout,
+        start: &mut Start,
+        hold: &[(usize, f64)],
+        log: &mut Log,
+    ) {
+        if let Some((m, model)) = &self.spectrum {
+            let t = Instant::now();
+            start.spectrum = fit_densities(&mut start.params, model, m, self.held, self.wide);
+            log.timings.spectrum_s += t.elapsed().as_secs_f64();
+            if start.spectrum.is_none() {
+                log.warn(format!(
+                    "the spectrum matched no yarn lattice for {}: its densities are the start's",
+                    start.params.pattern.name()
+                ));
+            }
+        }
+        if let Some(colours) = self.colours {
+            let t = Instant::now();
+            colour_start(objective, layout, colours, start, hold);
+            log.timings.start_s += t.elapsed().as_secs_f64();
+        }
     }
+}
+
+/// The loss at `p` (gain 1), `f64::MAX` where it cannot be evaluated.
+fn loss_at(objective: &Objective, layout: &Layout, p: &FabricParams) -> f64 {
+    objective
+        .evaluate(layout, p, 1.0, false)
+        .map(|e| e.terms.total)
+        .ok()
+        .filter(|l| l.is_finite())
+        .unwrap_or(f64::MAX)
 }
 
 /// Stage 4b: the yarn colours. The crop's two colour clusters (`colours::two_colours`), given
 /// to warp and weft both ways round and scaled to the photo's mean colour, replace a start's
 /// colours where the loss prefers them.
-fn colour_starts(
-    photo: &Photo,
+fn colour_start(
     objective: &Objective,
     layout: &Layout,
-    starts: &mut [Start],
+    (a, b): ([f64; 3], [f64; 3]),
+    start: &mut Start,
     hold: &[(usize, f64)],
 ) {
-    let c = 128u32.min(photo.side);
-    let w = crop_window(photo.side, c);
-    let pixels: Vec<[f64; 3]> = (w.y0 as u32..w.y1 as u32)
-        .flat_map(|y| (w.x0 as u32..w.x1 as u32).map(move |x| (x, y)))
-        .map(|(x, y)| photo.at(x, y).map(|v| v as f64))
-        .collect();
-    let Some((a, b, _)) = crate::colours::two_colours(&pixels) else {
-        return;
-    };
     let top = a.iter().chain(&b).cloned().fold(1e-9, f64::max);
-    let loss = |p: &FabricParams| {
-        objective
-            .evaluate(layout, p, 1.0, false)
-            .map(|e| e.terms.total)
-            .ok()
-            .filter(|l| l.is_finite())
-            .unwrap_or(f64::MAX)
-    };
-    for s in starts.iter_mut() {
-        let mut best = (loss(&s.params), s.params.clone());
-        for (warp, weft) in [(a, b), (b, a)] {
-            let mut q = s.params.clone();
-            q.warp.diffuse = warp.map(|v| (0.8 * v / top).clamp(0.02, 0.98));
-            q.weft.diffuse = weft.map(|v| (0.8 * v / top).clamp(0.02, 0.98));
-            colour_from_photo(objective, &mut q);
-            for &(i, v) in hold {
-                CONTINUOUS[i].set(&mut q, v);
-            }
-            let l = loss(&q);
-            if l < best.0 {
-                best = (l, q);
-            }
+    let mut best = (loss_at(objective, layout, &start.params), start.params.clone());
+    for (warp, weft) in [(a, b), (b, a)] {
+        let mut q = start.params.clone();
+        q.warp.diffuse = warp.map(|v| (0.8 * v / top).clamp(0.02, 0.98));
+        q.weft.diffuse = weft.map(|v| (0.8 * v / top).clamp(0.02, 0.98));
+        colour_from_photo(objective, &mut q);
+        for &(i, v) in hold {
+            CONTINUOUS[i].set(&mut q, v);
         }
-        s.params = best.1;
+        let l = loss_at(objective, layout, &q);
+        if l < best.0 {
+            best = (l, q);
+        }
     }
+    start.params = best.1;
 }
 
-/// Stage 5: the starts to refine, with their loss. FabricNet's order stands; without it the
-/// starts that explain the photo best.
+/// Stage 5, without FabricNet: the starts that explain the photo best, best first.
 fn keep_candidates(
     objective: &Objective,
     layout: &Layout,
     starts: &[Start],
-    from_net: bool,
     count: usize,
-) -> Vec<(usize, f64)> {
+) -> Vec<usize> {
     let mut scored: Vec<(usize, f64)> = starts
         .iter()
         .enumerate()
-        .map(|(i, s)| {
-            let l = objective
-                .evaluate(layout, &s.params, 1.0, false)
-                .map(|e| e.terms.total)
-                .ok()
-                .filter(|l| l.is_finite())
-                .unwrap_or(f64::MAX);
-            (i, l)
-        })
+        .map(|(i, s)| (i, loss_at(objective, layout, &s.params)))
         .collect();
-    if !from_net {
-        scored.sort_by(|a, b| a.1.total_cmp(&b.1));
-    }
+    scored.sort_by(|a, b| a.1.total_cmp(&b.1));
     scored.truncate(count.max(2).min(scored.len()));
-    scored
+    scored.into_iter().map(|(i, _)| i).collect()
 }
 
 /// A candidate between the two halves of stage 6: its start, and where the noise-level
-/// search and the short runs left it.
-struct Head<'s> {
-    start: &'s Start,
+/// search and the short runs left it (`pruned`: the start itself, not refined).
+struct Head {
+    start: Start,
     start_loss: f64,
     refined: Refined,
+    pruned: bool,
 }
 
 /// The candidate's score against the others: the loss as a negative log-likelihood at
@@ -689,46 +722,69 @@ fn score(loss: f64, probability: Option<f64>) -> f64 {
     loss - PATTERN_TEMPERATURE * probability.map_or(0.0, |p| p.max(1e-6).ln())
 }
 
-/// The lowest score `head` could still reach: a perfect fit's, its prior alone.
-fn best_possible_score(head: &Head) -> f64 {
-    score(0.0, head.start.probability)
+/// Whether a start can no longer win: even a perfect fit (its prior alone) would score worse
+/// than `bar`, a score another candidate has already reached.
+fn cannot_win(start: &Start, bar: f64) -> bool {
+    score(0.0, start.probability) > bar
 }
 
-/// Stage 6: refine every kept candidate (Gauss–Newton or L-BFGS), in two halves: the noise
-/// level and the short runs for all ([`refine_head`]), then the full refinement and the
-/// polish ([`refine_tail`]) for those that can still win. A candidate whose prior alone
-/// scores worse than another's score after its short runs is not refined further: the
-/// refinement only lowers a loss, so it could not have been chosen ([`choose`]), and the
-/// choice is the same as if it had been (it was a third of a fit's time, docs/results.md).
+/// Stages 4–6 for every candidate in `order`, in two halves: the densities and colours
+/// ([`StartMeasures::apply`], where not done yet), the noise level and the short runs
+/// ([`refine_head`]); then the full refinement and the polish ([`refine_tail`]). A candidate
+/// that cannot win against a score another has reached ([`cannot_win`]) is not refined
+/// further: the refinement only lowers a loss, so it could not have been chosen ([`choose`]),
+/// and the choice is the one the full refinement of every candidate would make. Most photos
+/// refine one candidate (FabricNet's second had half of a fit's time, docs/results.md).
+#[allow(clippy::too_many_arguments)]
 fn refine_candidates(
     objective: &Objective,
     layout: &Layout,
-    starts: &[Start],
-    kept: Vec<(usize, f64)>,
+    measures: &StartMeasures,
+    starts: Vec<Start>,
+    order: Vec<usize>,
+    measured: bool,
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
 ) -> Result<Vec<(Refined, CandidateReport)>> {
-    let mut heads = Vec::new();
-    for (i, start_loss) in kept {
-        let refined = refine_head(objective, layout, &starts[i], start_loss, opts, plan, log)?;
+    let mut slots: Vec<Option<Start>> = starts.into_iter().map(Some).collect();
+    let mut heads: Vec<Head> = Vec::new();
+    let bar = |heads: &[Head]| {
+        heads
+            .iter()
+            .filter(|h| !h.pruned)
+            .map(|h| score(h.refined.terms.total, h.start.probability))
+            .fold(f64::INFINITY, f64::min)
+    };
+    for i in order {
+        let mut start = slots[i].take().expect("each candidate once");
+        let pruned = !opts.no_refine && cannot_win(&start, bar(&heads));
+        let (start_loss, refined) = if pruned {
+            let at_start = refine(objective, &without_gain(layout), &start.params, 1.0, opts.method, 0, None)?;
+            (at_start.terms.total, at_start)
+        } else {
+            if !measured {
+                measures.apply(objective, layout, &mut start, &opts.hold, log);
+            }
+            let start_loss = loss_at(objective, layout, &start.params);
+            let head = refine_head(objective, layout, &start, start_loss, opts, plan, log)?;
+            (start_loss, head)
+        };
         heads.push(Head {
-            start: &starts[i],
+            start,
             start_loss,
             refined,
+            pruned,
         });
     }
-    let bar = heads
-        .iter()
-        .map(|h| score(h.refined.terms.total, h.start.probability))
-        .fold(f64::INFINITY, f64::min);
+    let bar = bar(&heads);
     let mut out = Vec::new();
-    for h in heads {
-        let pruned = !opts.no_refine && best_possible_score(&h) > bar;
-        let r = if opts.no_refine || pruned {
+    for mut h in heads {
+        h.pruned |= !opts.no_refine && cannot_win(&h.start, bar);
+        let r = if opts.no_refine || h.pruned {
             h.refined
         } else {
-            refine_tail(objective, layout, h.start, h.refined, opts, plan, log)?
+            refine_tail(objective, layout, &h.start, h.refined, opts, plan, log)?
         };
         let report = CandidateReport {
             pattern: h.start.params.pattern.name().to_string(),
@@ -739,7 +795,7 @@ fn refine_candidates(
             noise_level: r.params.noise_level,
             iterations: r.iterations,
             evaluations: r.evaluations,
-            pruned,
+            pruned: h.pruned,
         };
         out.push((r, report));
     }
