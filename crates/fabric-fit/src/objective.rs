@@ -384,13 +384,9 @@ impl Objective {
         }
     }
 
-    /// The texture residuals alone, values only, from 1/`div` of the crop's samples.
-    fn texture_residuals(&self, p: &FabricParams, gain: f64, div: u32) -> Result<Vec<f64>> {
-        let st = RenderSettings {
-            spp: (self.crop.spp / div.max(1)).max(1),
-            ..self.crop
-        };
-        let (v, _) = self.view_with(p, &self.clamped(&st, gain, false), false, 1)?;
+    /// The texture residuals alone, values only.
+    fn texture_residuals(&self, p: &FabricParams, gain: f64) -> Result<Vec<f64>> {
+        let (v, _) = self.view(p, &self.clamped(&self.crop, gain, false), false)?;
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         let mut out = Vec::with_capacity(3 * nb);
@@ -550,9 +546,10 @@ impl Objective {
 
         // Texture density columns by central differences: a density moves the yarn cells'
         // boundaries across the crop, and a forward-mode derivative has no boundary term.
-        // Like the other columns they come from 1/`div` of the samples (the same samples at
-        // both ends, so the difference is smooth): four crop renders at full sampling were
-        // half of an evaluation's samples (docs/results.md). The
+        // They take the crop's full sampling: from a quarter of it (a third faster per fit)
+        // or as forward differences, the refinement ended at up to 1.6× and 2.6× the loss
+        // on held-out photos (docs/results.md): the 2-spp crop's aliasing is another
+        // objective's derivative, and the texture loss is rough at the step's scale. The
         // low-frequency view averages over many cells, where the boundary terms cancel in
         // expectation, and keeps its forward-mode column (see the test below).
         if jac {
@@ -568,7 +565,7 @@ impl Objective {
                     v[pi] = x;
                     let mut q = p.clone();
                     q.set_continuous(&v);
-                    self.texture_residuals(&q, gain, div)
+                    self.texture_residuals(&q, gain)
                 };
                 let (rp, rm) = (at(v0[pi] + h)?, at(v0[pi] - h)?);
                 for (i, (a, b)) in rp.iter().zip(&rm).enumerate() {
