@@ -154,6 +154,10 @@ pub struct FitArgs {
     /// No progress output.
     #[arg(short, long)]
     pub quiet: bool,
+    /// Photos fitted side by side (a batch), the threads shared between them: two one-thread
+    /// fits fit more photos per minute than one two-thread fit (docs/results.md)
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub jobs: u32,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

@@ -507,3 +507,49 @@ fn a_flat_photo_is_fitted_without_a_scene_file() {
         assert!(!stderr(&o).trim().is_empty());
     }
 }
+
+/// Photos fitted side by side (`--jobs 2`) get the answers they get one at a time: each fit
+/// is deterministic whatever its share of the threads.
+#[test]
+fn fits_side_by_side_match_fits_one_at_a_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut photos = Vec::new();
+    for name in ["plain", "satin"] {
+        let photo = d.join(format!("{name}.png"));
+        let o = run(&[
+            "render",
+            repo(&format!("assets/examples/{name}.json"))
+                .to_str()
+                .unwrap(),
+            "--size",
+            "512x512",
+            "--spp",
+            "2",
+            "-o",
+            photo.to_str().unwrap(),
+            "-q",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        photos.push(photo.to_str().unwrap().to_string());
+    }
+    let fit = |jobs: &str| {
+        let out = d.join(format!("jobs-{jobs}"));
+        let mut args = vec![
+            "fit",
+            "--budget",
+            "fast",
+            "--jobs",
+            jobs,
+            "-o",
+            out.to_str().unwrap(),
+            "-q",
+        ];
+        args.extend(photos.iter().map(String::as_str));
+        let o = run(&args);
+        assert!(o.status.success(), "--jobs {jobs}: {}", stderr(&o));
+        ["plain", "satin"]
+            .map(|n| std::fs::read_to_string(out.join(format!("{n}.fit/params.json"))).unwrap())
+    };
+    assert_eq!(fit("1"), fit("2"));
+}

@@ -18,6 +18,7 @@ use fabric_model::params::PatternSpec;
 use fabric_model::{render, BuiltinPattern, FabricParams, RenderSettings, Scene};
 use fabric_net::Predictor;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 pub fn run(args: &FitArgs) -> Result<()> {
     let scene = io::read_scene(args.scene.as_deref())?;
@@ -41,27 +42,59 @@ pub fn run(args: &FitArgs) -> Result<()> {
         })
     };
     let outputs = output_dirs(args)?;
-    let mut failed = 0;
-    for (photo, out) in args.photos.iter().zip(&outputs) {
-        let given = Given {
-            predictor: predictor.as_ref(),
-            truth: truth.as_ref(),
-            pattern: pattern.as_ref(),
-        };
-        if let Err(e) = fit_one(args, &scene, &given, photo, out) {
-            if args.photos.len() == 1 {
-                return Err(e);
-            }
-            ui::print_error(&e.context(photo.display().to_string()));
-            failed += 1;
-        }
+    let given = Given {
+        predictor: predictor.as_ref(),
+        truth: truth.as_ref(),
+        pattern: pattern.as_ref(),
+    };
+    let jobs = (args.jobs as usize).min(args.photos.len()).max(1);
+    if args.photos.len() == 1 {
+        return fit_one(args, &scene, &given, &args.photos[0], &outputs[0], true);
     }
+    let failed = AtomicUsize::new(0);
+    let fit_k = |k: usize| {
+        let photo = &args.photos[k];
+        if let Err(e) = fit_one(args, &scene, &given, photo, &outputs[k], jobs == 1) {
+            ui::print_error(&e.context(photo.display().to_string()));
+            failed.fetch_add(1, Ordering::Relaxed);
+        }
+    };
+    if jobs == 1 {
+        (0..args.photos.len()).for_each(fit_k);
+    } else {
+        side_by_side(args.photos.len(), jobs, &fit_k)?;
+    }
+    let failed = failed.into_inner();
     if failed > 0 {
         bail!(
             "{failed} of {} photos could not be fitted",
             args.photos.len()
         );
     }
+    Ok(())
+}
+
+/// Run `work(0..count)` on `jobs` workers, each with its own share of the threads: a fit
+/// keeps two threads busy only two-thirds of the time (docs/results.md).
+fn side_by_side(count: usize, jobs: usize, work: &(dyn Fn(usize) + Sync)) -> Result<()> {
+    let threads = (rayon::current_num_threads() / jobs).max(1);
+    let next = AtomicUsize::new(0);
+    let pools: Vec<rayon::ThreadPool> = (0..jobs)
+        .map(|_| rayon::ThreadPoolBuilder::new().num_threads(threads).build())
+        .collect::<std::result::Result<_, _>>()
+        .context("cannot start the worker threads")?;
+    std::thread::scope(|scope| {
+        for pool in &pools {
+            let next = &next;
+            scope.spawn(move || loop {
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                if k >= count {
+                    break;
+                }
+                pool.install(|| work(k));
+            });
+        }
+    });
     Ok(())
 }
 
@@ -151,12 +184,14 @@ fn output_dirs(args: &FitArgs) -> Result<Vec<PathBuf>> {
     Ok(dirs)
 }
 
+/// Fit one photo into `out`; `bar`: show a progress bar (not while fits run side by side).
 fn fit_one(
     args: &FitArgs,
     scene: &Scene,
     given: &Given,
     photo_path: &Path,
     out: &Path,
+    bar: bool,
 ) -> Result<()> {
     let encoding = if args.flat {
         Encoding::Srgb
@@ -170,7 +205,7 @@ fn fit_one(
         .transpose()?;
     let scene = flat.as_ref().map_or(scene, |f| &f.scene);
 
-    let bar = ui::progress(100, "fit", args.quiet);
+    let bar = ui::progress(100, "fit", args.quiet || !bar);
     let on_progress = |p: &FitProgress| {
         let stage = match p.stage {
             "register" => 2,

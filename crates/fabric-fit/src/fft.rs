@@ -162,7 +162,10 @@ mod tests {
                         b += v * ang.sin();
                     }
                     let k = ky * n + kx;
-                    assert!((a - re[k]).abs() < 1e-9 && (b - im[k]).abs() < 1e-9, "{n}: {kx},{ky}");
+                    assert!(
+                        (a - re[k]).abs() < 1e-9 && (b - im[k]).abs() < 1e-9,
+                        "{n}: {kx},{ky}"
+                    );
                 }
             }
         }

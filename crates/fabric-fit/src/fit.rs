@@ -673,7 +673,10 @@ fn colour_start(
     hold: &[(usize, f64)],
 ) {
     let top = a.iter().chain(&b).cloned().fold(1e-9, f64::max);
-    let mut best = (loss_at(objective, layout, &start.params), start.params.clone());
+    let mut best = (
+        loss_at(objective, layout, &start.params),
+        start.params.clone(),
+    );
     for (warp, weft) in [(a, b), (b, a)] {
         let mut q = start.params.clone();
         q.warp.diffuse = warp.map(|v| (0.8 * v / top).clamp(0.02, 0.98));
@@ -760,7 +763,15 @@ fn refine_candidates(
         let mut start = slots[i].take().expect("each candidate once");
         let pruned = !opts.no_refine && cannot_win(&start, bar(&heads));
         let (start_loss, refined) = if pruned {
-            let at_start = refine(objective, &without_gain(layout), &start.params, 1.0, opts.method, 0, None)?;
+            let at_start = refine(
+                objective,
+                &without_gain(layout),
+                &start.params,
+                1.0,
+                opts.method,
+                0,
+                None,
+            )?;
             (at_start.terms.total, at_start)
         } else {
             if !measured {
@@ -1219,7 +1230,11 @@ const QUALITY_SAMPLES: u32 = 256;
 /// per pixel that its [`QUALITY_SIDE`]² average has [`QUALITY_SAMPLES`] behind each pixel.
 /// The scene's sensor clamp acts on each sample, each standing for one of the photo's finer
 /// pixels, so that a preview pixel is what the photo's pixels average to.
-pub fn render_preview(params: &FabricParams, ps: &PreparedScene, seed: u64) -> Result<fabric_model::Image> {
+pub fn render_preview(
+    params: &FabricParams,
+    ps: &PreparedScene,
+    seed: u64,
+) -> Result<fabric_model::Image> {
     let side = ps.width().max(ps.height());
     let k = (PREVIEW_SIDE as f64 / side as f64).min(1.0);
     let (w, h) = (

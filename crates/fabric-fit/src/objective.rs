@@ -242,10 +242,15 @@ impl Objective {
         let mut geometry = Vec::new();
         for view in [lf, crop] {
             for spp in [view.spp, (view.spp / div).max(1)] {
-                if geometry.iter().any(|g: &SampleGeometry| g.settings().spp == spp && g.settings().window == view.window) {
+                if geometry.iter().any(|g: &SampleGeometry| {
+                    g.settings().spp == spp && g.settings().window == view.window
+                }) {
                     continue;
                 }
-                geometry.push(SampleGeometry::new(&scene, &RenderSettings { spp, ..view })?);
+                geometry.push(SampleGeometry::new(
+                    &scene,
+                    &RenderSettings { spp, ..view },
+                )?);
             }
         }
         Ok(Self {

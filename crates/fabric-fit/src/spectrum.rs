@@ -628,6 +628,7 @@ mod tests {
     use super::*;
     use fabric_model::params::PatternSpec;
     use fabric_model::BuiltinPattern;
+    use fabric_model::Scene;
 
     fn scene(side: u32, rotation: f64) -> PreparedScene {
         let mut s = Scene::default_cylinder();
