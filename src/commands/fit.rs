@@ -325,19 +325,26 @@ fn write_results(
         serde_json::to_string_pretty(&report)? + "\n",
     )?;
     let ps = res.scene.prepare()?;
+    let enc = ps.scene.image.encoding;
     let preview = &res.preview;
-    io::write_png(
-        preview,
-        ps.scene.image.encoding,
-        false,
-        &dir.join("render.png"),
-    )?;
     let crop = render_crop(&res.params, &ps, COMPARE_CROP.min(photo.side), seed)?;
-    let cmp = comparison(photo, preview, &crop, ps.scene.image.encoding);
-    io::write_rgb_png(&cmp, &dir.join("compare.png"))?;
-    let lattice = crate::plot::lattice_overlay(photo, &ps, &res.params, ps.scene.image.encoding);
-    io::write_rgb_png(&lattice, &dir.join("lattice.png"))?;
-    Ok(())
+    // The three pictures are encoded side by side: PNG encoding is single-threaded.
+    let (a, (b, c)) = rayon::join(
+        || io::write_png(preview, enc, false, &dir.join("render.png")),
+        || {
+            rayon::join(
+                || {
+                    let cmp = comparison(photo, preview, &crop, enc);
+                    io::write_rgb_png(&cmp, &dir.join("compare.png"))
+                },
+                || {
+                    let lattice = crate::plot::lattice_overlay(photo, &ps, &res.params, enc);
+                    io::write_rgb_png(&lattice, &dir.join("lattice.png"))
+                },
+            )
+        },
+    );
+    a.and(b).and(c)
 }
 
 /// Photo pixels of the centre crop magnified in `compare.png`'s bottom row.

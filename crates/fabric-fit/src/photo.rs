@@ -4,6 +4,7 @@
 //! The square keeps its full resolution: the scene's camera is set to the square's side, so
 //! the texture terms of the fit see every photo pixel (docs/fit.md).
 
+use rayon::prelude::*;
 use crate::error::{FitError, Result};
 use crate::exif::{lens_info, LensInfo};
 use fabric_data::image_io::decode;
@@ -81,29 +82,25 @@ impl Photo {
         } else {
             img
         };
-        let rgb = img.to_rgb32f();
-        let side = rgb.width();
-        let mut lut = None;
-        if matches!(
-            img.color().bytes_per_pixel() / img.color().channel_count(),
-            1
-        ) {
-            // 8-bit: decode through a table.
-            lut = Some(
-                (0..256)
-                    .map(|v| decode(v as f32 / 255.0, encoding))
-                    .collect::<Vec<_>>(),
-            );
-        }
-        let rgb = rgb
-            .pixels()
-            .map(|p| {
-                p.0.map(|v| match &lut {
-                    Some(t) => t[(v * 255.0).round().clamp(0.0, 255.0) as usize],
-                    None => decode(v, encoding),
-                })
-            })
-            .collect();
+        let side = img.width();
+        let eight_bit = img.color().bytes_per_pixel() / img.color().channel_count() == 1;
+        let rgb: Vec<[f32; 3]> = if eight_bit {
+            // 8-bit: decode through a table, straight from the bytes, in parallel.
+            let lut: Vec<f32> = (0..256)
+                .map(|v| decode(v as f32 / 255.0, encoding))
+                .collect();
+            img.into_rgb8()
+                .as_raw()
+                .par_chunks_exact(3)
+                .map(|p| [lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize]])
+                .collect()
+        } else {
+            img.to_rgb32f()
+                .as_raw()
+                .par_chunks_exact(3)
+                .map(|p| [0, 1, 2].map(|c| decode(p[c], encoding)))
+                .collect()
+        };
         Ok(Self {
             side,
             rgb,
@@ -161,26 +158,29 @@ impl Photo {
         };
         let xs: Vec<_> = (0..n).map(|i| spans(x0, sx, i)).collect();
         let mut out = vec![[0.0f32; 3]; (n * n) as usize];
-        for j in 0..n {
-            let ys = spans(y0, sy, j);
-            for i in 0..n {
-                let mut acc = [0.0f64; 3];
-                let mut wsum = 0.0;
-                for &(y, wy) in &ys {
-                    for &(x, wx) in &xs[i as usize] {
-                        let v = self.at(x, y);
-                        let w = wx * wy;
-                        wsum += w;
-                        for c in 0..3 {
-                            acc[c] += v[c] as f64 * w;
+        // Rows in parallel: a whole 3072² photo is read several times per fit.
+        out.par_chunks_mut(n as usize)
+            .enumerate()
+            .for_each(|(j, row)| {
+                let ys = spans(y0, sy, j as u32);
+                for (i, px) in row.iter_mut().enumerate() {
+                    let mut acc = [0.0f64; 3];
+                    let mut wsum = 0.0;
+                    for &(y, wy) in &ys {
+                        for &(x, wx) in &xs[i] {
+                            let v = self.at(x, y);
+                            let w = wx * wy;
+                            wsum += w;
+                            for c in 0..3 {
+                                acc[c] += v[c] as f64 * w;
+                            }
                         }
                     }
+                    if wsum > 0.0 {
+                        *px = acc.map(|a| (a / wsum) as f32);
+                    }
                 }
-                if wsum > 0.0 {
-                    out[(j * n + i) as usize] = acc.map(|a| (a / wsum) as f32);
-                }
-            }
-        }
+            });
         out
     }
 
