@@ -4,7 +4,6 @@
 //! The square keeps its full resolution: the scene's camera is set to the square's side, so
 //! the texture terms of the fit see every photo pixel (docs/fit.md).
 
-use rayon::prelude::*;
 use crate::error::{FitError, Result};
 use crate::exif::{lens_info, LensInfo};
 use fabric_data::image_io::decode;
@@ -13,6 +12,7 @@ use fabric_model::limits::MAX_IMAGE_SIDE;
 use fabric_model::scene::Encoding;
 use fabric_model::Scene;
 use image::ImageDecoder;
+use rayon::prelude::*;
 use std::path::Path;
 
 /// The smallest square side the views and the spectrum can be cut from.
