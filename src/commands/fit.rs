@@ -15,7 +15,7 @@ use fabric_model::scene::Encoding;
 use fabric_fit::{fit, Budget, FitOptions, FitResult, Method, Photo, Verdict};
 use fabric_model::param_table::CONTINUOUS;
 use fabric_model::params::PatternSpec;
-use fabric_model::{render, BuiltinPattern, FabricParams, RenderSettings, Scene};
+use fabric_model::{BuiltinPattern, FabricParams, Scene};
 use fabric_net::Predictor;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -59,11 +59,7 @@ pub fn run(args: &FitArgs) -> Result<()> {
             failed.fetch_add(1, Ordering::Relaxed);
         }
     };
-    if jobs == 1 {
-        (0..args.photos.len()).for_each(fit_k);
-    } else {
-        side_by_side(args.photos.len(), jobs, &fit_k)?;
-    }
+    side_by_side(args.photos.len(), jobs, &fit_k)?;
     let failed = failed.into_inner();
     if failed > 0 {
         bail!(
@@ -250,7 +246,7 @@ fn fit_one(
     bar.set_position(96);
     bar.set_detail("writing".into());
     results_dir::write(out, &results_dir::FIT, |dir| {
-        write_results(&result, &photo, photo_path, flat.as_ref(), dir, args.seed)
+        write_results(&result, &photo, photo_path, flat.as_ref(), dir)
     })?;
     bar.finish_and_clear();
 
@@ -311,7 +307,6 @@ fn write_results(
     photo_path: &Path,
     flat: Option<&FlatCapture>,
     dir: &Path,
-    seed: u64,
 ) -> Result<()> {
     std::fs::write(dir.join("params.json"), res.params.to_json_pretty() + "\n")?;
     std::fs::write(dir.join("scene.json"), res.scene.to_json_pretty() + "\n")?;
@@ -326,15 +321,14 @@ fn write_results(
     )?;
     let ps = res.scene.prepare()?;
     let enc = ps.scene.image.encoding;
-    let preview = &res.preview;
-    let crop = render_crop(&res.params, &ps, COMPARE_CROP.min(photo.side), seed)?;
+    let (preview, crop) = (&res.renders.whole, &res.renders.crop);
     // The three pictures are encoded side by side: PNG encoding is single-threaded.
     let (a, (b, c)) = rayon::join(
         || io::write_png(preview, enc, false, &dir.join("render.png")),
         || {
             rayon::join(
                 || {
-                    let cmp = comparison(photo, preview, &crop, enc);
+                    let cmp = comparison(photo, preview, crop, enc);
                     io::write_rgb_png(&cmp, &dir.join("compare.png"))
                 },
                 || {
@@ -345,25 +339,6 @@ fn write_results(
         },
     );
     a.and(b).and(c)
-}
-
-/// Photo pixels of the centre crop magnified in `compare.png`'s bottom row.
-const COMPARE_CROP: u32 = 128;
-
-/// The centre `crop`² pixels of the view at the photo's resolution.
-fn render_crop(
-    params: &FabricParams,
-    ps: &fabric_model::PreparedScene,
-    crop: u32,
-    seed: u64,
-) -> Result<fabric_model::Image> {
-    let st = RenderSettings {
-        window: fabric_fit::objective::crop_window(ps.width(), crop),
-        width: crop,
-        height: crop,
-        ..RenderSettings::full(ps, 4, seed)
-    };
-    Ok(render(params, ps, &st, None)?)
 }
 
 /// Photo | render | difference (×4), for the whole image (top row) and the centre crop at

@@ -135,8 +135,17 @@ pub struct FitResult {
     /// `fabricfit render params.json --scene scene.json` reproduces the fit.
     pub scene: Scene,
     pub report: Report,
-    /// The answer's render of the whole view, at most [`PREVIEW_SIDE`]² (`render.png`).
-    pub preview: fabric_model::Image,
+    /// The answer's renders the quality stage compared with the photo (`render.png`,
+    /// `compare.png`).
+    pub renders: Renders,
+}
+
+/// The answer rendered as the quality stage compares it with the photo.
+pub struct Renders {
+    /// The whole view, at most [`PREVIEW_SIDE`]² ([`render_preview`]).
+    pub whole: fabric_model::Image,
+    /// The photo's centre crop (`objective::crop_window`, at most 128²) at its resolution.
+    pub crop: fabric_model::Image,
 }
 
 /// Weight of FabricNet's pattern probability against the loss when candidates are compared
@@ -381,7 +390,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
 
     let mut out_scene = fit_scene.clone();
     out_scene.image.exposure *= chosen.gain;
-    let (mut quality, preview) = timed(
+    let (mut quality, renders) = timed(
         &mut log,
         |t| &mut t.quality_s,
         |_| quality(photo, &out_scene.prepare()?, &chosen.params, opts.seed),
@@ -434,7 +443,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         },
         params,
         scene: out_scene,
-        preview,
+        renders,
     })
 }
 
@@ -722,7 +731,12 @@ struct Head {
 /// The candidate's score against the others: the loss as a negative log-likelihood at
 /// temperature [`PATTERN_TEMPERATURE`], FabricNet's probability as the prior.
 fn score(loss: f64, probability: Option<f64>) -> f64 {
-    loss - PATTERN_TEMPERATURE * probability.map_or(0.0, |p| p.max(1e-6).ln())
+    loss - PATTERN_TEMPERATURE * log_prior(probability)
+}
+
+/// ln of FabricNet's probability for a candidate (floored), 0 without FabricNet.
+fn log_prior(probability: Option<f64>) -> f64 {
+    probability.map_or(0.0, |p| p.max(1e-6).ln())
 }
 
 /// Whether a start can no longer win: even a perfect fit (its prior alone) would score worse
@@ -857,22 +871,15 @@ fn refine_head(
     let mut run_levels: Vec<i64> = plan.start_noise_levels.iter().map(|&q| q as i64).collect();
     run_levels.push(start.params.noise_level);
     if opts.noise_level.is_none() && !opts.no_refine && !plan.start_noise_grid.is_empty() {
-        start_params.noise_level = timed(
+        start_params.noise_level = search_noise_level(
+            objective,
+            layout,
+            &start_params,
+            1.0,
+            start_loss,
+            &plan.start_noise_grid,
+            "start",
             log,
-            |t| &mut t.noise_search_s,
-            |log| {
-                let grid = &plan.start_noise_grid;
-                search_noise_level(
-                    objective,
-                    layout,
-                    &start_params,
-                    1.0,
-                    start_loss,
-                    grid,
-                    "start",
-                    log,
-                )
-            },
         )?;
     }
     let at_start = refine(objective, layout, &start_params, 1.0, opts.method, 0, None)?;
@@ -920,22 +927,15 @@ fn refine_tail(
     let best_q = if opts.noise_level.is_some() {
         r.params.noise_level
     } else {
-        timed(
+        search_noise_level(
+            objective,
+            &refine_layout,
+            &r.params,
+            r.gain,
+            r.terms.total,
+            &plan.noise_levels,
+            name,
             log,
-            |t| &mut t.noise_search_s,
-            |log| {
-                let grid = &plan.noise_levels;
-                search_noise_level(
-                    objective,
-                    &refine_layout,
-                    &r.params,
-                    r.gain,
-                    r.terms.total,
-                    grid,
-                    name,
-                    log,
-                )
-            },
         )?
     };
     let t = Instant::now();
@@ -997,7 +997,7 @@ fn noise_level_runs(
 }
 
 /// The noise level with the lowest loss on `grid` at fixed parameters `p` and gain, whose
-/// own loss at their own Q is `loss`.
+/// own loss at their own Q is `loss`; its time goes to the report's Q search.
 #[allow(clippy::too_many_arguments)]
 fn search_noise_level(
     objective: &Objective,
@@ -1007,8 +1007,9 @@ fn search_noise_level(
     loss: f64,
     grid: &[u32],
     name: &str,
-    log: &Log,
+    log: &mut Log,
 ) -> Result<i64> {
+    let t = Instant::now();
     let mut best = (loss, p.noise_level);
     for &q in grid {
         if q as i64 == p.noise_level {
@@ -1022,6 +1023,7 @@ fn search_noise_level(
             best = (l, q as i64);
         }
     }
+    log.timings.noise_search_s += t.elapsed().as_secs_f64();
     Ok(best.1)
 }
 
@@ -1057,7 +1059,7 @@ fn choose(
 ) -> (Refined, Vec<CandidateReport>) {
     let score = |r: &(Refined, CandidateReport)| {
         if no_refine && r.1.probability.is_some() {
-            -r.1.probability.map_or(0.0, |p| p.max(1e-6).ln())
+            -log_prior(r.1.probability)
         } else {
             score(r.0.terms.total, r.1.probability)
         }
@@ -1235,16 +1237,12 @@ pub fn render_preview(
     ps: &PreparedScene,
     seed: u64,
 ) -> Result<fabric_model::Image> {
-    let side = ps.width().max(ps.height());
-    let k = (PREVIEW_SIDE as f64 / side as f64).min(1.0);
-    let (w, h) = (
-        ((ps.width() as f64 * k).round() as u32).max(1),
-        ((ps.height() as f64 * k).round() as u32).max(1),
-    );
-    let per_pixel = (QUALITY_SIDE as f64 / w.max(h) as f64).powi(2) * QUALITY_SAMPLES as f64;
+    // A photo's scene is square (`photo::photo_scene`), as the photo is.
+    let side = ps.width().min(PREVIEW_SIDE);
+    let per_pixel = (QUALITY_SIDE as f64 / side as f64).powi(2) * QUALITY_SAMPLES as f64;
     let st = RenderSettings {
-        width: w,
-        height: h,
+        width: side,
+        height: side,
         clamp: ps.scene.image.clamp.map(|level| fabric_model::SensorClamp {
             level,
             per_sample: true,
@@ -1255,13 +1253,13 @@ pub fn render_preview(
 }
 
 /// Stage 10: photo and render compared: SSIM of the whole view and of the crop,
-/// phase-tolerant measures, and the poor-fit rule; and the preview they were measured on.
+/// phase-tolerant measures, and the poor-fit rule; and the renders they were measured on.
 fn quality(
     photo: &Photo,
     ps: &PreparedScene,
     params: &FabricParams,
     seed: u64,
-) -> Result<(Quality, fabric_model::Image)> {
+) -> Result<(Quality, Renders)> {
     let enc = ps.scene.image.encoding;
     let side = photo.side;
     let display = |p: [f32; 3]| encode(luminance(p.map(|v| v.clamp(0.0, 1.0))), enc) as f64;
@@ -1333,7 +1331,13 @@ fn quality(
         lattice_found: true,
         warning,
     };
-    Ok((q, preview))
+    Ok((
+        q,
+        Renders {
+            whole: preview,
+            crop: cr,
+        },
+    ))
 }
 
 /// RMS of render − photo over the masked pixels (linear RGB), over the photo's RMS deviation

@@ -199,7 +199,7 @@ impl SampleGeometry {
 /// Where a render's samples come from: computed as it goes, or a view's cached geometry.
 #[derive(Clone, Copy)]
 enum Samples<'a> {
-    Direct(&'a PreparedScene),
+    Direct,
     Cached(&'a SampleGeometry),
 }
 
@@ -248,7 +248,7 @@ fn render_pixel<R: Partials>(
         }
     };
     match samples {
-        Samples::Direct(scene) => {
+        Samples::Direct => {
             let sampler = PixelSampler::new(st.seed, ix, iy, n);
             for i in 0..n {
                 if let Some(pt) = sample_point(scene, st, &sampler, ix, iy, i) {
@@ -354,7 +354,7 @@ pub fn render(
     st: &RenderSettings,
     progress: Progress,
 ) -> Result<Image, ModelError> {
-    render_values(params, scene, Samples::Direct(scene), st, progress)
+    render_values(params, scene, Samples::Direct, st, progress)
 }
 
 /// Render values and ∂pixel/∂θ for every continuous parameter (f32 dual numbers).
@@ -364,7 +364,7 @@ pub fn render_jacobian(
     st: &RenderSettings,
     progress: Progress,
 ) -> Result<JacobianImage, ModelError> {
-    render_values_and_jacobian(params, scene, Samples::Direct(scene), st, progress)
+    render_values_and_jacobian(params, scene, Samples::Direct, st, progress)
 }
 
 /// [`render`] of `geometry`'s view (made from `scene`), with the sensor clamp `clamp`.
@@ -453,9 +453,7 @@ fn render_pixels_f64<R: Partials>(
             let mut cache = NoiseCache::default();
             let sh = &sh;
             (0..st.width)
-                .map(move |ix| {
-                    render_pixel(sh, scene, Samples::Direct(scene), st, ix, iy, &mut cache)
-                })
+                .map(move |ix| render_pixel(sh, scene, Samples::Direct, st, ix, iy, &mut cache))
                 .collect::<Vec<_>>()
         })
         .collect())
