@@ -389,6 +389,14 @@ fn comparison(
     out
 }
 
+/// A pattern as a person reads it: the built-in's name, or "draft W×H".
+fn pattern_words(p: &PatternSpec) -> String {
+    match p {
+        PatternSpec::Builtin(b) => b.name().to_string(),
+        PatternSpec::Draft(d) => format!("draft {}×{}", d.first().map_or(0, |r| r.len()), d.len()),
+    }
+}
+
 fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Path) -> String {
     let r = &res.report;
     let q = &r.quality;
@@ -397,13 +405,16 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
         photo.display(),
         out.display(),
         r.timings.total_s,
-        r.pattern,
+        pattern_words(&res.params.pattern),
         r.loss.total,
         q.ssim_whole,
         q.ssim_crop,
         q.ssim_crop_best_shift,
         q.spectrum_correlation
     );
+    if let Some(d) = r.draft.as_ref().filter(|d| d.candidate.is_some()) {
+        s += &format!("\n  weave read from the photo: {}", d.reason);
+    }
     let reg = &r.registration;
     if reg.found {
         s += &format!(

@@ -9,6 +9,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod dataset;
+pub mod drafts;
 pub mod error;
 pub mod generate;
 pub mod image_io;

@@ -4,6 +4,7 @@
 //! distribution: changing one distribution never shifts the others. The order is pattern,
 //! then for warp and then weft: density, roughness, k_d (3), m, β, u_max; then w, Q, Tρ.
 
+use crate::drafts::random_draft;
 use crate::error::DataError;
 use crate::rng::Rng;
 use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS};
@@ -11,9 +12,13 @@ use fabric_model::params::{
     PatternSpec, Range, YarnParams, ALBEDO_RANGE, BLEND_RANGE, DENSITY_RANGE, HEIGHTFIELD_RANGE,
     INCLINATION_RANGE, MAX_NOISE_LEVEL, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE, SCHEMA_VERSION,
 };
+use fabric_model::pattern::MAX_DRAFT_SIZE;
 use fabric_model::FieldError;
 use fabric_model::{BuiltinPattern, FabricParams};
 use serde::{Deserialize, Serialize};
+
+/// The `patterns` entry for a random primitive draft.
+pub const RANDOM_DRAFT: &str = "draft";
 
 /// A one-dimensional distribution, driven by one uniform draw u ∈ [0, 1).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -62,8 +67,11 @@ impl Dist {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SamplerConfig {
-    /// Pattern drawn uniformly from this list (Table 2: all five).
+    /// Pattern drawn uniformly from this list (Table 2: all five). `"draft"` stands for a
+    /// random primitive draft of at most `draft_max_size` ends each way ([`crate::drafts`]).
     pub patterns: Vec<String>,
+    /// The largest repeat of a `"draft"` pattern (not in Table 2).
+    pub draft_max_size: usize,
     /// Yarn density, yarns/inch: U(45, 335).
     pub density: Dist,
     /// Roughness α: U(0.1, 1)².
@@ -102,6 +110,7 @@ impl Default for SamplerConfig {
                 .iter()
                 .map(|p| p.name().to_string())
                 .collect(),
+            draft_max_size: 8,
             density: table2(System::Warp, Quantity::Density),
             roughness: table2(System::Warp, Quantity::Roughness),
             diffuse: table2(System::Warp, Quantity::Diffuse(0)),
@@ -160,12 +169,21 @@ impl SamplerConfig {
             )));
         }
         for p in &self.patterns {
-            if BuiltinPattern::from_name(p).is_none() {
+            if p != RANDOM_DRAFT && BuiltinPattern::from_name(p).is_none() {
                 return Err(DataError::Sampler(FieldError::new(
                     "sampler.patterns",
                     format!("unknown pattern \"{p}\""),
                 )));
             }
+        }
+        if !(2..=MAX_DRAFT_SIZE).contains(&self.draft_max_size) {
+            return Err(DataError::Sampler(FieldError::new(
+                "sampler.draft_max_size",
+                format!(
+                    "{} must be between 2 and {MAX_DRAFT_SIZE}",
+                    self.draft_max_size
+                ),
+            )));
         }
         if self.noise_levels.is_empty() || self.noise_levels.iter().any(|&q| q > MAX_NOISE_LEVEL) {
             return Err(DataError::Sampler(FieldError::new(
@@ -220,8 +238,18 @@ impl SamplerConfig {
 
     /// Draw one parameter set.
     pub fn sample(&self, rng: &mut Rng) -> FabricParams {
-        let name = &self.patterns[rng.below(self.patterns.len())];
-        let pattern = PatternSpec::Builtin(BuiltinPattern::from_name(name).expect("validated"));
+        // One draw, as `Rng::below` makes it; a random draft takes its own stream from it.
+        let u = rng.uniform();
+        let n = self.patterns.len();
+        let name = &self.patterns[((u * n as f64) as usize).min(n - 1)];
+        let pattern = if name == RANDOM_DRAFT {
+            PatternSpec::Draft(random_draft(
+                &mut Rng::new(u.to_bits()),
+                self.draft_max_size,
+            ))
+        } else {
+            PatternSpec::Builtin(BuiltinPattern::from_name(name).expect("validated"))
+        };
         let warp = self.yarn(rng);
         let weft = self.yarn(rng);
         let diffuse_blend = self.diffuse_blend.map(rng.uniform());
@@ -300,6 +328,35 @@ pub(crate) mod tests {
             .map(|i| x.powf(1.0 / ((i as f64 + 0.5) / n as f64)))
             .sum::<f64>()
             / n as f64
+    }
+
+    #[test]
+    fn random_drafts_mix_with_builtins_and_keep_the_other_draws() {
+        let mut c = SamplerConfig {
+            patterns: vec!["plain".into(), RANDOM_DRAFT.into()],
+            draft_max_size: 6,
+            ..Default::default()
+        };
+        let plain_only = SamplerConfig {
+            patterns: vec!["plain".into(), "plain".into()],
+            ..c.clone()
+        };
+        let mut drafts = 0;
+        for i in 0..200 {
+            let p = sample_of(&c, 11, i);
+            let q = sample_of(&plain_only, 11, i);
+            // The draft takes no draw of its own: every other parameter is the same.
+            assert_eq!(p.warp, q.warp);
+            assert_eq!(p.noise_level, q.noise_level);
+            if let PatternSpec::Draft(d) = &p.pattern {
+                drafts += 1;
+                assert!(d.len() <= 6 && d[0].len() <= 6);
+                assert!(p.validate().is_ok());
+            }
+        }
+        assert!((60..140).contains(&drafts), "{drafts} drafts of 200");
+        c.draft_max_size = 1;
+        assert!(c.validate().is_err());
     }
 
     #[test]

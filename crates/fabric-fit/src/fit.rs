@@ -9,7 +9,8 @@
 //! 6. [`refine_candidates`]: per candidate the noise level and short runs
 //!    ([`refine_head`]), then, for those that can still win, Gauss–Newton (or L-BFGS) and a
 //!    polish ([`refine_tail`]);
-//! 7. [`choose`]: the pattern, the loss against FabricNet's prior;
+//! 7. [`choose`]: the pattern, the loss against FabricNet's prior; [`draft_candidate`]: the
+//!    draft read from the photo, where it is another weave and fits better for its size;
 //! 8. [`hold_unconstrained`]: hold what the photo cannot tell, if that costs no fit;
 //! 9. [`check_truth`]: on a synthetic photo, the objective at the truth;
 //! 10. [`quality`]: how the answer compares with the photo.
@@ -23,8 +24,8 @@ use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, Registration};
 use crate::reparam::Layout;
 pub use crate::report::{
-    Budget, CandidateReport, Plan, Quality, Report, RotationInfo, StartInfo, Timings, TruthCheck,
-    Verdict,
+    Budget, CandidateReport, DraftReport, Plan, Quality, Report, RotationInfo, StartInfo, Timings,
+    TruthCheck, Verdict,
 };
 use crate::spectrum::{estimate_rotation, fit_densities, measure, patch_geometry, ModelPatch};
 use crate::spectrum::{DensityEstimate, Marginals, PatchGeometry};
@@ -59,6 +60,7 @@ impl Budget {
                 start_noise_levels: vec![],
                 start_iterations: 3,
                 polish_iterations: 4,
+                lattice_scan: false,
             },
             Budget::Default => Plan {
                 loss: base,
@@ -69,6 +71,7 @@ impl Budget {
                 start_noise_levels: vec![],
                 start_iterations: 4,
                 polish_iterations: 8,
+                lattice_scan: false,
             },
             Budget::Best => Plan {
                 loss: LossSettings {
@@ -85,6 +88,7 @@ impl Budget {
                 start_noise_levels: vec![],
                 start_iterations: 5,
                 polish_iterations: 15,
+                lattice_scan: true,
             },
         }
     }
@@ -355,6 +359,20 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         &objective, &layout, &measures, starts, order, !from_net, opts, &plan, &mut log,
     )?;
     let (chosen, candidates) = choose(results, opts.no_refine);
+    let (chosen, draft) = if opts.no_refine || opts.pattern.is_some() {
+        (chosen, None)
+    } else {
+        let (c, d) = timed(
+            &mut log,
+            |t| &mut t.draft_s,
+            |log| {
+                draft_candidate(
+                    photo, &fit_scene, &objective, &layout, chosen, opts, &plan, log,
+                )
+            },
+        )?;
+        (c, Some(d))
+    };
 
     let held_given: Vec<Held> = opts
         .hold
@@ -431,6 +449,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             rotation,
             start: start_info,
             candidates,
+            draft,
             pattern: params.pattern.name().to_string(),
             gain: chosen.gain,
             loss: chosen.terms,
@@ -1071,6 +1090,336 @@ fn choose(
     (results.swap_remove(best).0, reports)
 }
 
+/// Largest repeat read from a photo, each way (the drafts go up to 8 × 8).
+pub const MAX_READ_DRAFT: usize = 8;
+
+/// What a read draft's size costs against the built-ins: its loss is multiplied by
+/// 1 + `DRAFT_SIZE_COST` · (warps · wefts) before it is compared with the chosen built-in's
+/// (a 4 × 4 draft must fit 6 % better, an 8 × 8 one 22 %), so that a misread crossing or
+/// two never turn a plain weave into an 8 × 8 draft that fits the noise.
+pub const DRAFT_SIZE_COST: f64 = 0.0035;
+
+/// The lattices tried, per axis, as multiples of the fitted density: a draft's repeat of W
+/// ends puts spectral peaks at k/W of the yarn frequency, and the spectrum stage, which
+/// matches the built-ins' spectra, may have taken the k-th for the yarns (measured on
+/// random drafts: 1/3, 1/2, 2/3, 3/4, 7/6, 6/5, 8/5, 2 and 3 of the truth).
+const LATTICE_RATIOS: [f64; 22] = [
+    1.0 / 3.0,
+    3.0 / 8.0,
+    2.0 / 5.0,
+    1.0 / 2.0,
+    3.0 / 5.0,
+    2.0 / 3.0,
+    3.0 / 4.0,
+    4.0 / 5.0,
+    5.0 / 6.0,
+    7.0 / 8.0,
+    8.0 / 7.0,
+    6.0 / 5.0,
+    5.0 / 4.0,
+    4.0 / 3.0,
+    3.0 / 2.0,
+    8.0 / 5.0,
+    5.0 / 3.0,
+    2.0,
+    5.0 / 2.0,
+    8.0 / 3.0,
+    3.0,
+    7.0 / 6.0,
+];
+
+/// Lattices read in full after the scan.
+const LATTICES_READ: usize = 2;
+
+/// Where the fitted lattice does not read as the chosen pattern and the chosen answer does
+/// not explain the texture: each axis's density scanned over [`LATTICE_RATIOS`] (the other
+/// held, each snapped to the photo's own spectral peak within 3 %), the axis that gains
+/// most first, then the other from there, by the reading's
+/// [`crate::draft::DraftReading::quality`]. Two lattices whose readings are consistent
+/// at one differ only in the loss, so the [`LATTICES_READ`] best are read in full and the
+/// caller refines them. A density the user gave is not scanned.
+fn read_at_other_lattices(
+    photo: &Photo,
+    reader: &crate::draft::DraftReader,
+    fitted: [f64; 2],
+    hold: &[(usize, f64)],
+) -> Result<Vec<crate::draft::DraftReading>> {
+    use crate::draft::Depth;
+    let spec = &CONTINUOUS[index_of(System::Warp, Quantity::Density)];
+    let held = [System::Warp, System::Weft]
+        .map(|sys| hold.iter().any(|h| h.0 == index_of(sys, Quantity::Density)));
+    let quality = |r: &Option<crate::draft::DraftReading>| r.as_ref().map_or(0.0, |r| r.quality());
+    // A multiple of the fitted density carries its error times the multiple; the photo's
+    // own spectral peak nearby (within 3 %) is the better guess.
+    let peaks = match patch_geometry(reader.scene(), 0.0)
+        .and_then(|g| photo_marginals(photo, reader.scene(), &g))
+    {
+        Some(m) => [0, 1].map(|a| crate::spectrum::peak_densities(&m, a)),
+        None => [Vec::new(), Vec::new()],
+    };
+    let snap = |d: f64, peaks: &[f64]| {
+        peaks
+            .iter()
+            .copied()
+            .filter(|p| (p / d - 1.0).abs() < 0.03)
+            .min_by(|a, b| (a / d - 1.0).abs().total_cmp(&(b / d - 1.0).abs()))
+            .unwrap_or(d)
+    };
+    let mut tried: Vec<([f64; 2], f64)> = Vec::new();
+    let mut scan_axis = |centre: [f64; 2], axis: usize| -> Result<([f64; 2], f64)> {
+        let mut best = (centre, quality(&reader.read(centre, Depth::Scan)?));
+        if held[axis] {
+            return Ok(best);
+        }
+        for ratio in LATTICE_RATIOS {
+            let mut d = centre;
+            d[axis] = snap(d[axis] * ratio, &peaks[axis]);
+            if (spec.valid.min..=spec.valid.max).contains(&d[axis]) {
+                let q = quality(&reader.read(d, Depth::Scan)?);
+                tried.push((d, q));
+                if q > best.1 {
+                    best = (d, q);
+                }
+            }
+        }
+        Ok(best)
+    };
+    let (warp, weft) = (scan_axis(fitted, 0)?, scan_axis(fitted, 1)?);
+    let (first, then) = if warp.1 >= weft.1 {
+        (warp, 1)
+    } else {
+        (weft, 0)
+    };
+    scan_axis(first.0, then)?;
+    tried.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let mut out: Vec<crate::draft::DraftReading> = Vec::new();
+    let mut read: Vec<[f64; 2]> = vec![fitted];
+    for (d, _) in tried {
+        if out.len() >= LATTICES_READ {
+            break;
+        }
+        if read
+            .iter()
+            .any(|r| (0..2).all(|a| (r[a] / d[a] - 1.0).abs() < 0.01))
+        {
+            continue;
+        }
+        read.push(d);
+        if let Some(r) = reader.read(d, Depth::Full)? {
+            out.push(r);
+        }
+    }
+    Ok(out)
+}
+
+/// Stage 7b: the draft read from the photo at the chosen candidate's lattice
+/// ([`crate::draft`]). Where it is not the chosen pattern (up to a shift), it is refined from
+/// the chosen answer (a built-in it equals as itself, any other as a draft: Q searched,
+/// then the polish) and replaces the choice when its loss, times its size's cost, is lower.
+#[allow(clippy::too_many_arguments)]
+fn draft_candidate(
+    photo: &Photo,
+    fit_scene: &Scene,
+    objective: &Objective,
+    layout: &Layout,
+    chosen: Refined,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<(Refined, DraftReport)> {
+    use crate::draft::{Depth, DraftReader};
+    use fabric_model::pattern::same_up_to_shift;
+    let mut scene = fit_scene.clone();
+    scene.image.exposure *= chosen.gain;
+    let ps = scene.prepare()?;
+    let reader = DraftReader::new(photo, &ps, &chosen.params, MAX_READ_DRAFT, opts.seed)?;
+    let fitted = [chosen.params.warp.density, chosen.params.weft.density];
+    let at_fitted = match &reader {
+        Some(r) => r.read(fitted, Depth::Full)?,
+        None => None,
+    };
+    let chosen_draft = chosen.params.pattern.compile()?.draft().to_vec();
+    let other =
+        |r: &crate::draft::DraftReading| r.is_read() && !same_up_to_shift(&r.draft, &chosen_draft);
+    let confirmed = at_fitted.as_ref().is_some_and(|r| r.is_read() && !other(r));
+    let mut readings: Vec<crate::draft::DraftReading> = at_fitted.iter().cloned().collect();
+    if let (false, true, Some(reader)) = (confirmed, plan.lattice_scan, &reader) {
+        if texture_match(photo, &ps, &chosen.params, opts.seed)? < SCAN_BELOW_SPECTRUM_CORRELATION {
+            readings.extend(read_at_other_lattices(photo, reader, fitted, &opts.hold)?);
+        }
+    }
+    let mut report = DraftReport {
+        reading: at_fitted.clone(),
+        candidate: None,
+        loss: None,
+        score: None,
+        chosen_loss: chosen.terms.total,
+        entered: false,
+        reason: String::new(),
+    };
+    if confirmed {
+        report.reason = "the read draft is the chosen pattern".into();
+        return Ok((chosen, report));
+    }
+    let mut best: Option<(f64, Refined, crate::draft::DraftReading, String)> = None;
+    for r in readings.iter().filter(|r| other(r)) {
+        let (name, cost, refined) = refine_reading(objective, layout, &chosen, r, opts, plan, log)?;
+        let score = refined.terms.total * cost;
+        if best.as_ref().is_none_or(|b| score < b.0) {
+            best = Some((score, refined, r.clone(), name));
+        }
+    }
+    let Some((score, refined, reading, name)) = best else {
+        report.reason = match readings.iter().map(|r| r.agreement).reduce(f64::max) {
+            None => format!(
+                "no draft could be read at the fitted lattice (too few crossings in the view, or no repeat up to {MAX_READ_DRAFT}x{MAX_READ_DRAFT} in which every yarn interlaces)"
+            ),
+            Some(a) if a < crate::draft::MIN_AGREEMENT => format!(
+                "the crossings do not tell the yarn on top (agreement {a:.2} < {:.2})",
+                crate::draft::MIN_AGREEMENT
+            ),
+            Some(_) => "the read draft is the chosen pattern".into(),
+        };
+        return Ok((chosen, report));
+    };
+    report.reading = Some(reading);
+    report.candidate = Some(name);
+    report.loss = Some(refined.terms.total);
+    report.score = Some(score);
+    if score < chosen.terms.total {
+        report.entered = true;
+        report.reason = format!(
+            "the read draft fits better: loss {:.3e} ({:.3e} with its size's cost) against {:.3e}",
+            refined.terms.total, score, chosen.terms.total
+        );
+        Ok((at_point(&chosen, &refined, refined.clone()), report))
+    } else {
+        report.reason = format!(
+            "the chosen pattern fits better: loss {:.3e} against the read draft's {:.3e} ({:.3e} with its size's cost)",
+            chosen.terms.total, refined.terms.total, score
+        );
+        Ok((chosen, report))
+    }
+}
+
+/// A reading refined from the chosen answer: as the built-in it equals (cost 1) or as a
+/// draft (cost 1 + [`DRAFT_SIZE_COST`] · size), at the reading's densities, Q searched at
+/// fixed parameters, then `start_iterations + polish_iterations` steps with the gain free.
+fn refine_reading(
+    objective: &Objective,
+    layout: &Layout,
+    chosen: &Refined,
+    reading: &crate::draft::DraftReading,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<(String, f64, Refined)> {
+    use fabric_model::pattern::same_up_to_shift;
+    let (pattern, cost) = match BuiltinPattern::ALL
+        .into_iter()
+        .find(|b| same_up_to_shift(&reading.draft, &b.draft()))
+    {
+        Some(b) => (PatternSpec::Builtin(b), 1.0),
+        None => {
+            let size = reading.draft.len() * reading.draft[0].len();
+            (
+                PatternSpec::Draft(reading.draft.clone()),
+                1.0 + DRAFT_SIZE_COST * size as f64,
+            )
+        }
+    };
+    let name = pattern.name().to_string();
+    let mut start = chosen.params.clone();
+    start.pattern = pattern;
+    let [warp, weft] = reading.photo_densities();
+    start.warp.density = warp;
+    start.weft.density = weft;
+    for &(i, v) in &opts.hold {
+        CONTINUOUS[i].set(&mut start, v);
+    }
+    let refine_layout = without_gain(layout);
+    let start_loss = objective
+        .evaluate(&refine_layout, &start, chosen.gain, false)?
+        .terms
+        .total;
+    if opts.noise_level.is_none() {
+        start.noise_level = search_noise_level(
+            objective,
+            &refine_layout,
+            &start,
+            chosen.gain,
+            start_loss,
+            &plan.noise_levels,
+            "draft",
+            log,
+        )?;
+    }
+    let cb = refine_progress(log, "draft");
+    let t = Instant::now();
+    let refined = refine(
+        objective,
+        layout,
+        &start,
+        chosen.gain,
+        opts.method,
+        plan.start_iterations + plan.polish_iterations,
+        Some(&cb),
+    )?;
+    log.timings.refine_s += t.elapsed().as_secs_f64();
+    Ok((name, cost, refined))
+}
+
+/// Below this crop spectrum correlation between the chosen answer and the photo, the
+/// built-in does not explain the texture and other lattices are scanned for a draft (the
+/// held-out built-in fits: median 0.98; fits of random drafts as built-ins: 0.73–0.97).
+pub const SCAN_BELOW_SPECTRUM_CORRELATION: f64 = 0.95;
+
+/// The crop's texture spectrum correlation between `params` rendered through `ps` and the
+/// photo (the quality stage's measure; NaN where the crop is not a power of two).
+fn texture_match(
+    photo: &Photo,
+    ps: &PreparedScene,
+    params: &FabricParams,
+    seed: u64,
+) -> Result<f64> {
+    let (_, pc, rc) = display_crop(photo, ps, params, seed)?;
+    let c = 128u32.min(photo.side) as usize;
+    Ok(if c.is_power_of_two() {
+        spectrum_correlation(&pc, &rc, c)
+    } else {
+        f64::NAN
+    })
+}
+
+/// The photo's centre crop (at most 128², [`crop_window`]) and `params` rendered over it at
+/// 4 spp: the render, and both as display values (the encoded luminance).
+fn display_crop(
+    photo: &Photo,
+    ps: &PreparedScene,
+    params: &FabricParams,
+    seed: u64,
+) -> Result<(fabric_model::Image, Vec<f64>, Vec<f64>)> {
+    let enc = ps.scene.image.encoding;
+    let display = |p: [f32; 3]| encode(luminance(p.map(|v| v.clamp(0.0, 1.0))), enc) as f64;
+    let c = 128u32.min(photo.side);
+    let win = crop_window(photo.side, c);
+    let st = RenderSettings {
+        window: win,
+        width: c,
+        height: c,
+        spp: 4,
+        seed: seed ^ 0xc0,
+        clamp: None,
+    };
+    let cr = render(params, ps, &st, None)?;
+    let pc: Vec<f64> = (win.y0 as u32..win.y1 as u32)
+        .flat_map(|y| (win.x0 as u32..win.x1 as u32).map(move |x| (x, y)))
+        .map(|(x, y)| display(photo.at(x, y)))
+        .collect();
+    let rc: Vec<f64> = cr.rgb.iter().map(|&p| display(p)).collect();
+    Ok((cr, pc, rc))
+}
+
 /// The Laplace uncertainty at `r` over `layout`.
 fn uncertainty_at(objective: &Objective, layout: &Layout, r: &Refined) -> Result<Uncertainty> {
     let ev = objective.evaluate_exact(layout, &r.params, r.gain)?;
@@ -1279,23 +1628,8 @@ fn quality(
     let ssim_whole = ssim(&pw, &rw, n as usize, n as usize, Some(&mask));
     let residual_over_contrast = residual_over_contrast(&photo_whole, &img_rgb, &mask);
     // Crop, full resolution.
-    let c = 128u32.min(side);
-    let win = crop_window(side, c);
-    let st = RenderSettings {
-        window: win,
-        width: c,
-        height: c,
-        spp: 4,
-        seed: seed ^ 0xc0,
-        clamp: None,
-    };
-    let cr = render(params, ps, &st, None)?;
-    let pc: Vec<f64> = (win.y0 as u32..win.y1 as u32)
-        .flat_map(|y| (win.x0 as u32..win.x1 as u32).map(move |x| (x, y)))
-        .map(|(x, y)| display(photo.at(x, y)))
-        .collect();
-    let rc: Vec<f64> = cr.rgb.iter().map(|&p| display(p)).collect();
-    let cs = c as usize;
+    let (cr, pc, rc) = display_crop(photo, ps, params, seed)?;
+    let cs = 128u32.min(side) as usize;
     let ssim_crop = ssim(&pc, &rc, cs, cs, None);
     // One weave repeat, in pixels, bounds the shift.
     let pat = params.pattern.compile()?;

@@ -15,6 +15,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod colours;
+pub mod draft;
 pub mod error;
 pub mod exif;
 pub mod fft;

@@ -34,6 +34,9 @@ pub struct Plan {
     pub start_noise_levels: Vec<u32>,
     pub start_iterations: u64,
     pub polish_iterations: u64,
+    /// Where the fitted lattice does not read as the chosen pattern, scan other lattices
+    /// for a draft (`fit::read_at_other_lattices`; 9–70 s where it runs: `best` only).
+    pub lattice_scan: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -96,9 +99,33 @@ pub struct Timings {
     pub refine_s: f64,
     pub noise_search_s: f64,
     pub uncertainty_s: f64,
+    /// Reading the draft from the photo and, where it differs, refining it (§5c).
+    pub draft_s: f64,
     pub truth_s: f64,
     pub quality_s: f64,
     pub total_s: f64,
+}
+
+/// The weave draft read from the photo at the chosen candidate's lattice (docs/fit.md §5c).
+#[derive(Clone, Debug, Serialize)]
+pub struct DraftReport {
+    /// The reading (its draft, crossings, agreement, lattice), when the view held enough
+    /// crossings.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reading: Option<crate::draft::DraftReading>,
+    /// What the reading was tried as: a built-in name, or "draft".
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub candidate: Option<String>,
+    /// The candidate's loss after its refinement, and that loss times its size's cost.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loss: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub score: Option<f64>,
+    /// The loss it had to beat (the chosen built-in's).
+    pub chosen_loss: f64,
+    /// Whether the read draft replaced the chosen pattern.
+    pub entered: bool,
+    pub reason: String,
 }
 
 /// Which side of the fit is wrong, judged at the truth (docs/fit.md).
@@ -144,6 +171,9 @@ pub struct Report {
     pub rotation: Option<RotationInfo>,
     pub start: StartInfo,
     pub candidates: Vec<CandidateReport>,
+    /// The draft read from the photo and whether it entered the fit (docs/fit.md §5c).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub draft: Option<DraftReport>,
     pub pattern: String,
     pub gain: f64,
     pub loss: Terms,

@@ -211,6 +211,18 @@ fn peaks(m: &[f64]) -> Vec<usize> {
     p
 }
 
+/// The densities (yarns/inch) of the marginal's local maxima along `axis` (0: s, 1: t),
+/// each refined by a parabola, strongest first: where a yarn lattice may lie when the
+/// pattern is unknown.
+pub fn peak_densities(m: &Marginals, axis: usize) -> Vec<f64> {
+    let per_bin = fabric_model::yarn::MM_PER_INCH / (m.n as f64 * m.spacing_mm);
+    let a = &m.axes[axis];
+    peaks(a)
+        .into_iter()
+        .map(|k| refine_peak(a, k) * per_bin)
+        .collect()
+}
+
 /// The log-frequency profile of a marginal with its smooth trend removed.
 fn log_profile(m: &[f64], grid: &[f64]) -> Vec<f64> {
     let floor = m.iter().cloned().fold(0.0, f64::max) * 1e-9 + 1e-300;

@@ -105,6 +105,42 @@ pub fn rotate_draft_90(draft: &[Vec<u8>]) -> Vec<Vec<u8>> {
         .collect()
 }
 
+/// Whether `draft` is a valid draft: rectangular, non-empty, 0/1 entries, every yarn
+/// interlacing ([`WeavePattern::from_draft`] accepts it).
+pub fn is_valid_draft(draft: &[Vec<u8>]) -> bool {
+    WeavePattern::from_draft(draft).is_ok()
+}
+
+/// The draft's smallest repeat: the smallest (warps, wefts) that divide its size and whose
+/// tiling gives the same draft. A draft read from a photo is reduced to it, so that a twill
+/// read over 8 ends is the 4-end twill it is.
+pub fn smallest_repeat(draft: &[Vec<u8>]) -> Vec<Vec<u8>> {
+    let h = draft.len();
+    let w = draft.first().map_or(0, |r| r.len());
+    let tiles =
+        |pw: usize, ph: usize| (0..h).all(|k| (0..w).all(|j| draft[k][j] == draft[k % ph][j % pw]));
+    let pw = (1..=w)
+        .find(|&pw| w.is_multiple_of(pw) && tiles(pw, h))
+        .unwrap_or(w);
+    let ph = (1..=h)
+        .find(|&ph| h.is_multiple_of(ph) && tiles(pw, ph))
+        .unwrap_or(h);
+    (0..ph).map(|k| draft[k][..pw].to_vec()).collect()
+}
+
+/// Whether two drafts describe the same fabric up to a translation: equal smallest repeats
+/// after some cyclic shift (a photo fixes no origin of the lattice).
+pub fn same_up_to_shift(a: &[Vec<u8>], b: &[Vec<u8>]) -> bool {
+    let (a, b) = (smallest_repeat(a), smallest_repeat(b));
+    let (h, w) = (a.len(), a.first().map_or(0, |r| r.len()));
+    if h != b.len() || w != b.first().map_or(0, |r| r.len()) {
+        return false;
+    }
+    (0..h).any(|dk| {
+        (0..w).any(|dj| (0..h).all(|k| (0..w).all(|j| a[k][j] == b[(k + dk) % h][(j + dj) % w])))
+    })
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Cell {
     top: YarnKind,
@@ -405,6 +441,34 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn smallest_repeats_and_shifts() {
+        let twill = BuiltinPattern::Twill.draft();
+        // The twill written out over 8 x 8 is the 4 x 4 twill.
+        let big: Vec<Vec<u8>> = (0..8)
+            .map(|k| (0..8).map(|j| twill[k % 4][j % 4]).collect())
+            .collect();
+        assert_eq!(smallest_repeat(&big), twill);
+        // A repeat of 4 warps by 2 wefts (two rows of the 4 x 2 tile).
+        let tile = vec![vec![1, 1, 0, 0], vec![0, 0, 1, 1]];
+        let wide: Vec<Vec<u8>> = (0..4).map(|k| tile[k % 2].repeat(2)).collect();
+        assert_eq!(smallest_repeat(&wide), tile);
+        // Every cyclic shift of the satin is the satin; its 90° turn and the twill are not.
+        let satin = BuiltinPattern::Satin.draft();
+        for dk in 0..5 {
+            for dj in 0..5 {
+                let shifted: Vec<Vec<u8>> = (0..5)
+                    .map(|k| (0..5).map(|j| satin[(k + dk) % 5][(j + dj) % 5]).collect())
+                    .collect();
+                assert!(same_up_to_shift(&satin, &shifted));
+            }
+        }
+        assert!(!same_up_to_shift(&satin, &BuiltinPattern::Satin90.draft()));
+        assert!(!same_up_to_shift(&twill, &BuiltinPattern::Twill90.draft()));
+        assert!(same_up_to_shift(&twill, &big));
+        assert!(!same_up_to_shift(&twill, &BuiltinPattern::Plain.draft()));
     }
 
     #[test]
