@@ -4,6 +4,7 @@
 # a 90° turn counts as the family) with the label in the photo's name.
 #
 #   scripts/eval-weave.sh PHOTO_DIR [WORK_DIR] [EVERY]
+#   RESULT_INFO=.../Resultdata/ResultInfo.txt scripts/eval-weave.sh ...   (repeat sizes too)
 #
 # PHOTO_DIR: the fetched repository's TestPicture/ (plainNNN.BMP, twillNNN.BMP, satinNNN.BMP).
 # Only odd NNN are used (the even ones are kept for an independent check); EVERY=k keeps
@@ -32,7 +33,17 @@ for family in plain twill satin; do
 import json, sys
 r = json.load(open('$WORK/$name.json'))
 fam = r['pattern'].split('-')[0]
+p = json.load(open('$WORK/$name.fit/params.json'))['pattern']
+size = {'plain': [2, 2], 'twill': [4, 4], 'twill-90': [4, 4], 'satin': [5, 5], 'satin-90': [5, 5]}
+rep = [len(p['draft'][0]), len(p['draft'])] if isinstance(p, dict) else size[p]
+label = None
+if '${RESULT_INFO:-}':
+    for line in open('${RESULT_INFO:-}'):
+        f = line.split()
+        if f and f[0].rsplit('.', 1)[0] == '$name':
+            label = [int(f[1]), int(f[2])]
 print(json.dumps({'photo': '$name', 'label': '$family', 'pattern': r['pattern'], 'right': fam == '$family',
+  'repeat': rep, 'label_repeat': label, 'repeat_right': None if label is None else sorted(rep) == sorted(label),
   'ssim_whole': r['quality']['ssim_whole'], 'spectrum_correlation': r['quality']['spectrum_correlation'],
   'lattice_found': r['quality']['lattice_found'], 'poor': r['quality']['poor'], 'seconds': r['timings']['total_s']}))" >> "$OUT"
     else
@@ -44,8 +55,8 @@ done
 python3 - "$OUT" <<'PY'
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1])]
-print("| family | photos | family right | patterns returned | lattice not found | median SSIM whole |")
-print("|---|---|---|---|---|---|")
+print("| family | photos | family right | repeat size right | patterns returned | lattice not found | median SSIM whole |")
+print("|---|---|---|---|---|---|---|")
 import statistics
 for fam in ["plain", "twill", "satin", "all"]:
     rs = [r for r in rows if fam == "all" or r["label"] == fam]
@@ -55,7 +66,9 @@ for fam in ["plain", "twill", "satin", "all"]:
     for r in rs:
         pats[r["pattern"]] = pats.get(r["pattern"], 0) + 1
     ss = [r["ssim_whole"] for r in rs if "ssim_whole" in r]
-    print(f"| {fam} | {len(rs)} | {sum(r['right'] for r in rs)} ({100 * sum(r['right'] for r in rs) / len(rs):.0f} %) | "
+    rr = [r["repeat_right"] for r in rs if r.get("repeat_right") is not None]
+    rep = f"{sum(rr)} of {len(rr)}" if rr else "(no labels)"
+    print(f"| {fam} | {len(rs)} | {sum(r['right'] for r in rs)} ({100 * sum(r['right'] for r in rs) / len(rs):.0f} %) | {rep} | "
           f"{', '.join(f'{k} {v}' for k, v in sorted(pats.items(), key=lambda kv: str(kv[0])))} | "
           f"{sum(1 for r in rs if r.get('lattice_found') is False)} | {statistics.median(ss) if ss else float('nan'):.3f} |")
 PY
