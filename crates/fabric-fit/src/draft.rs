@@ -29,10 +29,10 @@ use fabric_model::pattern::{is_valid_draft, smallest_repeat};
 use fabric_model::yarn::MM_PER_INCH;
 use fabric_model::{render, FabricParams, PreparedScene, RenderSettings, WeavePattern, YarnKind};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 /// What the reading found: the draft and how well the photo's crossings support it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct DraftReading {
     /// The smallest repeat read (rows = wefts, 1 = warp on top), in the fit's (s, t) frame.
     pub draft: Vec<Vec<u8>>,
