@@ -29,6 +29,7 @@ pub use crate::report::{
 };
 use crate::spectrum::{estimate_rotation, fit_densities, measure, patch_geometry, ModelPatch};
 use crate::spectrum::{DensityEstimate, Marginals, PatchGeometry};
+use crate::swaps::Swap;
 use crate::uncertainty::{apply_holds, laplace, to_hold, Held, Uncertainty};
 use fabric_data::image_io::encode;
 use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS};
@@ -745,6 +746,7 @@ struct Head {
     start_loss: f64,
     refined: Refined,
     pruned: bool,
+    swap: Option<Swap>,
 }
 
 /// The candidate's score against the others: the loss as a negative log-likelihood at
@@ -795,7 +797,7 @@ fn refine_candidates(
     for i in order {
         let mut start = slots[i].take().expect("each candidate once");
         let pruned = !opts.no_refine && cannot_win(&start, bar(&heads));
-        let (start_loss, refined) = if pruned {
+        let (start_loss, refined, swap) = if pruned {
             let at_start = refine(
                 objective,
                 &without_gain(layout),
@@ -805,20 +807,28 @@ fn refine_candidates(
                 0,
                 None,
             )?;
-            (at_start.terms.total, at_start)
+            (at_start.terms.total, at_start, None)
         } else {
             if !measured {
                 measures.apply(objective, layout, &mut start, &opts.hold, log);
             }
             let start_loss = loss_at(objective, layout, &start.params);
             let head = refine_head(objective, layout, &start, start_loss, opts, plan, log)?;
-            (start_loss, head)
+            let (head, swap) = if opts.no_refine {
+                (head, None)
+            } else {
+                timed(log, |t| &mut t.swap_s, |_| {
+                    swap_restarts(objective, layout, head, &opts.hold, opts.method, plan)
+                })?
+            };
+            (start_loss, head, swap)
         };
         heads.push(Head {
             start,
             start_loss,
             refined,
             pruned,
+            swap,
         });
     }
     let bar = bar(&heads);
@@ -840,6 +850,7 @@ fn refine_candidates(
             iterations: r.iterations,
             evaluations: r.evaluations,
             pruned: h.pruned,
+            swap: h.swap.map(Swap::name),
         };
         out.push((r, report));
     }
@@ -910,6 +921,53 @@ fn refine_head(
         |t| &mut t.noise_search_s,
         |_| noise_level_runs(objective, layout, at_start, &run_levels, opts.method, plan),
     )
+}
+
+/// How many of the swapped variants (the lowest losses) get short runs of their own.
+pub const SWAP_RUNS: usize = 2;
+
+/// Stage 6a′: the short runs' answer with warp and weft appearance exchanged (`swaps`):
+/// each variant is evaluated, the [`SWAP_RUNS`] best get short runs of their own, and one
+/// replaces the answer where it ends lower. Held parameters stay where they are held.
+fn swap_restarts(
+    objective: &Objective,
+    layout: &Layout,
+    head: Refined,
+    hold: &[(usize, f64)],
+    method: Method,
+    plan: &Plan,
+) -> Result<(Refined, Option<Swap>)> {
+    let layout = &without_gain(layout);
+    let mut scored: Vec<(f64, Swap, FabricParams)> = crate::swaps::variants(&head.params)
+        .into_iter()
+        .map(|(s, mut q)| {
+            for &(i, v) in hold {
+                CONTINUOUS[i].set(&mut q, v);
+            }
+            (s, q)
+        })
+        .filter(|(_, q)| *q != head.params)
+        .map(|(s, q)| (loss_at(objective, layout, &q), s, q))
+        .collect();
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut best = (head.clone(), None);
+    let mut spent = (0, scored.len());
+    for (_, swap, q) in scored.into_iter().take(SWAP_RUNS) {
+        let r = refine(objective, layout, &q, head.gain, method, plan.start_iterations, None)?;
+        spent = (spent.0 + r.iterations, spent.1 + r.evaluations);
+        if r.terms.total < best.0.terms.total {
+            best = (r, Some(swap));
+        }
+    }
+    let (point, swap) = best;
+    let mut out = if swap.is_some() {
+        at_point(&head, &point, point.clone())
+    } else {
+        head.clone()
+    };
+    out.iterations = head.iterations + spent.0;
+    out.evaluations = head.evaluations + spent.1;
+    Ok((out, swap))
 }
 
 /// Stage 6b: the best short run continued for the rest of the plan's iterations, Q searched

@@ -72,6 +72,10 @@ pub struct CandidateReport {
     /// Not refined beyond its short runs: its prior alone scored worse than another
     /// candidate's score (docs/fit.md §5).
     pub pruned: bool,
+    /// The exchange of warp and weft appearance its short runs continued from, where one
+    /// fitted better than the runs themselves (`swaps`, docs/fit.md §5).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub swap: Option<String>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -98,6 +102,8 @@ pub struct Timings {
     pub spectrum_s: f64,
     pub refine_s: f64,
     pub noise_search_s: f64,
+    /// Warp and weft appearance exchanged after the short runs (`swaps`).
+    pub swap_s: f64,
     pub uncertainty_s: f64,
     /// Reading the draft from the photo and, where it differs, refining it (§5c).
     pub draft_s: f64,
