@@ -29,7 +29,6 @@ pub use crate::report::{
 };
 use crate::spectrum::{estimate_rotation, fit_densities, measure, patch_geometry, ModelPatch};
 use crate::spectrum::{DensityEstimate, Marginals, PatchGeometry};
-use crate::swaps::Swap;
 use crate::uncertainty::{apply_holds, laplace, to_hold, Held, Uncertainty};
 use fabric_data::image_io::encode;
 use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS};
@@ -719,7 +718,25 @@ fn colour_start(
             best = (l, q);
         }
     }
+    if let Some(q) = solved_albedos(objective, &best.1, 1.0, hold) {
+        let l = loss_at(objective, layout, &q);
+        if l < best.0 {
+            best = (l, q);
+        }
+    }
     start.params = best.1;
+}
+
+/// `p` with its albedos solved for at its geometry (`albedo.rs`), the held ones kept; `None`
+/// where the basis could not be rendered.
+fn solved_albedos(
+    objective: &Objective,
+    p: &FabricParams,
+    gain: f64,
+    hold: &[(usize, f64)],
+) -> Option<FabricParams> {
+    let held: Vec<usize> = hold.iter().map(|h| h.0).collect();
+    objective.solve_albedos(p, gain, &held).ok()
 }
 
 /// Stage 5, without FabricNet: the starts that explain the photo best, best first.
@@ -746,7 +763,7 @@ struct Head {
     start_loss: f64,
     refined: Refined,
     pruned: bool,
-    swap: Option<Swap>,
+    swap: Option<String>,
 }
 
 /// The candidate's score against the others: the loss as a negative log-likelihood at
@@ -850,7 +867,7 @@ fn refine_candidates(
             iterations: r.iterations,
             evaluations: r.evaluations,
             pruned: h.pruned,
-            swap: h.swap.map(Swap::name),
+            swap: h.swap,
         };
         out.push((r, report));
     }
@@ -901,14 +918,13 @@ fn refine_head(
     let mut run_levels: Vec<i64> = plan.start_noise_levels.iter().map(|&q| q as i64).collect();
     run_levels.push(start.params.noise_level);
     if opts.noise_level.is_none() && !opts.no_refine && !plan.start_noise_grid.is_empty() {
-        start_params.noise_level = search_noise_level(
+        start_params = search_start_noise_level(
             objective,
             layout,
             &start_params,
-            1.0,
             start_loss,
             &plan.start_noise_grid,
-            "start",
+            &opts.hold,
             log,
         )?;
     }
@@ -936,16 +952,22 @@ fn swap_restarts(
     hold: &[(usize, f64)],
     method: Method,
     plan: &Plan,
-) -> Result<(Refined, Option<Swap>)> {
+) -> Result<(Refined, Option<String>)> {
     let layout = &without_gain(layout);
-    let mut scored: Vec<(f64, Swap, FabricParams)> = crate::swaps::variants(&head.params)
+    let mut variants: Vec<(String, FabricParams)> = crate::swaps::variants(&head.params)
         .into_iter()
         .map(|(s, mut q)| {
             for &(i, v) in hold {
                 CONTINUOUS[i].set(&mut q, v);
             }
-            (s, q)
+            (s.name(), q)
         })
+        .collect();
+    if let Some(q) = solved_albedos(objective, &head.params, head.gain, hold) {
+        variants.push(("albedos solved".into(), q));
+    }
+    let mut scored: Vec<(f64, String, FabricParams)> = variants
+        .into_iter()
         .filter(|(_, q)| *q != head.params)
         .map(|(s, q)| (loss_at(objective, layout, &q), s, q))
         .collect();
@@ -1098,6 +1120,42 @@ fn search_noise_level(
         log.say("noise level", Some(name), q as usize, l);
         if l < best.0 {
             best = (l, q as i64);
+        }
+    }
+    log.timings.noise_search_s += t.elapsed().as_secs_f64();
+    Ok(best.1)
+}
+
+/// The start's noise level: each level of `grid` judged at the start's parameters, with
+/// their colours as they are and with the albedos solved at that level (`albedo.rs`): the
+/// start's colours were chosen at FabricNet's Q, and judged there a wrong Q can win only
+/// because its noise makes up for colours that suit no Q. Returns the best (Q, colours).
+fn search_start_noise_level(
+    objective: &Objective,
+    layout: &Layout,
+    p: &FabricParams,
+    loss: f64,
+    grid: &[u32],
+    hold: &[(usize, f64)],
+    log: &mut Log,
+) -> Result<FabricParams> {
+    let t = Instant::now();
+    let mut best = (loss, p.clone());
+    let mut levels: Vec<i64> = grid.iter().map(|&q| q as i64).collect();
+    levels.push(p.noise_level);
+    levels.sort_unstable();
+    levels.dedup();
+    for q in levels {
+        let mut at_q = p.clone();
+        at_q.noise_level = q;
+        let mut tried = vec![at_q.clone()];
+        tried.extend(solved_albedos(objective, &at_q, 1.0, hold));
+        for v in tried {
+            let l = if v == *p { loss } else { loss_at(objective, layout, &v) };
+            log.say("noise level", Some("start"), q as usize, l);
+            if l < best.0 {
+                best = (l, v);
+            }
         }
     }
     log.timings.noise_search_s += t.elapsed().as_secs_f64();

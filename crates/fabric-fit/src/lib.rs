@@ -14,6 +14,7 @@
 // chains there would hide which index is which.
 #![allow(clippy::needless_range_loop)]
 
+pub mod albedo;
 pub mod colours;
 pub mod draft;
 pub mod error;

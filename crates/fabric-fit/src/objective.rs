@@ -29,7 +29,7 @@ use serde::Serialize;
 pub const DENSITY_STEP: f64 = 2e-3;
 
 /// ∂pixel/∂θ of a view, per pixel and channel.
-type PixelJacobians = Vec<[[f64; CONTINUOUS_COUNT]; 3]>;
+pub(crate) type PixelJacobians = Vec<[[f64; CONTINUOUS_COUNT]; 3]>;
 
 /// How the loss is sampled: view sizes and samples per pixel.
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -93,17 +93,17 @@ pub struct Objective {
     pub scene: PreparedScene,
     clamp: Option<f64>,
     pub settings: LossSettings,
-    lf: RenderSettings,
-    lf_target: Vec<[f64; 3]>,
-    lf_mask: Vec<usize>,
-    lf_scale: f64,
-    crop: RenderSettings,
-    bands: Bands,
-    crop_target: [Vec<f64>; 3],
-    crop_eps: [f64; 3],
-    colour_target: [f64; 9],
+    pub(crate) lf: RenderSettings,
+    pub(crate) lf_target: Vec<[f64; 3]>,
+    pub(crate) lf_mask: Vec<usize>,
+    pub(crate) lf_scale: f64,
+    pub(crate) crop: RenderSettings,
+    pub(crate) bands: Bands,
+    pub(crate) crop_target: [Vec<f64>; 3],
+    pub(crate) crop_eps: [f64; 3],
+    pub(crate) colour_target: [f64; 9],
     /// Normalisers of the colour statistics: the mean level, then the total variance.
-    colour_scale: [f64; 2],
+    pub(crate) colour_scale: [f64; 2],
     pub render_seed: u64,
     /// The shading points of the views' samples (all spp and Jacobian spp), made once.
     geometry: Vec<SampleGeometry>,
@@ -281,7 +281,7 @@ impl Objective {
     /// saturates at `clamp` after the gain. The low-frequency view clamps every sample (each
     /// stands for one of the many sensor pixels a view pixel averages); the crop, at the
     /// photo's own resolution, clamps each pixel.
-    fn clamped(&self, st: &RenderSettings, gain: f64, per_sample: bool) -> RenderSettings {
+    pub(crate) fn clamped(&self, st: &RenderSettings, gain: f64, per_sample: bool) -> RenderSettings {
         RenderSettings {
             clamp: self.clamp.map(|level| SensorClamp {
                 level: level / gain.max(1e-12),
@@ -322,7 +322,7 @@ impl Objective {
         Ok((v, d))
     }
 
-    fn render_view(
+    pub(crate) fn render_view(
         &self,
         p: &FabricParams,
         st: &RenderSettings,
@@ -380,7 +380,7 @@ impl Objective {
 
     /// Colour statistic `k`: the power of the gain it scales with (means 1, covariances 2)
     /// and its residual weight (its normaliser and the texture weight, split nine ways).
-    fn colour_weight(&self, k: usize) -> (i32, f64) {
+    pub(crate) fn colour_weight(&self, k: usize) -> (i32, f64) {
         let wc = (self.settings.texture_weight / 9.0).sqrt();
         if k < 3 {
             (1, wc / self.colour_scale[0])

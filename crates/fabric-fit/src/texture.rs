@@ -85,6 +85,28 @@ impl Bands {
             .collect()
     }
 
+    /// The windowed, mean-free spectrum of one channel (n×n, row-major): real and imaginary
+    /// parts, unnormalised.
+    pub fn spectrum(&self, img: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let mean = img.iter().sum::<f64>() / img.len() as f64;
+        fft2_real(&self.windowed(img, mean), self.n)
+    }
+
+    /// Band cross-energies of two spectra ([`Bands::spectrum`]): Σ w Re(F_a F̄_b) / n²,
+    /// so that the energies of a·x + b·y are a²E(x,x) + 2ab E(x,y) + b²E(y,y).
+    pub fn cross_energies(&self, a: &(Vec<f64>, Vec<f64>), b: &(Vec<f64>, Vec<f64>)) -> Vec<f64> {
+        let norm = 1.0 / (self.n * self.n) as f64;
+        self.taps
+            .iter()
+            .map(|t| {
+                t.iter()
+                    .map(|&(k, w)| w * (a.0[k] * b.0[k] + a.1[k] * b.1[k]))
+                    .sum::<f64>()
+                    * norm
+            })
+            .collect()
+    }
+
     /// Band energies of one channel (n×n, row-major).
     pub fn energies(&self, img: &[f64]) -> Vec<f64> {
         let mean = img.iter().sum::<f64>() / img.len() as f64;

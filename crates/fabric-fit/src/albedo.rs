@@ -1,0 +1,343 @@
+//! The yarn albedos solved for, everything else held: the loss restricted to one colour
+//! channel's four albedos, searched globally.
+//!
+//! A pixel's radiance is linear in the albedos of the yarn on top (shading.rs: each channel
+//! is k_s·specular + k_d·diffuse, the lobes independent of colour). So, the geometry held,
+//! each channel of a render is Σⱼ aⱼ Bⱼ over its four albedos a = (warp k_d, warp k_s,
+//! weft k_d, weft k_s), the basis images Bⱼ being the render's derivatives with respect to
+//! them (one Jacobian render of each view, unclamped). Then every term of the loss in that
+//! channel is a cheap function of a:
+//!
+//! - the low-frequency view: ½‖g·Σⱼ aⱼ Bⱼ − T‖²/s², a quadratic form;
+//! - each texture band: E_b(a) = aᵀ G_b a, with G_b the band's cross-energies of the basis
+//!   images' spectra (`texture::Bands::cross_energies`), through the loss's log;
+//! - the crop's channel mean (linear) and variance (a quadratic form).
+//!
+//! The four-dimensional function is searched on a grid over the fit's bounds and refined by a
+//! shrinking pattern search, per channel (the colour covariances between channels, the only
+//! terms that couple them, are left to the refinement). Gauss–Newton from a start whose
+//! colours are a blend of warp and weft, or sit on the wrong yarn in one channel, settles in
+//! a trap that the global search over these four numbers does not know (`fit::colour_start`
+//! and `fit::swap_restarts` offer its answer; the full loss decides). The sensor clamp is
+//! left out of the basis: a saturated photo pixel then pulls the solve, and the full loss's
+//! comparison keeps the start where that matters.
+
+use crate::error::Result;
+use crate::objective::Objective;
+use crate::reparam::fit_bounds;
+use fabric_model::param_table::{index_of, Quantity, System, CONTINUOUS};
+use fabric_model::render::RenderSettings;
+use fabric_model::FabricParams;
+use rayon::prelude::*;
+
+type Sym4 = [[f64; 4]; 4];
+
+/// The continuous-parameter columns of channel `c`'s albedos: warp k_d, warp k_s, weft k_d,
+/// weft k_s.
+pub fn albedo_columns(c: usize) -> [usize; 4] {
+    [
+        index_of(System::Warp, Quantity::Diffuse(c)),
+        index_of(System::Warp, Quantity::Specular(c)),
+        index_of(System::Weft, Quantity::Diffuse(c)),
+        index_of(System::Weft, Quantity::Specular(c)),
+    ]
+}
+
+fn quad(m: &Sym4, a: &[f64; 4]) -> f64 {
+    let mut s = 0.0;
+    for j in 0..4 {
+        for l in 0..4 {
+            s += a[j] * m[j][l] * a[l];
+        }
+    }
+    s
+}
+
+fn dot4(x: &[f64; 4], a: &[f64; 4]) -> f64 {
+    (0..4).map(|j| x[j] * a[j]).sum()
+}
+
+/// One channel's loss as a function of its four albedos, everything else fixed.
+struct ChannelLoss {
+    gain: f64,
+    /// Low frequency: ½(g²·aᵀHa − 2g·bᵀa + t).
+    lf_h: Sym4,
+    lf_b: [f64; 4],
+    lf_t: f64,
+    /// Texture: per band G_b, the target's log energy, and the channel's ε and weight.
+    band_g: Vec<Sym4>,
+    band_target: Vec<f64>,
+    eps: f64,
+    band_w: f64,
+    /// The crop's channel mean (a linear form) and variance (a quadratic form).
+    mean: [f64; 4],
+    mean_target: f64,
+    mean_w: f64,
+    var: Sym4,
+    var_target: f64,
+    var_w: f64,
+}
+
+impl ChannelLoss {
+    fn value(&self, a: &[f64; 4]) -> f64 {
+        let g = self.gain;
+        let lf = 0.5 * (g * g * quad(&self.lf_h, a) - 2.0 * g * dot4(&self.lf_b, a) + self.lf_t);
+        let mut tex = 0.0;
+        for (gb, t) in self.band_g.iter().zip(&self.band_target) {
+            let e = (g * g * quad(gb, a)).max(0.0);
+            let r = ((e + self.eps).ln() - t) * self.band_w;
+            tex += 0.5 * r * r;
+        }
+        let rm = (g * dot4(&self.mean, a) - self.mean_target) * self.mean_w;
+        let rv = (g * g * quad(&self.var, a) - self.var_target) * self.var_w;
+        lf.max(0.0) + tex + 0.5 * (rm * rm + rv * rv)
+    }
+
+    /// The lowest value over the box `lo..hi`: a grid of `GRID` levels per albedo, then a
+    /// pattern search whose step halves until it is a thousandth of the box.
+    fn minimise(&self, lo: [f64; 4], hi: [f64; 4]) -> [f64; 4] {
+        const GRID: usize = 9;
+        let at = |idx: [usize; 4]| -> [f64; 4] {
+            std::array::from_fn(|j| lo[j] + (hi[j] - lo[j]) * idx[j] as f64 / (GRID - 1) as f64)
+        };
+        let mut best = (f64::INFINITY, lo);
+        for k in 0..GRID.pow(4) {
+            let idx = [k % GRID, (k / GRID) % GRID, (k / GRID / GRID) % GRID, k / GRID.pow(3)];
+            let a = at(idx);
+            let v = self.value(&a);
+            if v < best.0 {
+                best = (v, a);
+            }
+        }
+        let mut step: [f64; 4] = std::array::from_fn(|j| (hi[j] - lo[j]) / (GRID - 1) as f64);
+        while step.iter().zip(lo.iter().zip(&hi)).any(|(s, (l, h))| *s > 1e-3 * (h - l)) {
+            let centre = best.1;
+            for k in 0..81 {
+                let off = [k % 3, (k / 3) % 3, (k / 9) % 3, k / 27];
+                let a: [f64; 4] = std::array::from_fn(|j| {
+                    (centre[j] + (off[j] as f64 - 1.0) * step[j]).clamp(lo[j], hi[j])
+                });
+                let v = self.value(&a);
+                if v < best.0 {
+                    best = (v, a);
+                }
+            }
+            if best.1 == centre {
+                step.iter_mut().for_each(|s| *s *= 0.5);
+            }
+        }
+        best.1
+    }
+}
+
+impl Objective {
+    /// `p` with every albedo the loss at `p`'s geometry and `gain` prefers, searched per
+    /// channel over the fit's bounds; the columns in `held` keep their values.
+    pub fn solve_albedos(&self, p: &FabricParams, gain: f64, held: &[usize]) -> Result<FabricParams> {
+        let unclamped = |st: &RenderSettings| RenderSettings { clamp: None, ..*st };
+        let (_, lf_d) = self.render_view(p, &unclamped(&self.lf), true)?;
+        let (_, crop_d) = self.render_view(p, &unclamped(&self.crop), true)?;
+        let (lf_d, crop_d) = (lf_d.expect("a Jacobian render"), crop_d.expect("a Jacobian render"));
+        let losses: Vec<ChannelLoss> = (0..3)
+            .into_par_iter()
+            .map(|c| self.channel_loss(c, gain, &lf_d, &crop_d))
+            .collect();
+        let mut q = p.clone();
+        let solved: Vec<[f64; 4]> = losses
+            .par_iter()
+            .enumerate()
+            .map(|(c, loss)| {
+                let cols = albedo_columns(c);
+                let current = cols.map(|i| CONTINUOUS[i].get(p));
+                let mut lo = [0.0; 4];
+                let mut hi = [0.0; 4];
+                for j in 0..4 {
+                    let (a, b) = fit_bounds(cols[j]);
+                    let inset = 1e-3 * (b - a);
+                    (lo[j], hi[j]) = if held.contains(&cols[j]) {
+                        (current[j], current[j])
+                    } else {
+                        (a + inset, b - inset)
+                    };
+                }
+                loss.minimise(lo, hi)
+            })
+            .collect();
+        for (c, a) in solved.iter().enumerate() {
+            for (j, &i) in albedo_columns(c).iter().enumerate() {
+                CONTINUOUS[i].set(&mut q, a[j]);
+            }
+        }
+        Ok(q)
+    }
+
+    fn channel_loss(
+        &self,
+        c: usize,
+        gain: f64,
+        lf_d: &crate::objective::PixelJacobians,
+        crop_d: &crate::objective::PixelJacobians,
+    ) -> ChannelLoss {
+        let cols = albedo_columns(c);
+        // Low frequency, over the fabric mask, in the loss's units.
+        let s2 = self.lf_scale * self.lf_scale;
+        let (mut lf_h, mut lf_b, mut lf_t) = ([[0.0; 4]; 4], [0.0; 4], 0.0);
+        for &i in &self.lf_mask {
+            let basis = cols.map(|k| lf_d[i][c][k]);
+            let t = self.lf_target[i][c];
+            for j in 0..4 {
+                lf_b[j] += basis[j] * t / s2;
+                for l in 0..4 {
+                    lf_h[j][l] += basis[j] * basis[l] / s2;
+                }
+            }
+            lf_t += t * t / s2;
+        }
+        // Texture bands from the crop's basis spectra.
+        let images: Vec<Vec<f64>> = cols
+            .iter()
+            .map(|&k| crop_d.iter().map(|q| q[c][k]).collect())
+            .collect();
+        let spectra: Vec<_> = images.iter().map(|x| self.bands.spectrum(x)).collect();
+        let nb = self.bands.count();
+        let mut band_g = vec![[[0.0; 4]; 4]; nb];
+        for j in 0..4 {
+            for l in j..4 {
+                let e = self.bands.cross_energies(&spectra[j], &spectra[l]);
+                for b in 0..nb {
+                    band_g[b][j][l] = e[b];
+                    band_g[b][l][j] = e[b];
+                }
+            }
+        }
+        let eps = self.crop_eps[c];
+        let band_target = self.crop_target[c].iter().map(|t| (t + eps).ln()).collect();
+        let band_w = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
+        // The crop's channel mean and variance.
+        let n = images[0].len() as f64;
+        let means: [f64; 4] = std::array::from_fn(|j| images[j].iter().sum::<f64>() / n);
+        let mut var = [[0.0; 4]; 4];
+        for j in 0..4 {
+            for l in 0..4 {
+                var[j][l] = images[j]
+                    .iter()
+                    .zip(&images[l])
+                    .map(|(x, y)| (x - means[j]) * (y - means[l]))
+                    .sum::<f64>()
+                    / n;
+            }
+        }
+        ChannelLoss {
+            gain,
+            lf_h,
+            lf_b,
+            lf_t,
+            band_g,
+            band_target,
+            eps,
+            band_w,
+            mean: means,
+            mean_target: self.colour_target[c],
+            mean_w: self.colour_weight(c).1,
+            var,
+            var_target: self.colour_target[3 + c],
+            var_w: self.colour_weight(3 + c).1,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::objective::LossSettings;
+    use crate::photo::Photo;
+    use crate::reparam::Layout;
+    use fabric_model::render::{render, Window};
+    use fabric_model::Scene;
+
+    fn scene() -> fabric_model::PreparedScene {
+        let mut s = Scene::default_cylinder();
+        s.camera.width = 256;
+        s.camera.height = 256;
+        // Nothing saturates: the basis images leave the clamp out.
+        s.image.exposure = 0.3;
+        s.prepare().unwrap()
+    }
+
+    fn photo_of(p: &FabricParams, ps: &fabric_model::PreparedScene) -> Photo {
+        let st = RenderSettings {
+            window: Window::full(ps),
+            width: 256,
+            height: 256,
+            spp: 16,
+            seed: 3,
+            clamp: None,
+        };
+        let img = render(p, ps, &st, None).unwrap();
+        Photo::from_linear(256, img.rgb)
+    }
+
+    fn settings() -> LossSettings {
+        LossSettings {
+            lf_size: 16,
+            lf_spp: 256,
+            crop_size: 64,
+            crop_spp: 16,
+            ..LossSettings::default()
+        }
+    }
+
+    /// Magenta weft over a white warp, the contrast of one channel on the weft.
+    fn truth() -> FabricParams {
+        let mut p = FabricParams::example_twill();
+        p.warp.diffuse = [0.7, 0.8, 0.85];
+        p.warp.specular = [0.9, 0.9, 0.95];
+        p.weft.diffuse = [0.9, 0.05, 0.85];
+        p.weft.specular = [0.95, 0.4, 0.95];
+        p
+    }
+
+    #[test]
+    fn a_render_is_its_basis_images_weighted_by_the_albedos() {
+        let ps = scene();
+        let p = truth();
+        let obj = Objective::new(&photo_of(&p, &ps), &ps, settings(), &p, 1).unwrap();
+        let st = RenderSettings { clamp: None, ..obj.lf };
+        let (v, d) = obj.render_view(&p, &st, true).unwrap();
+        let d = d.unwrap();
+        for c in 0..3 {
+            let cols = albedo_columns(c);
+            let a = cols.map(|i| CONTINUOUS[i].get(&p));
+            for i in 0..v.len() {
+                let sum: f64 = (0..4).map(|j| a[j] * d[i][c][cols[j]]).sum();
+                assert!((sum - v[i][c]).abs() <= 1e-4 * (1.0 + v[i][c].abs()), "{c} {i}: {sum} {}", v[i][c]);
+            }
+        }
+    }
+
+    #[test]
+    fn the_solve_finds_colours_on_the_right_yarn_from_a_trap() {
+        let ps = scene();
+        let t = truth();
+        let obj = Objective::new(&photo_of(&t, &ps), &ps, settings(), &t, 1).unwrap();
+        // The green contrast put on the wrong yarn, the other channels blended.
+        let mut trap = t.clone();
+        trap.warp.diffuse = [0.8, 0.5, 0.85];
+        trap.warp.specular = [0.9, 0.4, 0.95];
+        trap.weft.diffuse = [0.8, 0.7, 0.85];
+        trap.weft.specular = [0.9, 0.95, 0.95];
+        let layout = Layout { free: (0..fabric_model::CONTINUOUS_COUNT).collect(), gain: false };
+        let loss = |p: &FabricParams| obj.evaluate(&layout, p, 1.0, false).unwrap().terms.total;
+        let solved = obj.solve_albedos(&trap, 1.0, &[]).unwrap();
+        // As low as the truth's own loss (the split between a yarn's diffuse and specular
+        // albedo is loose; which yarn carries the green is not).
+        let (l_solved, l_trap, l_truth) = (loss(&solved), loss(&trap), loss(&t));
+        assert!(l_solved < 0.5 * l_trap && l_solved < 1.1 * l_truth, "{l_solved} {l_trap} {l_truth}");
+        assert!((solved.weft.diffuse[1] - t.weft.diffuse[1]).abs() < 0.15, "{:?}", solved.weft.diffuse);
+        assert!((solved.warp.diffuse[1] - t.warp.diffuse[1]).abs() < 0.15, "{:?}", solved.warp.diffuse);
+        // A held albedo stays.
+        let held = [index_of(System::Weft, Quantity::Diffuse(1))];
+        let kept = obj.solve_albedos(&trap, 1.0, &held).unwrap();
+        assert_eq!(kept.weft.diffuse[1], trap.weft.diffuse[1]);
+    }
+}
