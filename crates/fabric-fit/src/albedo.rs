@@ -4,9 +4,10 @@
 //! A pixel's radiance is linear in the albedos of the yarn on top (shading.rs: each channel
 //! is k_s·specular + k_d·diffuse, the lobes independent of colour). So, the geometry held,
 //! each channel of a render is Σⱼ aⱼ Bⱼ over its four albedos a = (warp k_d, warp k_s,
-//! weft k_d, weft k_s), the basis images Bⱼ being the render's derivatives with respect to
-//! them (one Jacobian render of each view, unclamped). Then every term of the loss in that
-//! channel is a cheap function of a:
+//! weft k_d, weft k_s), and the basis images Bⱼ are the same for every channel: two value
+//! renders of each view (unclamped) give all four, one with the warp's k_d, the warp's k_s
+//! and the weft's k_d as its red, green and blue, one with the weft's k_s. Then every term of
+//! the loss in a channel is a cheap function of its a:
 //!
 //! - the low-frequency view: ½‖g·Σⱼ aⱼ Bⱼ − T‖²/s², a quadratic form;
 //! - each texture band: E_b(a) = aᵀ G_b a, with G_b the band's cross-energies of the basis
@@ -130,39 +131,39 @@ impl ChannelLoss {
     }
 }
 
+/// The four basis images of a view (warp k_d, warp k_s, weft k_d, weft k_s), the same for
+/// every channel: the lobes do not depend on colour.
+struct Basis {
+    lf: Vec<[f64; 4]>,
+    crop: Vec<[f64; 4]>,
+}
+
 impl Objective {
     /// `p` with every albedo the loss at `p`'s geometry and `gain` prefers, searched per
     /// channel over the fit's bounds; the columns in `held` keep their values.
     pub fn solve_albedos(&self, p: &FabricParams, gain: f64, held: &[usize]) -> Result<FabricParams> {
-        let unclamped = |st: &RenderSettings| RenderSettings { clamp: None, ..*st };
-        let (_, lf_d) = self.render_view(p, &unclamped(&self.lf), true)?;
-        let (_, crop_d) = self.render_view(p, &unclamped(&self.crop), true)?;
-        let (lf_d, crop_d) = (lf_d.expect("a Jacobian render"), crop_d.expect("a Jacobian render"));
-        let losses: Vec<ChannelLoss> = (0..3)
+        let basis = self.basis(p)?;
+        let shared = self.shared_terms(&basis);
+        let solved: Vec<[f64; 4]> = (0..3)
             .into_par_iter()
-            .map(|c| self.channel_loss(c, gain, &lf_d, &crop_d))
-            .collect();
-        let mut q = p.clone();
-        let solved: Vec<[f64; 4]> = losses
-            .par_iter()
-            .enumerate()
-            .map(|(c, loss)| {
+            .map(|c| {
                 let cols = albedo_columns(c);
-                let current = cols.map(|i| CONTINUOUS[i].get(p));
                 let mut lo = [0.0; 4];
                 let mut hi = [0.0; 4];
                 for j in 0..4 {
                     let (a, b) = fit_bounds(cols[j]);
                     let inset = 1e-3 * (b - a);
                     (lo[j], hi[j]) = if held.contains(&cols[j]) {
-                        (current[j], current[j])
+                        let v = CONTINUOUS[cols[j]].get(p);
+                        (v, v)
                     } else {
                         (a + inset, b - inset)
                     };
                 }
-                loss.minimise(lo, hi)
+                self.channel_loss(c, gain, &basis, &shared).minimise(lo, hi)
             })
             .collect();
+        let mut q = p.clone();
         for (c, a) in solved.iter().enumerate() {
             for (j, &i) in albedo_columns(c).iter().enumerate() {
                 CONTINUOUS[i].set(&mut q, a[j]);
@@ -171,34 +172,48 @@ impl Objective {
         Ok(q)
     }
 
-    fn channel_loss(
-        &self,
-        c: usize,
-        gain: f64,
-        lf_d: &crate::objective::PixelJacobians,
-        crop_d: &crate::objective::PixelJacobians,
-    ) -> ChannelLoss {
-        let cols = albedo_columns(c);
-        // Low frequency, over the fabric mask, in the loss's units.
+    /// Two value renders of each view, unclamped: one with the warp's k_d, the warp's k_s
+    /// and the weft's k_d as its red, green and blue, one with the weft's k_s alone.
+    fn basis(&self, p: &FabricParams) -> Result<Basis> {
+        let mut first = p.clone();
+        first.warp.diffuse = [1.0, 0.0, 0.0];
+        first.warp.specular = [0.0, 1.0, 0.0];
+        first.weft.diffuse = [0.0, 0.0, 1.0];
+        first.weft.specular = [0.0; 3];
+        let mut second = p.clone();
+        second.warp.diffuse = [0.0; 3];
+        second.warp.specular = [0.0; 3];
+        second.weft.diffuse = [0.0; 3];
+        second.weft.specular = [1.0; 3];
+        let view = |st: &RenderSettings| -> Result<Vec<[f64; 4]>> {
+            let st = RenderSettings { clamp: None, ..*st };
+            let (a, _) = self.render_view(&first, &st, false)?;
+            let (b, _) = self.render_view(&second, &st, false)?;
+            Ok(a.iter().zip(&b).map(|(a, b)| [a[0], a[1], a[2], b[0]]).collect())
+        };
+        Ok(Basis {
+            lf: view(&self.lf)?,
+            crop: view(&self.crop)?,
+        })
+    }
+
+    /// What every channel shares: the low-frequency Gram matrix, the crop basis' band
+    /// cross-energies, means and covariance.
+    fn shared_terms(&self, basis: &Basis) -> SharedTerms {
         let s2 = self.lf_scale * self.lf_scale;
-        let (mut lf_h, mut lf_b, mut lf_t) = ([[0.0; 4]; 4], [0.0; 4], 0.0);
+        let mut lf_h = [[0.0; 4]; 4];
         for &i in &self.lf_mask {
-            let basis = cols.map(|k| lf_d[i][c][k]);
-            let t = self.lf_target[i][c];
+            let b = &basis.lf[i];
             for j in 0..4 {
-                lf_b[j] += basis[j] * t / s2;
                 for l in 0..4 {
-                    lf_h[j][l] += basis[j] * basis[l] / s2;
+                    lf_h[j][l] += b[j] * b[l] / s2;
                 }
             }
-            lf_t += t * t / s2;
         }
-        // Texture bands from the crop's basis spectra.
-        let images: Vec<Vec<f64>> = cols
-            .iter()
-            .map(|&k| crop_d.iter().map(|q| q[c][k]).collect())
+        let images: Vec<Vec<f64>> = (0..4)
+            .map(|j| basis.crop.iter().map(|q| q[j]).collect())
             .collect();
-        let spectra: Vec<_> = images.iter().map(|x| self.bands.spectrum(x)).collect();
+        let spectra: Vec<_> = images.par_iter().map(|x| self.bands.spectrum(x)).collect();
         let nb = self.bands.count();
         let mut band_g = vec![[[0.0; 4]; 4]; nb];
         for j in 0..4 {
@@ -210,40 +225,64 @@ impl Objective {
                 }
             }
         }
-        let eps = self.crop_eps[c];
-        let band_target = self.crop_target[c].iter().map(|t| (t + eps).ln()).collect();
-        let band_w = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
-        // The crop's channel mean and variance.
         let n = images[0].len() as f64;
-        let means: [f64; 4] = std::array::from_fn(|j| images[j].iter().sum::<f64>() / n);
+        let mean: [f64; 4] = std::array::from_fn(|j| images[j].iter().sum::<f64>() / n);
         let mut var = [[0.0; 4]; 4];
         for j in 0..4 {
             for l in 0..4 {
                 var[j][l] = images[j]
                     .iter()
                     .zip(&images[l])
-                    .map(|(x, y)| (x - means[j]) * (y - means[l]))
+                    .map(|(x, y)| (x - mean[j]) * (y - mean[l]))
                     .sum::<f64>()
                     / n;
             }
         }
+        SharedTerms {
+            lf_h,
+            band_g,
+            mean,
+            var,
+        }
+    }
+
+    /// Channel `c`'s loss: the shared terms against that channel's targets.
+    fn channel_loss(&self, c: usize, gain: f64, basis: &Basis, shared: &SharedTerms) -> ChannelLoss {
+        let s2 = self.lf_scale * self.lf_scale;
+        let (mut lf_b, mut lf_t) = ([0.0; 4], 0.0);
+        for &i in &self.lf_mask {
+            let t = self.lf_target[i][c];
+            for j in 0..4 {
+                lf_b[j] += basis.lf[i][j] * t / s2;
+            }
+            lf_t += t * t / s2;
+        }
+        let eps = self.crop_eps[c];
+        let nb = self.bands.count();
         ChannelLoss {
             gain,
-            lf_h,
+            lf_h: shared.lf_h,
             lf_b,
             lf_t,
-            band_g,
-            band_target,
+            band_g: shared.band_g.clone(),
+            band_target: self.crop_target[c].iter().map(|t| (t + eps).ln()).collect(),
             eps,
-            band_w,
-            mean: means,
+            band_w: (self.settings.texture_weight / (3 * nb) as f64).sqrt(),
+            mean: shared.mean,
             mean_target: self.colour_target[c],
             mean_w: self.colour_weight(c).1,
-            var,
+            var: shared.var,
             var_target: self.colour_target[3 + c],
             var_w: self.colour_weight(3 + c).1,
         }
     }
+}
+
+struct SharedTerms {
+    lf_h: Sym4,
+    band_g: Vec<Sym4>,
+    mean: [f64; 4],
+    var: Sym4,
 }
 
 #[cfg(test)]
@@ -302,15 +341,15 @@ mod tests {
         let ps = scene();
         let p = truth();
         let obj = Objective::new(&photo_of(&p, &ps), &ps, settings(), &p, 1).unwrap();
-        let st = RenderSettings { clamp: None, ..obj.lf };
-        let (v, d) = obj.render_view(&p, &st, true).unwrap();
-        let d = d.unwrap();
-        for c in 0..3 {
-            let cols = albedo_columns(c);
-            let a = cols.map(|i| CONTINUOUS[i].get(&p));
-            for i in 0..v.len() {
-                let sum: f64 = (0..4).map(|j| a[j] * d[i][c][cols[j]]).sum();
-                assert!((sum - v[i][c]).abs() <= 1e-4 * (1.0 + v[i][c].abs()), "{c} {i}: {sum} {}", v[i][c]);
+        let basis = obj.basis(&p).unwrap();
+        for (view, b) in [(obj.lf, &basis.lf), (obj.crop, &basis.crop)] {
+            let (v, _) = obj.render_view(&p, &RenderSettings { clamp: None, ..view }, false).unwrap();
+            for c in 0..3 {
+                let a = albedo_columns(c).map(|i| CONTINUOUS[i].get(&p));
+                for i in 0..v.len() {
+                    let sum: f64 = (0..4).map(|j| a[j] * b[i][j]).sum();
+                    assert!((sum - v[i][c]).abs() <= 1e-4 * (1.0 + v[i][c].abs()), "{c} {i}: {sum} {}", v[i][c]);
+                }
             }
         }
     }
