@@ -97,13 +97,18 @@ impl ChannelLoss {
     /// The lowest value over the box `lo..hi`: a grid of `GRID` levels per albedo, then a
     /// pattern search whose step halves until it is a thousandth of the box.
     fn minimise(&self, lo: [f64; 4], hi: [f64; 4]) -> [f64; 4] {
-        const GRID: usize = 9;
+        const GRID: usize = 7;
         let at = |idx: [usize; 4]| -> [f64; 4] {
             std::array::from_fn(|j| lo[j] + (hi[j] - lo[j]) * idx[j] as f64 / (GRID - 1) as f64)
         };
         let mut best = (f64::INFINITY, lo);
         for k in 0..GRID.pow(4) {
-            let idx = [k % GRID, (k / GRID) % GRID, (k / GRID / GRID) % GRID, k / GRID.pow(3)];
+            let idx = [
+                k % GRID,
+                (k / GRID) % GRID,
+                (k / GRID / GRID) % GRID,
+                k / GRID.pow(3),
+            ];
             let a = at(idx);
             let v = self.value(&a);
             if v < best.0 {
@@ -111,7 +116,11 @@ impl ChannelLoss {
             }
         }
         let mut step: [f64; 4] = std::array::from_fn(|j| (hi[j] - lo[j]) / (GRID - 1) as f64);
-        while step.iter().zip(lo.iter().zip(&hi)).any(|(s, (l, h))| *s > 1e-3 * (h - l)) {
+        while step
+            .iter()
+            .zip(lo.iter().zip(&hi))
+            .any(|(s, (l, h))| *s > 1e-3 * (h - l))
+        {
             let centre = best.1;
             for k in 0..81 {
                 let off = [k % 3, (k / 3) % 3, (k / 9) % 3, k / 27];
@@ -141,7 +150,12 @@ struct Basis {
 impl Objective {
     /// `p` with every albedo the loss at `p`'s geometry and `gain` prefers, searched per
     /// channel over the fit's bounds; the columns in `held` keep their values.
-    pub fn solve_albedos(&self, p: &FabricParams, gain: f64, held: &[usize]) -> Result<FabricParams> {
+    pub fn solve_albedos(
+        &self,
+        p: &FabricParams,
+        gain: f64,
+        held: &[usize],
+    ) -> Result<FabricParams> {
         let basis = self.basis(p)?;
         let shared = self.shared_terms(&basis);
         let solved: Vec<[f64; 4]> = (0..3)
@@ -189,7 +203,10 @@ impl Objective {
             let st = RenderSettings { clamp: None, ..*st };
             let (a, _) = self.render_view(&first, &st, false)?;
             let (b, _) = self.render_view(&second, &st, false)?;
-            Ok(a.iter().zip(&b).map(|(a, b)| [a[0], a[1], a[2], b[0]]).collect())
+            Ok(a.iter()
+                .zip(&b)
+                .map(|(a, b)| [a[0], a[1], a[2], b[0]])
+                .collect())
         };
         Ok(Basis {
             lf: view(&self.lf)?,
@@ -247,7 +264,13 @@ impl Objective {
     }
 
     /// Channel `c`'s loss: the shared terms against that channel's targets.
-    fn channel_loss(&self, c: usize, gain: f64, basis: &Basis, shared: &SharedTerms) -> ChannelLoss {
+    fn channel_loss(
+        &self,
+        c: usize,
+        gain: f64,
+        basis: &Basis,
+        shared: &SharedTerms,
+    ) -> ChannelLoss {
         let s2 = self.lf_scale * self.lf_scale;
         let (mut lf_b, mut lf_t) = ([0.0; 4], 0.0);
         for &i in &self.lf_mask {
@@ -343,12 +366,25 @@ mod tests {
         let obj = Objective::new(&photo_of(&p, &ps), &ps, settings(), &p, 1).unwrap();
         let basis = obj.basis(&p).unwrap();
         for (view, b) in [(obj.lf, &basis.lf), (obj.crop, &basis.crop)] {
-            let (v, _) = obj.render_view(&p, &RenderSettings { clamp: None, ..view }, false).unwrap();
+            let (v, _) = obj
+                .render_view(
+                    &p,
+                    &RenderSettings {
+                        clamp: None,
+                        ..view
+                    },
+                    false,
+                )
+                .unwrap();
             for c in 0..3 {
                 let a = albedo_columns(c).map(|i| CONTINUOUS[i].get(&p));
                 for i in 0..v.len() {
                     let sum: f64 = (0..4).map(|j| a[j] * b[i][j]).sum();
-                    assert!((sum - v[i][c]).abs() <= 1e-4 * (1.0 + v[i][c].abs()), "{c} {i}: {sum} {}", v[i][c]);
+                    assert!(
+                        (sum - v[i][c]).abs() <= 1e-4 * (1.0 + v[i][c].abs()),
+                        "{c} {i}: {sum} {}",
+                        v[i][c]
+                    );
                 }
             }
         }
@@ -365,15 +401,29 @@ mod tests {
         trap.warp.specular = [0.9, 0.4, 0.95];
         trap.weft.diffuse = [0.8, 0.7, 0.85];
         trap.weft.specular = [0.9, 0.95, 0.95];
-        let layout = Layout { free: (0..fabric_model::CONTINUOUS_COUNT).collect(), gain: false };
+        let layout = Layout {
+            free: (0..fabric_model::CONTINUOUS_COUNT).collect(),
+            gain: false,
+        };
         let loss = |p: &FabricParams| obj.evaluate(&layout, p, 1.0, false).unwrap().terms.total;
         let solved = obj.solve_albedos(&trap, 1.0, &[]).unwrap();
         // As low as the truth's own loss (the split between a yarn's diffuse and specular
         // albedo is loose; which yarn carries the green is not).
         let (l_solved, l_trap, l_truth) = (loss(&solved), loss(&trap), loss(&t));
-        assert!(l_solved < 0.5 * l_trap && l_solved < 1.1 * l_truth, "{l_solved} {l_trap} {l_truth}");
-        assert!((solved.weft.diffuse[1] - t.weft.diffuse[1]).abs() < 0.15, "{:?}", solved.weft.diffuse);
-        assert!((solved.warp.diffuse[1] - t.warp.diffuse[1]).abs() < 0.15, "{:?}", solved.warp.diffuse);
+        assert!(
+            l_solved < 0.5 * l_trap && l_solved < 1.1 * l_truth,
+            "{l_solved} {l_trap} {l_truth}"
+        );
+        assert!(
+            (solved.weft.diffuse[1] - t.weft.diffuse[1]).abs() < 0.15,
+            "{:?}",
+            solved.weft.diffuse
+        );
+        assert!(
+            (solved.warp.diffuse[1] - t.warp.diffuse[1]).abs() < 0.15,
+            "{:?}",
+            solved.warp.diffuse
+        );
         // A held albedo stays.
         let held = [index_of(System::Weft, Quantity::Diffuse(1))];
         let kept = obj.solve_albedos(&trap, 1.0, &held).unwrap();

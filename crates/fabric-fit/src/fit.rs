@@ -718,12 +718,6 @@ fn colour_start(
             best = (l, q);
         }
     }
-    if let Some(q) = solved_albedos(objective, &best.1, 1.0, hold) {
-        let l = loss_at(objective, layout, &q);
-        if l < best.0 {
-            best = (l, q);
-        }
-    }
     start.params = best.1;
 }
 
@@ -762,6 +756,8 @@ struct Head {
     start: Start,
     start_loss: f64,
     refined: Refined,
+    /// The other track of the short runs ([`refine_head`]), refined to the end beside.
+    second: Option<Refined>,
     pruned: bool,
     swap: Option<String>,
 }
@@ -814,7 +810,7 @@ fn refine_candidates(
     for i in order {
         let mut start = slots[i].take().expect("each candidate once");
         let pruned = !opts.no_refine && cannot_win(&start, bar(&heads));
-        let (start_loss, refined, swap) = if pruned {
+        let (start_loss, refined, second, swap) = if pruned {
             let at_start = refine(
                 objective,
                 &without_gain(layout),
@@ -824,26 +820,30 @@ fn refine_candidates(
                 0,
                 None,
             )?;
-            (at_start.terms.total, at_start, None)
+            (at_start.terms.total, at_start, None, None)
         } else {
             if !measured {
                 measures.apply(objective, layout, &mut start, &opts.hold, log);
             }
             let start_loss = loss_at(objective, layout, &start.params);
-            let head = refine_head(objective, layout, &start, start_loss, opts, plan, log)?;
+            let mut tracks = refine_head(objective, layout, &start, start_loss, opts, plan, log)?;
+            let head = tracks.remove(0);
             let (head, swap) = if opts.no_refine {
                 (head, None)
             } else {
-                timed(log, |t| &mut t.swap_s, |_| {
-                    swap_restarts(objective, layout, head, &opts.hold, opts.method, plan)
-                })?
+                timed(
+                    log,
+                    |t| &mut t.swap_s,
+                    |_| swap_restarts(objective, layout, head, &opts.hold, opts.method, plan),
+                )?
             };
-            (start_loss, head, swap)
+            (start_loss, head, tracks.pop(), swap)
         };
         heads.push(Head {
             start,
             start_loss,
             refined,
+            second,
             pruned,
             swap,
         });
@@ -855,7 +855,19 @@ fn refine_candidates(
         let r = if opts.no_refine || h.pruned {
             h.refined
         } else {
-            refine_tail(objective, layout, &h.start, h.refined, opts, plan, log)?
+            let first = refine_tail(objective, layout, &h.start, h.refined, opts, plan, log)?;
+            match h.second {
+                None => first,
+                Some(second) => {
+                    let other = refine_tail(objective, layout, &h.start, second, opts, plan, log)?;
+                    if other.terms.total < first.terms.total {
+                        h.swap = None;
+                        at_point(&first, &other, other.clone())
+                    } else {
+                        at_point(&other, &first, first.clone())
+                    }
+                }
+            }
         };
         let report = CandidateReport {
             pattern: h.start.params.pattern.name().to_string(),
@@ -904,6 +916,12 @@ fn without_gain(layout: &Layout) -> Layout {
 /// the refinement adapts the other parameters to the Q it starts at, after which no search
 /// at the refined parameters finds the truth's Q again; the start's parameters are adapted
 /// to no Q (docs/fit.md §5). With `--no-refine`, the start itself.
+///
+/// Two tracks come out: the start's colours as they came (Q chosen at them, and FabricNet's
+/// Q), and, where they fit the start better, its albedos solved at their best Q. Short runs
+/// do not tell which basin is deeper (on the bundled sample the solved track led after
+/// them and ended at 3× the other's loss), so both are refined to the end
+/// ([`refine_candidates`]); the better after the short runs comes first.
 fn refine_head(
     objective: &Objective,
     layout: &Layout,
@@ -912,31 +930,73 @@ fn refine_head(
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
-) -> Result<Refined> {
+) -> Result<Vec<Refined>> {
     let layout = &without_gain(layout);
-    let mut start_params = start.params.clone();
-    let mut run_levels: Vec<i64> = plan.start_noise_levels.iter().map(|&q| q as i64).collect();
-    run_levels.push(start.params.noise_level);
-    if opts.noise_level.is_none() && !opts.no_refine && !plan.start_noise_grid.is_empty() {
-        start_params = search_start_noise_level(
+    let searched =
+        opts.noise_level.is_none() && !opts.no_refine && !plan.start_noise_grid.is_empty();
+    let levels = if searched {
+        search_start_noise_level(
             objective,
             layout,
-            &start_params,
+            &start.params,
             start_loss,
             &plan.start_noise_grid,
             &opts.hold,
             log,
-        )?;
-    }
-    let at_start = refine(objective, layout, &start_params, 1.0, opts.method, 0, None)?;
+        )?
+    } else {
+        StartLevels {
+            as_they_came: start.params.clone(),
+            solved: None,
+        }
+    };
+    let at_start = refine(
+        objective,
+        layout,
+        &levels.as_they_came,
+        1.0,
+        opts.method,
+        0,
+        None,
+    )?;
     if opts.no_refine || opts.noise_level.is_some() {
-        return Ok(at_start);
+        return Ok(vec![at_start]);
     }
-    timed(
-        log,
-        |t| &mut t.noise_search_s,
-        |_| noise_level_runs(objective, layout, at_start, &run_levels, opts.method, plan),
-    )
+    // The start as it came at FabricNet's Q and at the plan's fixed levels runs beside the
+    // level the grid chose.
+    let others: Vec<FabricParams> = plan
+        .start_noise_levels
+        .iter()
+        .map(|&q| q as i64)
+        .chain([start.params.noise_level])
+        .map(|q| FabricParams {
+            noise_level: q,
+            ..start.params.clone()
+        })
+        .collect();
+    let t = Instant::now();
+    let mut tracks = vec![noise_level_runs(
+        objective,
+        layout,
+        at_start,
+        &others,
+        opts.method,
+        plan,
+    )?];
+    if let Some(solved) = &levels.solved {
+        let at = refine(objective, layout, solved, 1.0, opts.method, 0, None)?;
+        tracks.push(noise_level_runs(
+            objective,
+            layout,
+            at,
+            &[],
+            opts.method,
+            plan,
+        )?);
+    }
+    log.timings.noise_search_s += t.elapsed().as_secs_f64();
+    tracks.sort_by(|a, b| a.terms.total.total_cmp(&b.terms.total));
+    Ok(tracks)
 }
 
 /// How many of the swapped variants (the lowest losses) get short runs of their own.
@@ -975,7 +1035,15 @@ fn swap_restarts(
     let mut best = (head.clone(), None);
     let mut spent = (0, scored.len());
     for (_, swap, q) in scored.into_iter().take(SWAP_RUNS) {
-        let r = refine(objective, layout, &q, head.gain, method, plan.start_iterations, None)?;
+        let r = refine(
+            objective,
+            layout,
+            &q,
+            head.gain,
+            method,
+            plan.start_iterations,
+            None,
+        )?;
         spent = (spent.0 + r.iterations, spent.1 + r.evaluations);
         if r.terms.total < best.0.terms.total {
             best = (r, Some(swap));
@@ -1062,20 +1130,19 @@ fn noise_level_runs(
     objective: &Objective,
     layout: &Layout,
     start: Refined,
-    levels: &[i64],
+    others: &[FabricParams],
     method: Method,
     plan: &Plan,
 ) -> Result<Refined> {
     let mut best = start;
-    let mut levels = levels.to_vec();
-    levels.push(best.params.noise_level);
-    levels.sort_unstable();
-    levels.dedup();
-    let start_params = best.params.clone();
+    let mut starts = vec![best.params.clone()];
+    for p in others {
+        if !starts.contains(p) {
+            starts.push(p.clone());
+        }
+    }
     let mut spent = (0, 0);
-    for q in levels {
-        let mut p = start_params.clone();
-        p.noise_level = q;
+    for p in starts {
         let r = refine(
             objective,
             layout,
@@ -1126,10 +1193,12 @@ fn search_noise_level(
     Ok(best.1)
 }
 
-/// The start's noise level: each level of `grid` judged at the start's parameters, with
-/// their colours as they are and with the albedos solved at that level (`albedo.rs`): the
-/// start's colours were chosen at FabricNet's Q, and judged there a wrong Q can win only
-/// because its noise makes up for colours that suit no Q. Returns the best (Q, colours).
+/// The start's noise level, judged over every level of `grid` at the start's parameters
+/// twice: with its colours as they came, and with the albedos solved at that level
+/// (`albedo.rs`; the start's colours were chosen at FabricNet's Q, and judged there a wrong
+/// Q can win only because its noise makes up for colours that suit no Q). Returns the best
+/// of each ([`StartLevels`]). Every level is tried: each Q has its own noise, and the loss
+/// over Q is rough (a coarse-to-fine search missed a held-out photo's Q = 1 between 0 and 2).
 fn search_start_noise_level(
     objective: &Objective,
     layout: &Layout,
@@ -1138,28 +1207,47 @@ fn search_start_noise_level(
     grid: &[u32],
     hold: &[(usize, f64)],
     log: &mut Log,
-) -> Result<FabricParams> {
+) -> Result<StartLevels> {
     let t = Instant::now();
-    let mut best = (loss, p.clone());
     let mut levels: Vec<i64> = grid.iter().map(|&q| q as i64).collect();
     levels.push(p.noise_level);
     levels.sort_unstable();
     levels.dedup();
+    let mut as_they_came = (loss, p.clone());
+    let mut solved: Option<(f64, FabricParams)> = None;
     for q in levels {
         let mut at_q = p.clone();
         at_q.noise_level = q;
-        let mut tried = vec![at_q.clone()];
-        tried.extend(solved_albedos(objective, &at_q, 1.0, hold));
-        for v in tried {
-            let l = if v == *p { loss } else { loss_at(objective, layout, &v) };
-            log.say("noise level", Some("start"), q as usize, l);
-            if l < best.0 {
-                best = (l, v);
+        let l = if q == p.noise_level {
+            loss
+        } else {
+            loss_at(objective, layout, &at_q)
+        };
+        if l < as_they_came.0 {
+            as_they_came = (l, at_q.clone());
+        }
+        let mut best = l;
+        if let Some(v) = solved_albedos(objective, &at_q, 1.0, hold) {
+            let lv = loss_at(objective, layout, &v);
+            best = best.min(lv);
+            if solved.as_ref().is_none_or(|s| lv < s.0) {
+                solved = Some((lv, v));
             }
         }
+        log.say("noise level", Some("start"), q as usize, best);
     }
     log.timings.noise_search_s += t.elapsed().as_secs_f64();
-    Ok(best.1)
+    Ok(StartLevels {
+        as_they_came: as_they_came.1,
+        solved: solved.filter(|s| s.0 < as_they_came.0).map(|s| s.1),
+    })
+}
+
+/// The start's best noise level with its colours as they came, and, where it fits better,
+/// with its albedos solved at its best level.
+struct StartLevels {
+    as_they_came: FabricParams,
+    solved: Option<FabricParams>,
 }
 
 /// A later refinement continuing an earlier one: its point if it is no worse, the counts and

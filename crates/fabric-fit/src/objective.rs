@@ -281,7 +281,12 @@ impl Objective {
     /// saturates at `clamp` after the gain. The low-frequency view clamps every sample (each
     /// stands for one of the many sensor pixels a view pixel averages); the crop, at the
     /// photo's own resolution, clamps each pixel.
-    pub(crate) fn clamped(&self, st: &RenderSettings, gain: f64, per_sample: bool) -> RenderSettings {
+    pub(crate) fn clamped(
+        &self,
+        st: &RenderSettings,
+        gain: f64,
+        per_sample: bool,
+    ) -> RenderSettings {
         RenderSettings {
             clamp: self.clamp.map(|level| SensorClamp {
                 level: level / gain.max(1e-12),
