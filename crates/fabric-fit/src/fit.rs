@@ -755,9 +755,10 @@ fn keep_candidates(
 struct Head {
     start: Start,
     start_loss: f64,
-    refined: Refined,
-    /// The other track of the short runs ([`refine_head`]), refined to the end beside.
-    second: Option<Refined>,
+    /// The better track after the short runs ([`refine_head`]), with its name.
+    refined: (&'static str, Refined),
+    /// The other track, refined to the end beside.
+    second: Option<(&'static str, Refined)>,
     pruned: bool,
     swap: Option<String>,
 }
@@ -804,7 +805,7 @@ fn refine_candidates(
         heads
             .iter()
             .filter(|h| !h.pruned)
-            .map(|h| score(h.refined.terms.total, h.start.probability))
+            .map(|h| score(h.refined.1.terms.total, h.start.probability))
             .fold(f64::INFINITY, f64::min)
     };
     for i in order {
@@ -820,14 +821,19 @@ fn refine_candidates(
                 0,
                 None,
             )?;
-            (at_start.terms.total, at_start, None, None)
+            (
+                at_start.terms.total,
+                (TRACK_AS_THEY_CAME, at_start),
+                None,
+                None,
+            )
         } else {
             if !measured {
                 measures.apply(objective, layout, &mut start, &opts.hold, log);
             }
             let start_loss = loss_at(objective, layout, &start.params);
             let mut tracks = refine_head(objective, layout, &start, start_loss, opts, plan, log)?;
-            let head = tracks.remove(0);
+            let (track, head) = tracks.remove(0);
             let (head, swap) = if opts.no_refine {
                 (head, None)
             } else {
@@ -837,7 +843,7 @@ fn refine_candidates(
                     |_| swap_restarts(objective, layout, head, &opts.hold, opts.method, plan),
                 )?
             };
-            (start_loss, head, tracks.pop(), swap)
+            (start_loss, (track, head), tracks.pop(), swap)
         };
         heads.push(Head {
             start,
@@ -852,19 +858,20 @@ fn refine_candidates(
     let mut out = Vec::new();
     for mut h in heads {
         h.pruned |= !opts.no_refine && cannot_win(&h.start, bar);
-        let r = if opts.no_refine || h.pruned {
-            h.refined
+        let (track, refined) = h.refined;
+        let (track, r) = if opts.no_refine || h.pruned {
+            (track, refined)
         } else {
-            let first = refine_tail(objective, layout, &h.start, h.refined, opts, plan, log)?;
+            let first = refine_tail(objective, layout, &h.start, refined, opts, plan, log)?;
             match h.second {
-                None => first,
-                Some(second) => {
+                None => (track, first),
+                Some((other_track, second)) => {
                     let other = refine_tail(objective, layout, &h.start, second, opts, plan, log)?;
                     if other.terms.total < first.terms.total {
                         h.swap = None;
-                        at_point(&first, &other, other.clone())
+                        (other_track, at_point(&first, &other, other.clone()))
                     } else {
-                        at_point(&other, &first, first.clone())
+                        (track, at_point(&other, &first, first.clone()))
                     }
                 }
             }
@@ -880,6 +887,7 @@ fn refine_candidates(
             evaluations: r.evaluations,
             pruned: h.pruned,
             swap: h.swap,
+            track: track.to_string(),
         };
         out.push((r, report));
     }
@@ -930,7 +938,7 @@ fn refine_head(
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
-) -> Result<Vec<Refined>> {
+) -> Result<Vec<(&'static str, Refined)>> {
     let layout = &without_gain(layout);
     let searched =
         opts.noise_level.is_none() && !opts.no_refine && !plan.start_noise_grid.is_empty();
@@ -960,7 +968,7 @@ fn refine_head(
         None,
     )?;
     if opts.no_refine || opts.noise_level.is_some() {
-        return Ok(vec![at_start]);
+        return Ok(vec![(TRACK_AS_THEY_CAME, at_start)]);
     }
     // The start as it came at FabricNet's Q and at the plan's fixed levels runs beside the
     // level the grid chose.
@@ -975,27 +983,15 @@ fn refine_head(
         })
         .collect();
     let t = Instant::now();
-    let mut tracks = vec![noise_level_runs(
-        objective,
-        layout,
-        at_start,
-        &others,
-        opts.method,
-        plan,
-    )?];
+    let runs = noise_level_runs(objective, layout, at_start, &others, opts.method, plan)?;
+    let mut tracks = vec![(TRACK_AS_THEY_CAME, runs)];
     if let Some(solved) = &levels.solved {
         let at = refine(objective, layout, solved, 1.0, opts.method, 0, None)?;
-        tracks.push(noise_level_runs(
-            objective,
-            layout,
-            at,
-            &[],
-            opts.method,
-            plan,
-        )?);
+        let runs = noise_level_runs(objective, layout, at, &[], opts.method, plan)?;
+        tracks.push((TRACK_SOLVED, runs));
     }
     log.timings.noise_search_s += t.elapsed().as_secs_f64();
-    tracks.sort_by(|a, b| a.terms.total.total_cmp(&b.terms.total));
+    tracks.sort_by(|a, b| a.1.terms.total.total_cmp(&b.1.terms.total));
     Ok(tracks)
 }
 
@@ -1242,6 +1238,10 @@ fn search_start_noise_level(
         solved: solved.filter(|s| s.0 < as_they_came.0).map(|s| s.1),
     })
 }
+
+/// The tracks of [`refine_head`], as report.json names them.
+pub const TRACK_AS_THEY_CAME: &str = "colours as they came";
+pub const TRACK_SOLVED: &str = "albedos solved";
 
 /// The start's best noise level with its colours as they came, and, where it fits better,
 /// with its albedos solved at its best level.

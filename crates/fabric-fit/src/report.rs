@@ -76,6 +76,9 @@ pub struct CandidateReport {
     /// fitted better than the runs themselves (`swaps`, docs/fit.md §5).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub swap: Option<String>,
+    /// Which start track the answer came from: the start's colours as they came, or its
+    /// albedos solved at the best noise level (`fit::refine_head`).
+    pub track: String,
 }
 
 #[derive(Clone, Debug, Serialize)]
