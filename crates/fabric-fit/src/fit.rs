@@ -995,12 +995,15 @@ fn refine_head(
     Ok(tracks)
 }
 
-/// How many of the swapped variants (the lowest losses) get short runs of their own.
-pub const SWAP_RUNS: usize = 2;
+/// How many of the swapped variants (the lowest losses) get short runs of their own: on the
+/// held-out set two (the second won on 4 of 20, by little) cost 0.7 s more per fit for a
+/// median novel-view error of 5.2 % against 5.7 % (docs/results.md).
+pub const SWAP_RUNS: usize = 1;
 
-/// Stage 6a′: the short runs' answer with warp and weft appearance exchanged (`swaps`):
-/// each variant is evaluated, the [`SWAP_RUNS`] best get short runs of their own, and one
-/// replaces the answer where it ends lower. Held parameters stay where they are held.
+/// Stage 6a′: the short runs' answer with warp and weft appearance exchanged (`swaps`), and
+/// with its albedos solved for (`albedo.rs`): each variant is evaluated, the [`SWAP_RUNS`]
+/// best get short runs of their own, and one replaces the answer where it ends lower. Held
+/// parameters stay where they are held.
 fn swap_restarts(
     objective: &Objective,
     layout: &Layout,
