@@ -967,8 +967,19 @@ fn refine_head(
         0,
         None,
     )?;
-    if opts.no_refine || opts.noise_level.is_some() {
+    if opts.no_refine {
         return Ok(vec![(TRACK_AS_THEY_CAME, at_start)]);
+    }
+    if opts.noise_level.is_some() {
+        // Q given: no grid and no short runs, but the solved colours still make a track.
+        let mut tracks = vec![(TRACK_AS_THEY_CAME, at_start)];
+        if let Some(solved) = solved_albedos(objective, &start.params, 1.0, &opts.hold) {
+            let at = refine(objective, layout, &solved, 1.0, opts.method, 0, None)?;
+            if at.terms.total < tracks[0].1.terms.total {
+                tracks.insert(0, (TRACK_SOLVED, at));
+            }
+        }
+        return Ok(tracks);
     }
     // The start as it came at FabricNet's Q and at the plan's fixed levels runs beside the
     // level the grid chose.
