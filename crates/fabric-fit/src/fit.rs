@@ -6,9 +6,11 @@
 //! 4. [`StartMeasures`]: the yarn densities of each start from the spectrum, and its yarn
 //!    colours from the photo's two colour clusters ([`colour_start`]);
 //! 5. [`keep_candidates`]: without FabricNet, the starts worth refining;
-//! 6. [`refine_candidates`]: per candidate the noise level and short runs
-//!    ([`refine_head`]), then, for those that can still win, Gauss–Newton (or L-BFGS) and a
-//!    polish ([`refine_tail`]);
+//! 6. [`refine_candidates`]: per candidate the noise level, judged with the start's colours
+//!    and with its albedos solved at each level (`albedo.rs`), and short runs of both tracks
+//!    ([`refine_head`]); the better one's warp and weft exchanged ([`swap_restarts`]); then,
+//!    for those that can still win, Gauss–Newton (or L-BFGS) and a polish of each track
+//!    ([`refine_tail`]), the lower loss kept;
 //! 7. [`choose`]: the pattern, the loss against FabricNet's prior; [`draft_candidate`]: the
 //!    draft read from the photo, where it is another weave and fits better for its size;
 //! 8. [`hold_unconstrained`]: hold what the photo cannot tell, if that costs no fit;
