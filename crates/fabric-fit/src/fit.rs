@@ -864,9 +864,13 @@ fn refine_candidates(
         let (track, r) = if opts.no_refine || h.pruned {
             (track, refined)
         } else {
+            let first_head = refined.terms.total;
             let first = refine_tail(objective, layout, &h.start, refined, opts, plan, log)?;
             match h.second {
                 None => (track, first),
+                Some((_, second)) if second.terms.total > SECOND_TRACK_RATIO * first_head => {
+                    (track, at_point(&second, &first, first.clone()))
+                }
                 Some((other_track, second)) => {
                     let other = refine_tail(objective, layout, &h.start, second, opts, plan, log)?;
                     if other.terms.total < first.terms.total {
@@ -1254,6 +1258,12 @@ fn search_start_noise_level(
         solved: solved.filter(|s| s.0 < as_they_came.0).map(|s| s.1),
     })
 }
+
+/// The second track of [`refine_head`] is refined to the end only when its loss after the
+/// short runs is within this factor of the first's (after the swap restarts): on the 20
+/// held-out photos and the bundled sample it won once, at 1.03×, and lost all 16 times it
+/// was above 1.5× (1.7–56×; docs/results.md).
+pub const SECOND_TRACK_RATIO: f64 = 1.5;
 
 /// The tracks of [`refine_head`], as report.json names them.
 pub const TRACK_AS_THEY_CAME: &str = "colours as they came";
