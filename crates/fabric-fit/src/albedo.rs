@@ -18,7 +18,7 @@
 //! shrinking pattern search, per channel (the colour covariances between channels, the only
 //! terms that couple them, are left to the refinement). Gauss–Newton from a start whose
 //! colours are a blend of warp and weft, or sit on the wrong yarn in one channel, settles in
-//! a trap that the global search over these four numbers does not know (`fit::colour_start`
+//! a trap that the global search over these four numbers does not know (the start's Q grid
 //! and `fit::swap_restarts` offer its answer; the full loss decides). The sensor clamp is
 //! left out of the basis: a saturated photo pixel then pulls the solve, and the full loss's
 //! comparison keeps the start where that matters.
@@ -58,39 +58,38 @@ fn dot4(x: &[f64; 4], a: &[f64; 4]) -> f64 {
     (0..4).map(|j| x[j] * a[j]).sum()
 }
 
-/// One channel's loss as a function of its four albedos, everything else fixed.
-struct ChannelLoss {
+/// One channel's loss as a function of its four albedos, everything else fixed: the forms
+/// every channel shares, against this channel's targets.
+struct ChannelLoss<'a> {
+    shared: &'a SharedTerms,
     gain: f64,
-    /// Low frequency: ½(g²·aᵀHa − 2g·bᵀa + t).
-    lf_h: Sym4,
+    /// Low frequency: ½(g²·aᵀHa − 2g·bᵀa + t), H shared.
     lf_b: [f64; 4],
     lf_t: f64,
-    /// Texture: per band G_b, the target's log energy, and the channel's ε and weight.
-    band_g: Vec<Sym4>,
+    /// Texture: per band the target's log energy, and the channel's ε and weight.
     band_target: Vec<f64>,
     eps: f64,
     band_w: f64,
-    /// The crop's channel mean (a linear form) and variance (a quadratic form).
-    mean: [f64; 4],
+    /// The crop's channel mean and variance targets and weights.
     mean_target: f64,
     mean_w: f64,
-    var: Sym4,
     var_target: f64,
     var_w: f64,
 }
 
-impl ChannelLoss {
+impl ChannelLoss<'_> {
     fn value(&self, a: &[f64; 4]) -> f64 {
         let g = self.gain;
-        let lf = 0.5 * (g * g * quad(&self.lf_h, a) - 2.0 * g * dot4(&self.lf_b, a) + self.lf_t);
+        let sh = self.shared;
+        let lf = 0.5 * (g * g * quad(&sh.lf_h, a) - 2.0 * g * dot4(&self.lf_b, a) + self.lf_t);
         let mut tex = 0.0;
-        for (gb, t) in self.band_g.iter().zip(&self.band_target) {
+        for (gb, t) in sh.band_g.iter().zip(&self.band_target) {
             let e = (g * g * quad(gb, a)).max(0.0);
             let r = ((e + self.eps).ln() - t) * self.band_w;
             tex += 0.5 * r * r;
         }
-        let rm = (g * dot4(&self.mean, a) - self.mean_target) * self.mean_w;
-        let rv = (g * g * quad(&self.var, a) - self.var_target) * self.var_w;
+        let rm = (g * dot4(&sh.mean, a) - self.mean_target) * self.mean_w;
+        let rv = (g * g * quad(&sh.var, a) - self.var_target) * self.var_w;
         lf.max(0.0) + tex + 0.5 * (rm * rm + rv * rv)
     }
 
@@ -264,13 +263,13 @@ impl Objective {
     }
 
     /// Channel `c`'s loss: the shared terms against that channel's targets.
-    fn channel_loss(
+    fn channel_loss<'a>(
         &self,
         c: usize,
         gain: f64,
         basis: &Basis,
-        shared: &SharedTerms,
-    ) -> ChannelLoss {
+        shared: &'a SharedTerms,
+    ) -> ChannelLoss<'a> {
         let s2 = self.lf_scale * self.lf_scale;
         let (mut lf_b, mut lf_t) = ([0.0; 4], 0.0);
         for &i in &self.lf_mask {
@@ -283,24 +282,23 @@ impl Objective {
         let eps = self.crop_eps[c];
         let nb = self.bands.count();
         ChannelLoss {
+            shared,
             gain,
-            lf_h: shared.lf_h,
             lf_b,
             lf_t,
-            band_g: shared.band_g.clone(),
             band_target: self.crop_target[c].iter().map(|t| (t + eps).ln()).collect(),
             eps,
             band_w: (self.settings.texture_weight / (3 * nb) as f64).sqrt(),
-            mean: shared.mean,
             mean_target: self.colour_target[c],
             mean_w: self.colour_weight(c).1,
-            var: shared.var,
             var_target: self.colour_target[3 + c],
             var_w: self.colour_weight(3 + c).1,
         }
     }
 }
 
+/// What every channel's loss shares: the low-frequency Gram matrix H, the crop basis' band
+/// cross-energies G_b, means and covariance.
 struct SharedTerms {
     lf_h: Sym4,
     band_g: Vec<Sym4>,

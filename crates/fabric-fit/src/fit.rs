@@ -759,7 +759,8 @@ struct Head {
     start_loss: f64,
     /// The better track after the short runs ([`refine_head`]), with its name.
     refined: (&'static str, Refined),
-    /// The other track, refined to the end beside.
+    /// The other track, refined to the end beside where it is within
+    /// [`SECOND_TRACK_RATIO`].
     second: Option<(&'static str, Refined)>,
     pruned: bool,
     swap: Option<String>,
@@ -934,8 +935,9 @@ fn without_gain(layout: &Layout) -> Layout {
 /// Two tracks come out: the start's colours as they came (Q chosen at them, and FabricNet's
 /// Q), and, where they fit the start better, its albedos solved at their best Q. Short runs
 /// do not tell which basin is deeper (on the bundled sample the solved track led after
-/// them and ended at 3× the other's loss), so both are refined to the end
-/// ([`refine_candidates`]); the better after the short runs comes first.
+/// them and ended at 3× the other's loss), so both are refined to the end unless the second
+/// is beyond [`SECOND_TRACK_RATIO`] ([`refine_candidates`]); the better after the short
+/// runs comes first.
 fn refine_head(
     objective: &Objective,
     layout: &Layout,

@@ -6,7 +6,7 @@
 //! the two yarns' colours the wrong way round. Gauss–Newton does not leave such a point (it
 //! must pass through fabrics that fit much worse), and on the held-out set of
 //! `scripts/eval-fit.sh` seven of twenty fits ended there, their losses 12–50× the truth's
-//! (docs/results.md, "swap restarts"). So the fit also tries the answer with the two
+//! (docs/results.md, "Fit: colours solved for, and swapped"). So the fit also tries the answer with the two
 //! systems' appearance exchanged, wholly or one colour channel at a time, and keeps what
 //! the loss prefers (`fit::swap_restarts`).
 
