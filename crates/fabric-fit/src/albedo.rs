@@ -20,8 +20,13 @@
 //! colours are a blend of warp and weft, or sit on the wrong yarn in one channel, settles in
 //! a trap that the global search over these four numbers does not know (the start's Q grid
 //! and `fit::swap_restarts` offer its answer; the full loss decides). The sensor clamp is
-//! left out of the basis: a saturated photo pixel then pulls the solve, and the full loss's
-//! comparison keeps the start where that matters.
+//! left out of the solve: a saturated photo pixel then pulls it.
+//!
+//! The same basis gives the objective's own loss of any albedos at that geometry, the clamp
+//! included ([`Objective::basis_loss`]): the low-frequency view keeps every sample of its
+//! fabric pixels (the sensor clamps there per sample), the crop its pixels (clamped per
+//! pixel). The fit judges every Q level's colours, solved or as they came, and the swaps
+//! that exchange albedos, on it (about 2 ms each, against 23 ms for two renders).
 
 use crate::error::Result;
 use crate::objective::Objective;
@@ -140,10 +145,20 @@ impl ChannelLoss<'_> {
 }
 
 /// The four basis images of a view (warp k_d, warp k_s, weft k_d, weft k_s), the same for
-/// every channel: the lobes do not depend on colour.
+/// every channel: the lobes do not depend on colour. The low-frequency view keeps its
+/// fabric pixels only (the objective's mask, in its order), and each of their samples: its
+/// sensor clamp acts per sample.
 struct Basis {
     lf: Vec<[f64; 4]>,
+    lf_samples: Vec<[f32; 4]>,
     crop: Vec<[f64; 4]>,
+}
+
+/// A geometry's basis images and the forms every channel's loss shares: the loss of any
+/// albedos at that geometry, and their solve.
+pub(crate) struct AlbedoBasis {
+    basis: Basis,
+    shared: SharedTerms,
 }
 
 impl Objective {
@@ -155,8 +170,26 @@ impl Objective {
         gain: f64,
         held: &[usize],
     ) -> Result<FabricParams> {
+        let basis = self.albedo_basis(p)?;
+        Ok(self.solve_with(&basis, p, gain, held))
+    }
+
+    /// The basis images at `p`'s geometry (its albedos do not matter): two value renders of
+    /// each view.
+    pub(crate) fn albedo_basis(&self, p: &FabricParams) -> Result<AlbedoBasis> {
         let basis = self.basis(p)?;
         let shared = self.shared_terms(&basis);
+        Ok(AlbedoBasis { basis, shared })
+    }
+
+    /// As [`Objective::solve_albedos`], on a basis already rendered at `p`'s geometry.
+    pub(crate) fn solve_with(
+        &self,
+        b: &AlbedoBasis,
+        p: &FabricParams,
+        gain: f64,
+        held: &[usize],
+    ) -> FabricParams {
         let solved: Vec<[f64; 4]> = (0..3)
             .into_par_iter()
             .map(|c| {
@@ -173,7 +206,8 @@ impl Objective {
                         (a + inset, b - inset)
                     };
                 }
-                self.channel_loss(c, gain, &basis, &shared).minimise(lo, hi)
+                self.channel_loss(c, gain, &b.basis, &b.shared)
+                    .minimise(lo, hi)
             })
             .collect();
         let mut q = p.clone();
@@ -182,7 +216,46 @@ impl Objective {
                 CONTINUOUS[i].set(&mut q, a[j]);
             }
         }
-        Ok(q)
+        q
+    }
+
+    /// The loss of `p`'s albedos with gain `gain` (no gain prior) at the basis' geometry:
+    /// the objective's own, sensor clamp included, from the basis images instead of two
+    /// renders (a tenth of the time).
+    pub(crate) fn basis_loss(&self, b: &AlbedoBasis, p: &FabricParams, gain: f64) -> f64 {
+        let a: [[f64; 4]; 3] =
+            std::array::from_fn(|c| albedo_columns(c).map(|i| CONTINUOUS[i].get(p)));
+        let level = self.clamp().map(|l| l / gain.max(1e-12));
+        let dot = |x: &[f64; 4], c: usize| (0..4).map(|j| a[c][j] * x[j]).sum::<f64>();
+        let spp = self.lf.spp as usize;
+        let lf: Vec<[f64; 3]> = match level {
+            None => b
+                .basis
+                .lf
+                .iter()
+                .map(|x| std::array::from_fn(|c| dot(x, c)))
+                .collect(),
+            Some(cl) => b
+                .basis
+                .lf_samples
+                .chunks(spp)
+                .map(|px| {
+                    std::array::from_fn(|c| {
+                        px.iter()
+                            .map(|q| dot(&q.map(|v| v as f64), c).min(cl))
+                            .sum::<f64>()
+                            / spp as f64
+                    })
+                })
+                .collect(),
+        };
+        let crop: Vec<[f64; 3]> = b
+            .basis
+            .crop
+            .iter()
+            .map(|x| std::array::from_fn(|c| level.map_or(dot(x, c), |cl| dot(x, c).min(cl))))
+            .collect();
+        self.loss_of_views(&lf, &crop, gain)
     }
 
     /// Two value renders of each view, unclamped: one with the warp's k_d, the warp's k_s
@@ -198,18 +271,38 @@ impl Objective {
         second.warp.specular = [0.0; 3];
         second.weft.diffuse = [0.0; 3];
         second.weft.specular = [1.0; 3];
-        let view = |st: &RenderSettings| -> Result<Vec<[f64; 4]>> {
-            let st = RenderSettings { clamp: None, ..*st };
-            let (a, _) = self.render_view(&first, &st, false)?;
-            let (b, _) = self.render_view(&second, &st, false)?;
-            Ok(a.iter()
-                .zip(&b)
-                .map(|(a, b)| [a[0], a[1], a[2], b[0]])
-                .collect())
+        let join = |a: [f32; 3], b: [f32; 3]| [a[0], a[1], a[2], b[0]];
+        // The mask's pixels are covered by every sample (the mask is the coverage-1 pixels
+        // of this geometry), so no sample misses.
+        let (a, b) = (self.lf_samples(&first)?, self.lf_samples(&second)?);
+        let spp = self.lf.spp as usize;
+        let mut lf_samples = Vec::with_capacity(self.lf_mask.len() * spp);
+        for &i in &self.lf_mask {
+            for k in i * spp..(i + 1) * spp {
+                lf_samples.push(join(a[k].unwrap_or_default(), b[k].unwrap_or_default()));
+            }
+        }
+        let lf = lf_samples
+            .chunks(spp)
+            .map(|px| {
+                std::array::from_fn(|j| px.iter().map(|q| q[j] as f64).sum::<f64>() / spp as f64)
+            })
+            .collect();
+        let st = RenderSettings {
+            clamp: None,
+            ..self.crop
         };
+        let (a, _) = self.render_view(&first, &st, false)?;
+        let (b, _) = self.render_view(&second, &st, false)?;
+        let crop = a
+            .iter()
+            .zip(&b)
+            .map(|(a, b)| [a[0], a[1], a[2], b[0]])
+            .collect();
         Ok(Basis {
-            lf: view(&self.lf)?,
-            crop: view(&self.crop)?,
+            lf,
+            lf_samples,
+            crop,
         })
     }
 
@@ -218,8 +311,7 @@ impl Objective {
     fn shared_terms(&self, basis: &Basis) -> SharedTerms {
         let s2 = self.lf_scale * self.lf_scale;
         let mut lf_h = [[0.0; 4]; 4];
-        for &i in &self.lf_mask {
-            let b = &basis.lf[i];
+        for b in &basis.lf {
             for j in 0..4 {
                 for l in 0..4 {
                     lf_h[j][l] += b[j] * b[l] / s2;
@@ -272,10 +364,10 @@ impl Objective {
     ) -> ChannelLoss<'a> {
         let s2 = self.lf_scale * self.lf_scale;
         let (mut lf_b, mut lf_t) = ([0.0; 4], 0.0);
-        for &i in &self.lf_mask {
+        for (b, &i) in basis.lf.iter().zip(&self.lf_mask) {
             let t = self.lf_target[i][c];
             for j in 0..4 {
-                lf_b[j] += basis.lf[i][j] * t / s2;
+                lf_b[j] += b[j] * t / s2;
             }
             lf_t += t * t / s2;
         }
@@ -363,7 +455,12 @@ mod tests {
         let p = truth();
         let obj = Objective::new(&photo_of(&p, &ps), &ps, settings(), &p, 1).unwrap();
         let basis = obj.basis(&p).unwrap();
-        for (view, b) in [(obj.lf, &basis.lf), (obj.crop, &basis.crop)] {
+        let lf_pixels: Vec<usize> = obj.lf_mask.clone();
+        let crop_pixels: Vec<usize> = (0..basis.crop.len()).collect();
+        for (view, b, pixels) in [
+            (obj.lf, &basis.lf, &lf_pixels),
+            (obj.crop, &basis.crop, &crop_pixels),
+        ] {
             let (v, _) = obj
                 .render_view(
                     &p,
@@ -376,8 +473,8 @@ mod tests {
                 .unwrap();
             for c in 0..3 {
                 let a = albedo_columns(c).map(|i| CONTINUOUS[i].get(&p));
-                for i in 0..v.len() {
-                    let sum: f64 = (0..4).map(|j| a[j] * b[i][j]).sum();
+                for (k, &i) in pixels.iter().enumerate() {
+                    let sum: f64 = (0..4).map(|j| a[j] * b[k][j]).sum();
                     assert!(
                         (sum - v[i][c]).abs() <= 1e-4 * (1.0 + v[i][c].abs()),
                         "{c} {i}: {sum} {}",
@@ -385,6 +482,39 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn the_basis_loss_is_the_objective_clamp_included() {
+        let ps = scene();
+        let t = truth();
+        let obj = Objective::new(&photo_of(&t, &ps), &ps, settings(), &t, 1).unwrap();
+        let layout = Layout {
+            free: (0..fabric_model::CONTINUOUS_COUNT).collect(),
+            gain: false,
+        };
+        let mut other = t.clone();
+        other.warp.diffuse = [0.3, 0.6, 0.2];
+        other.weft.specular = [0.5, 0.9, 0.7];
+        let basis = obj.albedo_basis(&t).unwrap();
+        // At gain 10 the sensor clamp (1) cuts the highlights, per sample in the
+        // low-frequency view and per pixel in the crop.
+        let a = albedo_columns(1).map(|i| CONTINUOUS[i].get(&other));
+        let cut = basis
+            .basis
+            .lf_samples
+            .iter()
+            .filter(|q| 10.0 * (0..4).map(|j| a[j] * q[j] as f64).sum::<f64>() > 1.0)
+            .count();
+        assert!(cut > 0, "nothing saturates at gain 10");
+        for (p, gain) in [(&t, 1.0), (&other, 1.0), (&other, 1.3), (&other, 10.0)] {
+            let exact = obj.evaluate(&layout, p, gain, false).unwrap().terms.total;
+            let closed = obj.basis_loss(&basis, p, gain);
+            assert!(
+                (closed - exact).abs() <= 1e-4 * exact + 1e-9,
+                "{closed} against {exact}"
+            );
         }
     }
 

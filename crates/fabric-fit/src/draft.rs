@@ -26,6 +26,7 @@ use crate::photo::Photo;
 use crate::spectrum::centre_mm_per_px;
 use fabric_model::params::PatternSpec;
 use fabric_model::pattern::{is_valid_draft, smallest_repeat};
+use fabric_model::real::floor_i64;
 use fabric_model::yarn::MM_PER_INCH;
 use fabric_model::{render, FabricParams, PreparedScene, RenderSettings, WeavePattern, YarnKind};
 use rayon::prelude::*;
@@ -371,9 +372,9 @@ fn prototypes(patch: &Patch, pattern: &WeavePattern, lattice: &Lattice) -> (Vec<
     for (m, pixels) in patch.pixels.iter().enumerate() {
         for p in pixels {
             let (x, y) = lattice.cell(p, [1.0; 2], [0.0; 2]);
-            let (j, k) = (x.floor(), y.floor());
-            let bin = cell_bin(x - j, y - k, b);
-            let top = pattern.cell(j as i64, k as i64).top;
+            let (j, k) = (floor_i64(x), floor_i64(y));
+            let bin = cell_bin(x - j as f64, y - k as f64, b);
+            let top = pattern.cell(j, k).top;
             let t = usize::from((top == YarnKind::Warp) != (m == 0));
             for c in 0..3 {
                 sums[t][bin * 3 + c] += p.rgb[c];
@@ -426,7 +427,7 @@ fn crossing_votes(
     let (mut lo, mut hi) = ([i64::MAX; 2], [i64::MIN; 2]);
     for p in view {
         let (x, y) = lattice.cell(p, scale, phase);
-        for (a, v) in [x.floor() as i64, y.floor() as i64].into_iter().enumerate() {
+        for (a, v) in [floor_i64(x), floor_i64(y)].into_iter().enumerate() {
             lo[a] = lo[a].min(v);
             hi[a] = hi[a].max(v);
         }
@@ -436,15 +437,15 @@ fn crossing_votes(
     let mut cells = vec![(0.0, 0.0); w * h];
     for p in view {
         let (x, y) = lattice.cell(p, scale, phase);
-        let (j, k) = (x.floor(), y.floor());
-        let bin = cell_bin(x - j, y - k, b);
+        let (j, k) = (floor_i64(x), floor_i64(y));
+        let bin = cell_bin(x - j as f64, y - k as f64, b);
         let (mut d, mut norm) = (0.0, 0.0);
         for c in 0..3 {
             let wt = diff[bin * 3 + c];
             d += (p.rgb[c] - mid[bin * 3 + c]) * wt;
             norm += 0.5 * wt * wt;
         }
-        let e = &mut cells[(k as i64 - lo[1]) as usize * w + (j as i64 - lo[0]) as usize];
+        let e = &mut cells[(k - lo[1]) as usize * w + (j - lo[0]) as usize];
         e.0 += d;
         e.1 += norm;
     }

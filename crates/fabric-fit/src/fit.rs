@@ -60,6 +60,7 @@ impl Budget {
                 noise_levels: vec![0, 3, 6, 10],
                 start_noise_grid: vec![0, 2, 4, 6, 8, 10],
                 start_noise_levels: vec![],
+                start_at_own_level: false,
                 start_iterations: 3,
                 polish_iterations: 4,
                 lattice_scan: false,
@@ -71,6 +72,7 @@ impl Budget {
                 noise_levels: vec![0, 2, 4, 6, 8, 10],
                 start_noise_grid: (0..=MAX_NOISE_LEVEL).collect(),
                 start_noise_levels: vec![],
+                start_at_own_level: false,
                 start_iterations: 4,
                 polish_iterations: 8,
                 lattice_scan: false,
@@ -88,6 +90,7 @@ impl Budget {
                 noise_levels: (0..=MAX_NOISE_LEVEL).collect(),
                 start_noise_grid: (0..=MAX_NOISE_LEVEL).collect(),
                 start_noise_levels: vec![],
+                start_at_own_level: true,
                 start_iterations: 5,
                 polish_iterations: 15,
                 lattice_scan: true,
@@ -927,13 +930,14 @@ fn without_gain(layout: &Layout) -> Layout {
 }
 
 /// Stage 6a: the noise level Q chosen at the start's parameters (unless given), and short
-/// runs at it and at the start's own Q (FabricNet's): FabricNet's Q is often 3–5 off, and
+/// runs at it (and, with `Plan::start_at_own_level`, at FabricNet's): FabricNet's Q is
+/// often 3–5 off, and
 /// the refinement adapts the other parameters to the Q it starts at, after which no search
 /// at the refined parameters finds the truth's Q again; the start's parameters are adapted
 /// to no Q (docs/fit.md §5). With `--no-refine`, the start itself.
 ///
-/// Two tracks come out: the start's colours as they came (Q chosen at them, and FabricNet's
-/// Q), and, where they fit the start better, its albedos solved at their best Q. Short runs
+/// Two tracks come out: the start's colours as they came at the Q chosen at them, and,
+/// where they fit the start better, its albedos solved at their best Q. Short runs
 /// do not tell which basin is deeper (on the bundled sample the solved track led after
 /// them and ended at 3× the other's loss), so both are refined to the end unless the second
 /// is beyond [`SECOND_TRACK_RATIO`] ([`refine_candidates`]); the better after the short
@@ -989,13 +993,14 @@ fn refine_head(
         }
         return Ok(tracks);
     }
-    // The start as it came at FabricNet's Q and at the plan's fixed levels runs beside the
-    // level the grid chose.
+    // The start as it came at the plan's fixed levels (and, with `start_at_own_level`, at
+    // FabricNet's Q) runs beside the level the grid chose.
+    let own = plan.start_at_own_level.then_some(start.params.noise_level);
     let others: Vec<FabricParams> = plan
         .start_noise_levels
         .iter()
         .map(|&q| q as i64)
-        .chain([start.params.noise_level])
+        .chain(own)
         .map(|q| FabricParams {
             noise_level: q,
             ..start.params.clone()
@@ -1032,23 +1037,31 @@ fn swap_restarts(
     plan: &Plan,
 ) -> Result<(Refined, Option<String>)> {
     let layout = &without_gain(layout);
-    let mut variants: Vec<(String, FabricParams)> = crate::swaps::variants(&head.params)
+    let held: Vec<usize> = hold.iter().map(|h| h.0).collect();
+    // The albedo-only variants and the solve are judged on one basis at the head's geometry
+    // (the clamped loss in closed form); the others by the full loss.
+    let basis = objective.albedo_basis(&head.params).ok();
+    let judge = |q: &FabricParams, albedos_only: bool| match (&basis, albedos_only) {
+        (Some(b), true) => objective.basis_loss(b, q, 1.0),
+        _ => loss_at(objective, layout, q),
+    };
+    let mut scored: Vec<(f64, String, FabricParams)> = crate::swaps::variants(&head.params)
         .into_iter()
         .map(|(s, mut q)| {
             for &(i, v) in hold {
                 CONTINUOUS[i].set(&mut q, v);
             }
-            (s.name(), q)
+            (s, q)
         })
-        .collect();
-    if let Some(q) = solved_albedos(objective, &head.params, head.gain, hold) {
-        variants.push(("albedos solved".into(), q));
-    }
-    let mut scored: Vec<(f64, String, FabricParams)> = variants
-        .into_iter()
         .filter(|(_, q)| *q != head.params)
-        .map(|(s, q)| (loss_at(objective, layout, &q), s, q))
+        .map(|(s, q)| (judge(&q, s.albedos_only()), s.name(), q))
         .collect();
+    if let Some(b) = &basis {
+        let q = objective.solve_with(b, &head.params, 1.0, &held);
+        if q != head.params {
+            scored.push((objective.basis_loss(b, &q, 1.0), "albedos solved".into(), q));
+        }
+    }
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut best = (head.clone(), None);
     let mut spent = (0, scored.len());
@@ -1142,8 +1155,8 @@ fn refine_tail(
 
 /// The refinement adapts the continuous parameters to whatever Q it starts at, and a later
 /// search at fixed parameters then keeps that Q (a held-out twill of Q = 1 stayed at
-/// FabricNet's 5, its loss 10× the truth's). So a short run from the start at each of
-/// `levels` and at the start's own Q decides where the full refinement continues.
+/// FabricNet's 5, its loss 10× the truth's). So a short run from the start and from each
+/// of `others` (one per Q) decides where the full refinement continues.
 fn noise_level_runs(
     objective: &Objective,
     layout: &Layout,
@@ -1153,9 +1166,11 @@ fn noise_level_runs(
     plan: &Plan,
 ) -> Result<Refined> {
     let mut best = start;
+    // One run per level: the first start's parameters went through the optimiser's
+    // coordinates and back, so an equal start at its level differs from it by rounding.
     let mut starts = vec![best.params.clone()];
     for p in others {
-        if !starts.contains(p) {
+        if !starts.iter().any(|s| s.noise_level == p.noise_level) {
             starts.push(p.clone());
         }
     }
@@ -1217,6 +1232,9 @@ fn search_noise_level(
 /// Q can win only because its noise makes up for colours that suit no Q). Returns the best
 /// of each ([`StartLevels`]). Every level is tried: each Q has its own noise, and the loss
 /// over Q is rough (a coarse-to-fine search missed a held-out photo's Q = 1 between 0 and 2).
+///
+/// Each level costs its basis images (two value renders of each view): both losses follow
+/// from them, the sensor clamp included (`Objective::basis_loss`).
 fn search_start_noise_level(
     objective: &Objective,
     layout: &Layout,
@@ -1227,6 +1245,7 @@ fn search_start_noise_level(
     log: &mut Log,
 ) -> Result<StartLevels> {
     let t = Instant::now();
+    let held: Vec<usize> = hold.iter().map(|h| h.0).collect();
     let mut levels: Vec<i64> = grid.iter().map(|&q| q as i64).collect();
     levels.push(p.noise_level);
     levels.sort_unstable();
@@ -1236,23 +1255,27 @@ fn search_start_noise_level(
     for q in levels {
         let mut at_q = p.clone();
         at_q.noise_level = q;
+        let Ok(basis) = objective.albedo_basis(&at_q) else {
+            let l = loss_at(objective, layout, &at_q);
+            if l < as_they_came.0 {
+                as_they_came = (l, at_q);
+            }
+            continue;
+        };
         let l = if q == p.noise_level {
             loss
         } else {
-            loss_at(objective, layout, &at_q)
+            objective.basis_loss(&basis, &at_q, 1.0)
         };
+        let v = objective.solve_with(&basis, &at_q, 1.0, &held);
+        let lv = objective.basis_loss(&basis, &v, 1.0);
+        log.say("noise level", Some("start"), q as usize, l.min(lv));
         if l < as_they_came.0 {
-            as_they_came = (l, at_q.clone());
+            as_they_came = (l, at_q);
         }
-        let mut best = l;
-        if let Some(v) = solved_albedos(objective, &at_q, 1.0, hold) {
-            let lv = loss_at(objective, layout, &v);
-            best = best.min(lv);
-            if solved.as_ref().is_none_or(|s| lv < s.0) {
-                solved = Some((lv, v));
-            }
+        if solved.as_ref().is_none_or(|s| lv < s.0) {
+            solved = Some((lv, v));
         }
-        log.say("noise level", Some("start"), q as usize, best);
     }
     log.timings.noise_search_s += t.elapsed().as_secs_f64();
     Ok(StartLevels {

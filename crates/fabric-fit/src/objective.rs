@@ -19,8 +19,8 @@ use crate::texture::Bands;
 use fabric_model::param_table::{Quantity, CONTINUOUS};
 use fabric_model::render::{render_jacobian_f64, RenderSettings, Window};
 use fabric_model::{
-    render, render_cached, render_jacobian, render_jacobian_cached, FabricParams, PreparedScene,
-    SampleGeometry, SensorClamp, CONTINUOUS_COUNT,
+    render, render_cached, render_jacobian, render_jacobian_cached, render_samples_cached,
+    FabricParams, PreparedScene, SampleGeometry, SensorClamp, CONTINUOUS_COUNT,
 };
 use serde::Serialize;
 
@@ -394,9 +394,52 @@ impl Objective {
         }
     }
 
+    /// The photo's sensor clamp, in linear units after the gain.
+    pub(crate) fn clamp(&self) -> Option<f64> {
+        self.clamp
+    }
+
+    /// Every sample of the low-frequency view at `p`, unclamped
+    /// (`fabric_model::render::render_samples_cached`).
+    pub(crate) fn lf_samples(&self, p: &FabricParams) -> Result<Vec<Option<[f32; 3]>>> {
+        let plain = RenderSettings {
+            clamp: None,
+            ..self.lf
+        };
+        let g = self
+            .geometry
+            .iter()
+            .find(|g| *g.settings() == plain)
+            .expect("the low-frequency view's geometry is made with the objective");
+        Ok(render_samples_cached(p, g)?)
+    }
+
+    /// The loss (no gain prior) of views already rendered at `gain` with their clamps: the
+    /// low-frequency view's fabric pixels in the mask's order, and the crop.
+    pub(crate) fn loss_of_views(&self, lf: &[[f64; 3]], crop: &[[f64; 3]], gain: f64) -> f64 {
+        let mut total = 0.0;
+        for (v, &i) in lf.iter().zip(&self.lf_mask) {
+            for c in 0..3 {
+                let r = (gain * v[c] - self.lf_target[i][c]) / self.lf_scale;
+                total += 0.5 * r * r;
+            }
+        }
+        total
+            + self
+                .texture_residuals_of(crop, gain)
+                .iter()
+                .map(|r| 0.5 * r * r)
+                .sum::<f64>()
+    }
+
     /// The texture residuals alone, values only.
     fn texture_residuals(&self, p: &FabricParams, gain: f64) -> Result<Vec<f64>> {
         let (v, _) = self.view(p, &self.clamped(&self.crop, gain, false), false)?;
+        Ok(self.texture_residuals_of(&v, gain))
+    }
+
+    /// The texture residuals of a crop rendered at `gain` with its clamp.
+    fn texture_residuals_of(&self, v: &[[f64; 3]], gain: f64) -> Vec<f64> {
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         let mut out = Vec::with_capacity(3 * nb);
@@ -410,12 +453,12 @@ impl Objective {
                 out.push((model.ln() - (self.crop_target[c][b] + eps).ln()) * wt);
             }
         }
-        let stats = colour_stats(&v);
+        let stats = colour_stats(v);
         for k in 0..9 {
             let (pow, w) = self.colour_weight(k);
             out.push((gain.powi(pow) * stats[k] - self.colour_target[k]) * w);
         }
-        Ok(out)
+        out
     }
 
     /// Residuals (and, with `jac`, their Jacobian) at `p` with overall gain `gain`.

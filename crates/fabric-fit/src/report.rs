@@ -32,6 +32,10 @@ pub struct Plan {
     /// Q levels of the short runs from the start (`fit::noise_level_runs`), and their
     /// iterations (counted in `iterations`).
     pub start_noise_levels: Vec<u32>,
+    /// A short run also at the start's own Q (FabricNet's), beside the grid's choice: on the
+    /// held-out set it won once in 20, where the solved track found the same Q
+    /// (docs/results.md), so only `best` spends it.
+    pub start_at_own_level: bool,
     pub start_iterations: u64,
     pub polish_iterations: u64,
     /// Where the fitted lattice does not read as the chosen pattern, scan other lattices

@@ -39,6 +39,12 @@ impl Swap {
         Swap::Channel(2),
     ];
 
+    /// It exchanges albedos only (the geometry, and so the basis images of `albedo.rs`,
+    /// stay as they were).
+    pub fn albedos_only(self) -> bool {
+        self != Swap::Appearance
+    }
+
     pub fn name(self) -> String {
         match self {
             Swap::Diffuse => "diffuse".into(),

@@ -53,9 +53,8 @@ fn fade(t: f64) -> f64 {
 /// 1-D Perlin gradient noise with values in [-0.5, 0.5]; zero at every integer (a trap
 /// docs/model.md describes), so callers evaluate it at non-integer arguments.
 pub fn perlin_1d(x: f64, salt: u32) -> f64 {
-    let i0 = x.floor();
-    let f = x - i0;
-    let i0 = i0 as i64;
+    let i0 = crate::real::floor_i64(x);
+    let f = x - i0 as f64;
     let grad = |i: i64| -> f64 {
         let (h, _) = tea(
             i as u32,
@@ -92,7 +91,7 @@ const YARN_STEP: f64 = 37.414_213_562_373_1;
 fn normal_random(x: f64, kind: crate::pattern::YarnKind) -> f64 {
     let salt = kind.index() as u32 + 1;
     let p = perlin_1d(x, salt);
-    let level = (PERLIN_SCALE * p).floor() as i64 as u64;
+    let level = crate::real::floor_i64(PERLIN_SCALE * p) as u64;
     unit_random(level ^ ((salt as u64) << 40) ^ 0x5eed_0000_0000_0001)
 }
 

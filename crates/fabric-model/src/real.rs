@@ -8,6 +8,19 @@
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 
+/// ⌊x⌋ as an integer: exact for |x| < 2⁶³, saturating beyond and 0 for NaN, as `as` casts
+/// are. The shading's cell lookup and noise hashes take it at every sample, and on
+/// x86-64's baseline `f64::floor` is a libm call (4 % of a fit's profile, docs/results.md).
+#[inline]
+pub fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 /// A differentiable real number. Comparisons and branches use [`Real::value`]; a branch
 /// therefore picks one smooth piece and differentiates it, which is what the guards in the
 /// BRDF rely on to keep derivatives finite.
@@ -382,6 +395,40 @@ impl<R: Real> V3<R> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_i64_is_floor() {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.999_999,
+            -2.000_001,
+            1e15 + 0.5,
+        ];
+        xs.extend([
+            -1e15 - 0.5,
+            4.6e18,
+            -4.6e18,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+        ]);
+        let mut z = 0x1234_5678_u64;
+        for _ in 0..10_000 {
+            z = z
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            xs.push(((z >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2e6);
+        }
+        for x in xs {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
+        assert_eq!(floor_i64(f64::NAN), 0);
+    }
 
     fn check<const N: usize>(f: impl Fn(Dual64<1>) -> Dual64<1>, g: impl Fn(f64) -> f64, x: f64) {
         let d = f(Dual64::<1>::var(x, 0));

@@ -395,6 +395,35 @@ pub fn render_jacobian_cached(
     render_values_and_jacobian(params, scene, Samples::Cached(geometry), &st, None)
 }
 
+/// Every sample of `geometry`'s view, unclamped and in the view's order (pixels row-major,
+/// `spp` each): its shaded value, or `None` where it misses the fabric. A pixel of
+/// [`render_cached`] without a clamp is the mean of its samples, the misses taking the
+/// background; a per-sample clamp is the mean of the clamped samples. For a fit that
+/// evaluates the clamped loss of many albedos on one geometry (the render is linear in
+/// them, the clamp is not).
+pub fn render_samples_cached(
+    params: &FabricParams,
+    geometry: &SampleGeometry,
+) -> Result<Vec<Option<[f32; 3]>>, ModelError> {
+    let sh = prepare::<f32>(params, &geometry.settings)?;
+    let n = (geometry.settings.spp * geometry.settings.width) as usize;
+    Ok(geometry
+        .points
+        .par_chunks(n)
+        .flat_map_iter(|row| {
+            let mut cache = NoiseCache::default();
+            row.iter()
+                .map(|pt| {
+                    pt.as_ref().map(|pt| {
+                        let (_, rgb) = shade(&sh, pt, &mut cache);
+                        rgb
+                    })
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect())
+}
+
 fn render_values(
     params: &FabricParams,
     scene: &PreparedScene,
@@ -556,6 +585,43 @@ mod tests {
     /// A per-sample clamp averages clamped samples (never above the level, below the
     /// pixel-clamped mean where a highlight saturates), a level above every sample changes
     /// nothing, and a fully saturated pixel has no derivative.
+    #[test]
+    fn a_pixel_is_the_mean_of_its_samples() {
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        let p = FabricParams::example_twill();
+        let st = small(&sc, 24, 7);
+        let g = SampleGeometry::new(&sc, &st).unwrap();
+        let samples = render_samples_cached(&p, &g).unwrap();
+        let level = 0.05;
+        let clamp = Some(SensorClamp {
+            level,
+            per_sample: true,
+        });
+        let (img, clamped) = (
+            render_cached(&p, &sc, &g, None).unwrap(),
+            render_cached(&p, &sc, &g, clamp).unwrap(),
+        );
+        let bg = sc.scene.image.background;
+        for (i, px) in samples.chunks(7).enumerate() {
+            for c in 0..3 {
+                let mean = |f: &dyn Fn(f32) -> f32| {
+                    px.iter()
+                        .map(|s| s.map_or(bg[c], |v| f(v[c]) as f64))
+                        .sum::<f64>()
+                        / 7.0
+                };
+                let plain = mean(&|v| v);
+                let capped = mean(&|v| v.min(level as f32));
+                assert!(
+                    (plain - img.rgb[i][c] as f64).abs() < 1e-6,
+                    "{plain} {:?}",
+                    img.rgb[i]
+                );
+                assert!((capped - clamped.rgb[i][c] as f64).abs() < 1e-6);
+            }
+        }
+    }
+
     #[test]
     fn sensor_clamp_per_sample_and_per_pixel() {
         let p = FabricParams::example_twill();

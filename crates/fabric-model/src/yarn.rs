@@ -25,9 +25,10 @@ pub struct YarnFrame<R> {
 #[inline]
 fn cell_coordinate<R: Real>(pos_mm: f64, density: R) -> (i64, R) {
     let x = pos_mm * density.value() / MM_PER_INCH;
-    let cell = x.floor();
-    let frac = R::cst(x - cell) + (density - R::cst(density.value())).scale(pos_mm / MM_PER_INCH);
-    (cell as i64, frac)
+    let cell = crate::real::floor_i64(x);
+    let frac =
+        R::cst(x - cell as f64) + (density - R::cst(density.value())).scale(pos_mm / MM_PER_INCH);
+    (cell, frac)
 }
 
 /// The float on top at (s, t), and the point's position along and across it.
