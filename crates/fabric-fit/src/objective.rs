@@ -23,6 +23,7 @@ use fabric_model::{
     FabricParams, PreparedScene, SampleGeometry, SensorClamp, CONTINUOUS_COUNT,
 };
 use serde::Serialize;
+use std::sync::Mutex;
 
 /// Relative step of the densities' finite differences: a small fraction of a yarn's width
 /// across the crop, large enough to average over many cell boundaries.
@@ -107,6 +108,18 @@ pub struct Objective {
     pub render_seed: u64,
     /// The shading points of the views' samples (all spp and Jacobian spp), made once.
     geometry: Vec<SampleGeometry>,
+    /// The views of the last value-only evaluation: Gauss–Newton evaluates the loss at a
+    /// trial point and, where it accepts the step, the Jacobian at the same point, whose
+    /// values are then these (a sixth of a Jacobian's renders).
+    last_views: Mutex<Option<Views>>,
+}
+
+/// The two views' values at `params` and `gain` (the gain sets the clamp).
+struct Views {
+    params: FabricParams,
+    gain: f64,
+    lf: Vec<[f64; 3]>,
+    crop: Vec<[f64; 3]>,
 }
 
 /// The crop's colour statistics: the three channel means, then the six entries of the colour
@@ -269,6 +282,7 @@ impl Objective {
             colour_scale,
             render_seed: seed,
             geometry,
+            last_views: Mutex::new(None),
         })
     }
 
@@ -307,6 +321,33 @@ impl Objective {
         self.view_with(p, st, jac, self.settings.jacobian_spp_divisor)
     }
 
+    /// `st` with 1/`div` of its samples (at least one), for a Jacobian.
+    fn fewer(st: &RenderSettings, div: u32) -> RenderSettings {
+        RenderSettings {
+            spp: (st.spp / div.max(1)).max(1),
+            ..*st
+        }
+    }
+
+    /// The last value-only evaluation's views, where a Jacobian is asked for at the same
+    /// point and gain (and with fewer samples than the values: otherwise one render gives
+    /// both).
+    fn cached_views(
+        &self,
+        p: &FabricParams,
+        gain: f64,
+        jac: bool,
+        div: u32,
+    ) -> Option<(Vec<[f64; 3]>, Vec<[f64; 3]>)> {
+        if !jac || div <= 1 || self.settings.precise {
+            return None;
+        }
+        let last = self.last_views.lock().unwrap();
+        last.as_ref()
+            .filter(|v| v.params == *p && v.gain == gain)
+            .map(|v| (v.lf.clone(), v.crop.clone()))
+    }
+
     fn view_with(
         &self,
         p: &FabricParams,
@@ -319,11 +360,7 @@ impl Objective {
             return self.render_view(p, st, jac);
         }
         let (v, _) = self.render_view(p, st, false)?;
-        let fewer = RenderSettings {
-            spp: (st.spp / div).max(1),
-            ..*st
-        };
-        let (_, d) = self.render_view(p, &fewer, true)?;
+        let (_, d) = self.render_view(p, &Self::fewer(st, div), true)?;
         Ok((v, d))
     }
 
@@ -500,7 +537,31 @@ impl Objective {
         // Low frequency. Clamped samples carry no derivative; the gain's column counts them
         // as if they were not clamped (the render returns only their mean), which slows
         // Gauss–Newton's gain step on saturated highlights but leaves the loss exact.
-        let (v, d) = self.view_with(p, &self.clamped(&self.lf, gain, true), jac, div)?;
+        let cached = self.cached_views(p, gain, jac, div);
+        let lf_st = self.clamped(&self.lf, gain, true);
+        let crop_st = self.clamped(&self.crop, gain, false);
+        let (lf_v, lf_d, crop_v, crop_d) = match cached {
+            Some((lf, crop)) => (
+                lf,
+                self.render_view(p, &Self::fewer(&lf_st, div), true)?.1,
+                crop,
+                self.render_view(p, &Self::fewer(&crop_st, div), true)?.1,
+            ),
+            None => {
+                let (lf, lf_d) = self.view_with(p, &lf_st, jac, div)?;
+                let (crop, crop_d) = self.view_with(p, &crop_st, jac, div)?;
+                (lf, lf_d, crop, crop_d)
+            }
+        };
+        if !jac {
+            *self.last_views.lock().unwrap() = Some(Views {
+                params: p.clone(),
+                gain,
+                lf: lf_v.clone(),
+                crop: crop_v.clone(),
+            });
+        }
+        let (v, d) = (lf_v, lf_d);
         for &i in &self.lf_mask {
             for c in 0..3 {
                 let r = (gain * v[i][c] - self.lf_target[i][c]) / self.lf_scale;
@@ -520,7 +581,7 @@ impl Objective {
         }
 
         // Texture: log band energies, each channel.
-        let (v, d) = self.view_with(p, &self.clamped(&self.crop, gain, false), jac, div)?;
+        let (v, d) = (crop_v, crop_d);
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         for c in 0..3 {
@@ -638,6 +699,45 @@ impl Objective {
 mod tests {
     use super::*;
     use fabric_model::{RenderSettings as RS, Scene};
+
+    /// A Jacobian evaluated where the last value-only evaluation was reuses its views: the
+    /// same residuals and Jacobian as without it.
+    #[test]
+    fn the_jacobian_after_a_value_at_the_same_point_is_unchanged() {
+        let mut sc = Scene::default_cylinder();
+        sc.camera.width = 128;
+        sc.camera.height = 128;
+        let ps = sc.prepare().unwrap();
+        let truth = FabricParams::example_twill();
+        let img = render(&truth, &ps, &RS::full(&ps, 2, 9), None).unwrap();
+        let photo = Photo::from_linear(128, img.rgb);
+        let settings = LossSettings {
+            lf_size: 16,
+            lf_spp: 16,
+            crop_size: 32,
+            crop_spp: 4,
+            ..LossSettings::default()
+        };
+        let mut p = truth.clone();
+        p.weft.roughness *= 1.3;
+        let layout = Layout {
+            free: (0..CONTINUOUS_COUNT).collect(),
+            gain: true,
+        };
+        let fresh = Objective::new(&photo, &ps, settings, &p, 1).unwrap();
+        let want = fresh.evaluate(&layout, &p, 1.2, true).unwrap();
+        let obj = Objective::new(&photo, &ps, settings, &p, 1).unwrap();
+        let value = obj.evaluate(&layout, &p, 1.2, false).unwrap();
+        assert!(obj.last_views.lock().unwrap().is_some());
+        let got = obj.evaluate(&layout, &p, 1.2, true).unwrap();
+        assert_eq!(value.residuals, want.residuals);
+        assert_eq!(got.residuals, want.residuals);
+        assert_eq!(got.jacobian, want.jacobian);
+        // Another gain (another clamp) is not taken from the cache.
+        let other = obj.evaluate(&layout, &p, 0.7, true).unwrap();
+        let other_fresh = fresh.evaluate(&layout, &p, 0.7, true).unwrap();
+        assert_eq!(other.residuals, other_fresh.residuals);
+    }
 
     /// The full loss's gradient Jᵀr against central finite differences, every coordinate.
     #[test]

@@ -146,10 +146,11 @@ impl Hessian for Problem<'_> {
 /// unconstrained coordinates, where 1 is a large step), or a best loss that fell by less
 /// than [`MIN_RELATIVE_GAIN`] over the last [`STALL_ITERATIONS`] iterations. argmin's
 /// `TrustRegion` never stops on its own, and without this every fit ran its full budget
-/// after the radius had collapsed.
+/// after the radius had collapsed. 0.1 % over 3 iterations (was 0.01 % over 4) ended the 20
+/// held-out fits 0–6 iterations sooner at the same final losses (docs/results.md).
 pub const MIN_RADIUS: f64 = 1e-3;
-pub const MIN_RELATIVE_GAIN: f64 = 1e-4;
-pub const STALL_ITERATIONS: usize = 4;
+pub const MIN_RELATIVE_GAIN: f64 = 1e-3;
+pub const STALL_ITERATIONS: usize = 3;
 
 /// A solver with the early stop above.
 struct EarlyStop<S> {
