@@ -4,10 +4,9 @@
 //! A pixel's radiance is linear in the albedos of the yarn on top (shading.rs: each channel
 //! is k_s·specular + k_d·diffuse, the lobes independent of colour). So, the geometry held,
 //! each channel of a render is Σⱼ aⱼ Bⱼ over its four albedos a = (warp k_d, warp k_s,
-//! weft k_d, weft k_s), and the basis images Bⱼ are the same for every channel: two value
-//! renders of each view (unclamped) give all four, one with the warp's k_d, the warp's k_s
-//! and the weft's k_d as its red, green and blue, one with the weft's k_s. Then every term of
-//! the loss in a channel is a cheap function of its a:
+//! weft k_d, weft k_s), and the basis images Bⱼ are the same for every channel: one pass of
+//! each view's lobes (the top yarn's specular and diffuse lobe per sample) gives all four.
+//! Then every term of the loss in a channel is a cheap function of its a:
 //!
 //! - the low-frequency view: ½‖g·Σⱼ aⱼ Bⱼ − T‖²/s², a quadratic form;
 //! - each texture band: E_b(a) = aᵀ G_b a, with G_b the band's cross-energies of the basis
@@ -26,14 +25,14 @@
 //! included ([`Objective::basis_loss`]): the low-frequency view keeps every sample of its
 //! fabric pixels (the sensor clamps there per sample), the crop its pixels (clamped per
 //! pixel). The fit judges every Q level's colours, solved or as they came, and the swaps
-//! that exchange albedos, on it (about 2 ms each, against 23 ms for two renders).
+//! that exchange albedos, on it (about 2 ms each, against 23 ms for the views' renders).
 
 use crate::error::Result;
 use crate::objective::Objective;
 use crate::reparam::fit_bounds;
 use fabric_model::param_table::{index_of, Quantity, System, CONTINUOUS};
 use fabric_model::render::RenderSettings;
-use fabric_model::FabricParams;
+use fabric_model::{FabricParams, YarnKind};
 use rayon::prelude::*;
 
 type Sym4 = [[f64; 4]; 4];
@@ -174,7 +173,7 @@ impl Objective {
         Ok(self.solve_with(&basis, p, gain, held))
     }
 
-    /// The basis images at `p`'s geometry (its albedos do not matter): two value renders of
+    /// The basis images at `p`'s geometry (its albedos do not matter): one lobe pass of
     /// each view.
     pub(crate) fn albedo_basis(&self, p: &FabricParams) -> Result<AlbedoBasis> {
         let basis = self.basis(p)?;
@@ -258,46 +257,37 @@ impl Objective {
         self.loss_of_views(&lf, &crop, gain)
     }
 
-    /// Two value renders of each view, unclamped: one with the warp's k_d, the warp's k_s
-    /// and the weft's k_d as its red, green and blue, one with the weft's k_s alone.
+    /// One pass of each view's lobes (`render_lobes_cached`): a sample's basis is its top
+    /// yarn's diffuse and specular lobes in that yarn's two places. The crop lies on the
+    /// fabric (a sample that misses adds nothing).
     fn basis(&self, p: &FabricParams) -> Result<Basis> {
-        let mut first = p.clone();
-        first.warp.diffuse = [1.0, 0.0, 0.0];
-        first.warp.specular = [0.0, 1.0, 0.0];
-        first.weft.diffuse = [0.0, 0.0, 1.0];
-        first.weft.specular = [0.0; 3];
-        let mut second = p.clone();
-        second.warp.diffuse = [0.0; 3];
-        second.warp.specular = [0.0; 3];
-        second.weft.diffuse = [0.0; 3];
-        second.weft.specular = [1.0; 3];
-        let join = |a: [f32; 3], b: [f32; 3]| [a[0], a[1], a[2], b[0]];
-        // The mask's pixels are covered by every sample (the mask is the coverage-1 pixels
-        // of this geometry), so no sample misses.
-        let (a, b) = (self.lf_samples(&first)?, self.lf_samples(&second)?);
-        let spp = self.lf.spp as usize;
-        let mut lf_samples = Vec::with_capacity(self.lf_mask.len() * spp);
-        for &i in &self.lf_mask {
-            for k in i * spp..(i + 1) * spp {
-                lf_samples.push(join(a[k].unwrap_or_default(), b[k].unwrap_or_default()));
-            }
-        }
-        let lf = lf_samples
-            .chunks(spp)
-            .map(|px| {
-                std::array::from_fn(|j| px.iter().map(|q| q[j] as f64).sum::<f64>() / spp as f64)
-            })
-            .collect();
-        let st = RenderSettings {
-            clamp: None,
-            ..self.crop
+        let lobes = |st: &RenderSettings| -> Result<Vec<[f32; 4]>> {
+            Ok(self
+                .view_lobes(p, st)?
+                .into_iter()
+                .map(|s| match s {
+                    Some((YarnKind::Warp, spec, diff)) => [diff, spec, 0.0, 0.0],
+                    Some((YarnKind::Weft, spec, diff)) => [0.0, 0.0, diff, spec],
+                    None => [0.0; 4],
+                })
+                .collect())
         };
-        let (a, _) = self.render_view(&first, &st, false)?;
-        let (b, _) = self.render_view(&second, &st, false)?;
-        let crop = a
+        let mean = |px: &[[f32; 4]]| -> [f64; 4] {
+            std::array::from_fn(|j| px.iter().map(|q| q[j] as f64).sum::<f64>() / px.len() as f64)
+        };
+        // The mask's pixels are covered by every sample (the mask is the coverage-1 pixels
+        // of this geometry), so none of theirs misses.
+        let all = lobes(&self.lf)?;
+        let spp = self.lf.spp as usize;
+        let lf_samples: Vec<[f32; 4]> = self
+            .lf_mask
             .iter()
-            .zip(&b)
-            .map(|(a, b)| [a[0], a[1], a[2], b[0]])
+            .flat_map(|&i| all[i * spp..(i + 1) * spp].iter().copied())
+            .collect();
+        let lf = lf_samples.chunks(spp).map(mean).collect();
+        let crop = lobes(&self.crop)?
+            .chunks(self.crop.spp as usize)
+            .map(mean)
             .collect();
         Ok(Basis {
             lf,

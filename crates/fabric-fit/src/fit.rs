@@ -1233,7 +1233,7 @@ fn search_noise_level(
 /// of each ([`StartLevels`]). Every level is tried: each Q has its own noise, and the loss
 /// over Q is rough (a coarse-to-fine search missed a held-out photo's Q = 1 between 0 and 2).
 ///
-/// Each level costs its basis images (two value renders of each view): both losses follow
+/// Each level costs its basis images (one lobe pass of each view): both losses follow
 /// from them, the sensor clamp included (`Objective::basis_loss`).
 fn search_start_noise_level(
     objective: &Objective,

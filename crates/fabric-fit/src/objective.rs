@@ -19,8 +19,8 @@ use crate::texture::Bands;
 use fabric_model::param_table::{Quantity, CONTINUOUS};
 use fabric_model::render::{render_jacobian_f64, RenderSettings, Window};
 use fabric_model::{
-    render, render_cached, render_jacobian, render_jacobian_cached, render_samples_cached,
-    FabricParams, PreparedScene, SampleGeometry, SensorClamp, CONTINUOUS_COUNT,
+    render, render_cached, render_jacobian, render_jacobian_cached, render_lobes_cached,
+    FabricParams, PreparedScene, SampleGeometry, SensorClamp, YarnKind, CONTINUOUS_COUNT,
 };
 use serde::Serialize;
 use std::sync::Mutex;
@@ -436,19 +436,20 @@ impl Objective {
         self.clamp
     }
 
-    /// Every sample of the low-frequency view at `p`, unclamped
-    /// (`fabric_model::render::render_samples_cached`).
-    pub(crate) fn lf_samples(&self, p: &FabricParams) -> Result<Vec<Option<[f32; 3]>>> {
-        let plain = RenderSettings {
-            clamp: None,
-            ..self.lf
-        };
+    /// Every sample's top yarn and lobes in view `st` (unclamped) at `p`
+    /// (`fabric_model::render::render_lobes_cached`).
+    pub(crate) fn view_lobes(
+        &self,
+        p: &FabricParams,
+        st: &RenderSettings,
+    ) -> Result<Vec<Option<(YarnKind, f32, f32)>>> {
+        let plain = RenderSettings { clamp: None, ..*st };
         let g = self
             .geometry
             .iter()
             .find(|g| *g.settings() == plain)
-            .expect("the low-frequency view's geometry is made with the objective");
-        Ok(render_samples_cached(p, g)?)
+            .expect("the objective's views have their geometry made with it");
+        Ok(render_lobes_cached(p, g)?)
     }
 
     /// The loss (no gain prior) of views already rendered at `gain` with their clamps: the

@@ -29,7 +29,7 @@ pub use error::{FieldError, ModelError};
 pub use params::{FabricParams, CONTINUOUS_COUNT, CONTINUOUS_NAMES};
 pub use pattern::{BuiltinPattern, WeavePattern, YarnKind};
 pub use render::{
-    render, render_cached, render_jacobian, render_jacobian_cached, render_samples_cached, Image,
+    render, render_cached, render_jacobian, render_jacobian_cached, render_lobes_cached, Image,
     JacobianImage, RenderSettings, SampleGeometry, SensorClamp, Window,
 };
 pub use scene::{PreparedScene, Scene};

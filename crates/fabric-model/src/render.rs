@@ -9,10 +9,13 @@
 use crate::error::ModelError;
 use crate::limits::{MAX_IMAGE_SIDE, MAX_SPP};
 use crate::params::{FabricParams, CONTINUOUS_COUNT};
+use crate::pattern::YarnKind;
 use crate::real::{Dual32, Dual64, Partials};
 use crate::sampler::PixelSampler;
 use crate::scene::PreparedScene;
-use crate::shading::{local_to_global, shade, NoiseCache, Shader, ShadingPoint, LOCAL_COUNT};
+use crate::shading::{
+    lobes, local_to_global, shade, NoiseCache, Shader, ShadingPoint, LOCAL_COUNT,
+};
 use rayon::prelude::*;
 
 /// A rectangle of the full-resolution image, in pixels (x right, y down).
@@ -395,16 +398,16 @@ pub fn render_jacobian_cached(
     render_values_and_jacobian(params, scene, Samples::Cached(geometry), &st, None)
 }
 
-/// Every sample of `geometry`'s view, unclamped and in the view's order (pixels row-major,
-/// `spp` each): its shaded value, or `None` where it misses the fabric. A pixel of
-/// [`render_cached`] without a clamp is the mean of its samples, the misses taking the
-/// background; a per-sample clamp is the mean of the clamped samples. For a fit that
-/// evaluates the clamped loss of many albedos on one geometry (the render is linear in
-/// them, the clamp is not).
-pub fn render_samples_cached(
+/// Every sample of `geometry`'s view, in the view's order (pixels row-major, `spp` each):
+/// the top yarn's kind and its specular and diffuse lobes before the albedos
+/// ([`crate::shading::lobes`]), or `None` where it misses the fabric. A sample's value in a
+/// channel is k_s·specular + k_d·diffuse of that yarn, so one pass gives a fit the value of
+/// any albedos at this geometry, a per-sample clamp included (the render is linear in the
+/// albedos, the clamp is not).
+pub fn render_lobes_cached(
     params: &FabricParams,
     geometry: &SampleGeometry,
-) -> Result<Vec<Option<[f32; 3]>>, ModelError> {
+) -> Result<Vec<Option<(YarnKind, f32, f32)>>, ModelError> {
     let sh = prepare::<f32>(params, &geometry.settings)?;
     let n = (geometry.settings.spp * geometry.settings.width) as usize;
     Ok(geometry
@@ -413,12 +416,7 @@ pub fn render_samples_cached(
         .flat_map_iter(|row| {
             let mut cache = NoiseCache::default();
             row.iter()
-                .map(|pt| {
-                    pt.as_ref().map(|pt| {
-                        let (_, rgb) = shade(&sh, pt, &mut cache);
-                        rgb
-                    })
-                })
+                .map(|pt| pt.as_ref().map(|pt| lobes(&sh, pt, &mut cache)))
                 .collect::<Vec<_>>()
         })
         .collect())
@@ -586,12 +584,12 @@ mod tests {
     /// pixel-clamped mean where a highlight saturates), a level above every sample changes
     /// nothing, and a fully saturated pixel has no derivative.
     #[test]
-    fn a_pixel_is_the_mean_of_its_samples() {
+    fn a_pixel_is_the_mean_of_its_samples_lobes() {
         let sc = Scene::default_cylinder().prepare().unwrap();
         let p = FabricParams::example_twill();
         let st = small(&sc, 24, 7);
         let g = SampleGeometry::new(&sc, &st).unwrap();
-        let samples = render_samples_cached(&p, &g).unwrap();
+        let samples = render_lobes_cached(&p, &g).unwrap();
         let level = 0.05;
         let clamp = Some(SensorClamp {
             level,
@@ -602,16 +600,26 @@ mod tests {
             render_cached(&p, &sc, &g, clamp).unwrap(),
         );
         let bg = sc.scene.image.background;
+        let mut cut = 0;
         for (i, px) in samples.chunks(7).enumerate() {
             for c in 0..3 {
-                let mean = |f: &dyn Fn(f32) -> f32| {
+                let value = |s: &(YarnKind, f32, f32)| {
+                    let y = if s.0 == YarnKind::Warp {
+                        &p.warp
+                    } else {
+                        &p.weft
+                    };
+                    (y.specular[c] as f32 * s.1 + y.diffuse[c] as f32 * s.2) as f64
+                };
+                let mean = |f: &dyn Fn(f64) -> f64| {
                     px.iter()
-                        .map(|s| s.map_or(bg[c], |v| f(v[c]) as f64))
+                        .map(|s| s.as_ref().map_or(bg[c], |s| f(value(s))))
                         .sum::<f64>()
                         / 7.0
                 };
                 let plain = mean(&|v| v);
-                let capped = mean(&|v| v.min(level as f32));
+                let capped = mean(&|v| v.min(level));
+                cut += usize::from(capped < plain);
                 assert!(
                     (plain - img.rgb[i][c] as f64).abs() < 1e-6,
                     "{plain} {:?}",
@@ -620,6 +628,7 @@ mod tests {
                 assert!((capped - clamped.rgb[i][c] as f64).abs() < 1e-6);
             }
         }
+        assert!(cut > 0, "the clamp cut nothing");
     }
 
     #[test]

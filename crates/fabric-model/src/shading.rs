@@ -179,6 +179,21 @@ pub fn shade<R: Partials>(
     pt: &ShadingPoint,
     cache: &mut NoiseCache,
 ) -> (YarnKind, [R; 3]) {
+    let (kind, spec, diff) = lobes(sh, pt, cache);
+    let m = &sh.materials[kind.index()];
+    (
+        kind,
+        [0, 1, 2].map(|c| m.specular[c] * spec + m.diffuse[c] * diff),
+    )
+}
+
+/// The top yarn's kind and its two lobes at one point, before the albedos: each channel of
+/// [`shade`] is k_s·specular + k_d·diffuse of that yarn.
+pub fn lobes<R: Partials>(
+    sh: &Shader<R>,
+    pt: &ShadingPoint,
+    cache: &mut NoiseCache,
+) -> (YarnKind, R, R) {
     let m0 = &sh.materials[0];
     let yp = locate(
         &sh.pattern,
@@ -213,8 +228,5 @@ pub fn shade<R: Partials>(
     )
     .scale(noise.specular_scale * ci * pt.irradiance);
     let diff = diffuse_cosine(wi, z, frame.normal, m.diffuse_blend).scale(pt.irradiance);
-    (
-        kind,
-        [0, 1, 2].map(|c| m.specular[c] * spec + m.diffuse[c] * diff),
-    )
+    (kind, spec, diff)
 }
