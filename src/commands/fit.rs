@@ -412,6 +412,9 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
         q.ssim_crop_best_shift,
         q.spectrum_correlation
     );
+    for u in &q.unexplained {
+        s += &format!("\n  the model leaves {}: {}", u.what, u.detail);
+    }
     if let Some(d) = r.draft.as_ref().filter(|d| d.candidate.is_some()) {
         s += &format!("\n  weave read from the photo: {}", d.reason);
     }

@@ -1898,6 +1898,20 @@ fn quality(
     } else {
         f64::NAN
     };
+    let unexplained = crate::residual::unexplained(
+        &crate::residual::WholeView {
+            n: n as usize,
+            photo: &photo_whole,
+            render: &img_rgb,
+            mask: &mask,
+        },
+        &crate::residual::Crop {
+            n: cs,
+            photo: &pc,
+            render: &rc,
+            spectrum_correlation,
+        },
+    );
     // NaN counts as poor.
     let poor = !(residual_over_contrast <= POOR_RESIDUAL_OVER_CONTRAST)
         || !(spectrum_correlation >= POOR_SPECTRUM_CORRELATION);
@@ -1919,6 +1933,7 @@ fn quality(
         poor,
         lattice_found: true,
         warning,
+        unexplained,
     };
     Ok((
         q,

@@ -31,6 +31,7 @@ pub mod profile;
 pub mod register;
 pub mod reparam;
 pub mod report;
+pub mod residual;
 pub mod spectrum;
 pub mod swaps;
 pub mod texture;

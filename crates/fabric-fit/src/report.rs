@@ -100,6 +100,9 @@ pub struct Quality {
     pub lattice_found: bool,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
+    /// What the residual shows that the model does not make (`residual.rs`); empty when
+    /// nothing crosses its threshold.
+    pub unexplained: Vec<crate::residual::Unexplained>,
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
