@@ -76,6 +76,11 @@ pub fn unexplained(whole: &WholeView, crop: &Crop) -> Vec<Unexplained> {
         out.push(u);
     }
     if crop.spectrum_correlation < WEAVE_SPECTRUM_CORRELATION {
+        // Periods in the view beside a texture the render lacks are more likely the photo's
+        // own yarns, at a scale the fit did not find, than stripes.
+        for u in out.iter_mut().filter(|u| u.what == "stripes") {
+            u.detail += " (with the weave finding, more likely the photo's own yarns at a scale the fit did not find)";
+        }
         out.push(Unexplained {
             what: "weave",
             measure: crop.spectrum_correlation,
