@@ -313,7 +313,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         |t| &mut t.register_s,
         |log| register_camera(photo, scene, log),
     )?;
-    let (fit_scene, rotation) = timed(
+    let (fit_scene, rotation, marginals) = timed(
         &mut log,
         |t| &mut t.spectrum_s,
         |_| sample_rotation(photo, &registered, opts.rotation_deg),
@@ -346,7 +346,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     let measures = timed(
         &mut log,
         |t| &mut t.spectrum_s,
-        |log| StartMeasures::new(photo, &ps, &opts.hold, from_net, log),
+        |log| StartMeasures::new(photo, &ps, marginals, &opts.hold, from_net, log),
     );
     // FabricNet's order stands, and each candidate is measured only when it is refined
     // (one may be pruned first, stage 6); without it every start is measured and the ones
@@ -488,11 +488,13 @@ fn register_camera(photo: &Photo, scene: &Scene, log: &mut Log) -> Result<(Scene
 
 /// Stage 2: the sample's rotation, given or from the spectrum of the centre. An estimate is
 /// applied only when it is clear and non-trivial: a lattice that lines up much better.
+/// Where the scene stays unrotated, the photo's marginals come back for the spectrum stage
+/// (the same patch of the same scene; measured twice, they cost 0.1 s).
 fn sample_rotation(
     photo: &Photo,
     registered: &Scene,
     given: Option<f64>,
-) -> Result<(Scene, Option<RotationInfo>)> {
+) -> Result<(Scene, Option<RotationInfo>, Option<Marginals>)> {
     if let Some(deg) = given {
         let info = RotationInfo {
             estimated_deg: deg,
@@ -500,18 +502,19 @@ fn sample_rotation(
             applied: deg != 0.0,
             given: true,
         };
-        return Ok((with_rotation(registered, deg), Some(info)));
+        return Ok((with_rotation(registered, deg), Some(info), None));
     }
     let ps = registered.prepare()?;
     let Some(m) = patch_geometry(&ps, 0.0).and_then(|g| photo_marginals(photo, &ps, &g)) else {
-        return Ok((registered.clone(), None));
+        return Ok((registered.clone(), None, None));
     };
     let (deg, ratio) = estimate_rotation(&m);
     let applied = deg.abs() >= 0.5 && ratio > 1.5;
-    let scene = if applied {
-        with_rotation(registered, deg)
+    // Unrotated, the spectrum stage measures the same patch of the same scene again.
+    let (scene, m) = if applied {
+        (with_rotation(registered, deg), None)
     } else {
-        registered.clone()
+        (registered.clone(), Some(m))
     };
     let info = RotationInfo {
         estimated_deg: deg,
@@ -519,7 +522,7 @@ fn sample_rotation(
         applied,
         given: false,
     };
-    Ok((scene, Some(info)))
+    Ok((scene, Some(info), m))
 }
 
 fn photo_marginals(photo: &Photo, ps: &PreparedScene, g: &PatchGeometry) -> Option<Marginals> {
@@ -615,9 +618,11 @@ struct StartMeasures {
 }
 
 impl StartMeasures {
+    /// `marginals`: the photo's, measured already at this scene's patch.
     fn new(
         photo: &Photo,
         ps: &PreparedScene,
+        marginals: Option<Marginals>,
         hold: &[(usize, f64)],
         from_net: bool,
         log: &mut Log,
@@ -629,7 +634,10 @@ impl StartMeasures {
                 log.warn("the spectrum could not be measured (the scene's centre shows no fabric): the densities are the start's");
                 None
             }
-            Some(g) => match (photo_marginals(photo, ps, &g), ModelPatch::new(ps, &g)) {
+            Some(g) => match (
+                marginals.or_else(|| photo_marginals(photo, ps, &g)),
+                ModelPatch::new(ps, &g),
+            ) {
                 (Some(m), Some(model)) => Some((m, model)),
                 _ => {
                     log.warn("the spectrum could not be measured at the photo's centre: the densities are the start's");
