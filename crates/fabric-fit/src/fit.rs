@@ -64,6 +64,7 @@ impl Budget {
                 start_iterations: 3,
                 polish_iterations: 4,
                 lattice_scan: false,
+                read_draft: false,
             },
             Budget::Default => Plan {
                 loss: base,
@@ -76,6 +77,7 @@ impl Budget {
                 start_iterations: 4,
                 polish_iterations: 8,
                 lattice_scan: false,
+                read_draft: true,
             },
             Budget::Best => Plan {
                 loss: LossSettings {
@@ -94,6 +96,7 @@ impl Budget {
                 start_iterations: 5,
                 polish_iterations: 15,
                 lattice_scan: true,
+                read_draft: true,
             },
         }
     }
@@ -364,7 +367,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         &objective, &layout, &measures, starts, order, !from_net, opts, &plan, &mut log,
     )?;
     let (chosen, candidates) = choose(results, opts.no_refine);
-    let (chosen, draft) = if opts.no_refine || opts.pattern.is_some() {
+    let (chosen, draft) = if opts.no_refine || opts.pattern.is_some() || !plan.read_draft {
         (chosen, None)
     } else {
         let (c, d) = timed(

@@ -41,6 +41,9 @@ pub struct Plan {
     /// Where the fitted lattice does not read as the chosen pattern, scan other lattices
     /// for a draft (`fit::read_at_other_lattices`; 9–70 s where it runs: `best` only).
     pub lattice_scan: bool,
+    /// Stage 7b, the draft read from the photo at the fitted lattice (`fit::draft_candidate`;
+    /// 0.4–0.9 s, and on the held-out renders it never replaced the built-in): all but `fast`.
+    pub read_draft: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
