@@ -701,17 +701,26 @@ mod tests {
     use super::*;
     use fabric_model::{RenderSettings as RS, Scene};
 
+    /// A photo of `truth` on the default cylinder at `side`² (2 spp), with the scene's
+    /// exposure or `exposure`.
+    fn photo_of(truth: &FabricParams, side: u32, exposure: Option<f64>) -> (PreparedScene, Photo) {
+        let mut sc = Scene::default_cylinder();
+        sc.camera.width = side;
+        sc.camera.height = side;
+        if let Some(e) = exposure {
+            sc.image.exposure = e;
+        }
+        let ps = sc.prepare().unwrap();
+        let img = render(truth, &ps, &RS::full(&ps, 2, 9), None).unwrap();
+        (ps, Photo::from_linear(side, img.rgb))
+    }
+
     /// A Jacobian evaluated where the last value-only evaluation was reuses its views: the
     /// same residuals and Jacobian as without it.
     #[test]
     fn the_jacobian_after_a_value_at_the_same_point_is_unchanged() {
-        let mut sc = Scene::default_cylinder();
-        sc.camera.width = 128;
-        sc.camera.height = 128;
-        let ps = sc.prepare().unwrap();
         let truth = FabricParams::example_twill();
-        let img = render(&truth, &ps, &RS::full(&ps, 2, 9), None).unwrap();
-        let photo = Photo::from_linear(128, img.rgb);
+        let (ps, photo) = photo_of(&truth, 128, None);
         let settings = LossSettings {
             lf_size: 16,
             lf_spp: 16,
@@ -743,18 +752,12 @@ mod tests {
     /// The full loss's gradient Jᵀr against central finite differences, every coordinate.
     #[test]
     fn gradient_matches_finite_differences() {
-        let mut sc = Scene::default_cylinder();
-        sc.camera.width = 256;
-        sc.camera.height = 256;
-        // Nothing saturates: a clamped pixel's derivative is exactly zero (render.rs tests
-        // it), and the jumps of the clamp would swamp the secant comparison below.
-        sc.image.exposure = 0.3;
-        let ps = sc.prepare().unwrap();
         let mut truth = FabricParams::example_twill();
         truth.noise_level = 3;
-        let img = render(&truth, &ps, &RS::full(&ps, 2, 9), None).unwrap();
-        assert!(img.rgb.iter().all(|p| p.iter().all(|&v| v < 0.9 / 1.1)));
-        let photo = Photo::from_linear(256, img.rgb);
+        // Nothing saturates: a clamped pixel's derivative is exactly zero (render.rs tests
+        // it), and the jumps of the clamp would swamp the secant comparison below.
+        let (ps, photo) = photo_of(&truth, 256, Some(0.3));
+        assert!((0..256).all(|y| (0..256).all(|x| photo.at(x, y).iter().all(|&v| v < 0.9 / 1.1))));
         let settings = LossSettings {
             lf_size: 32,
             lf_spp: 16,

@@ -322,7 +322,8 @@ mod tests {
             .collect()
     }
 
-    fn whats(photo: &[[f32; 3]], crop_photo: &[f64]) -> Vec<&'static str> {
+    /// What the residual of `photo` (whole view) and `crop_photo` against the render shows.
+    fn found(photo: &[[f32; 3]], crop_photo: &[f64], correlation: f64) -> Vec<Unexplained> {
         let (r, mask) = render();
         let cr = crop();
         let w = WholeView {
@@ -335,9 +336,16 @@ mod tests {
             n: N,
             photo: crop_photo,
             render: &cr,
-            spectrum_correlation: 0.95,
+            spectrum_correlation: correlation,
         };
-        unexplained(&w, &c).into_iter().map(|u| u.what).collect()
+        unexplained(&w, &c)
+    }
+
+    fn whats(photo: &[[f32; 3]], crop_photo: &[f64]) -> Vec<&'static str> {
+        found(photo, crop_photo, 0.95)
+            .into_iter()
+            .map(|u| u.what)
+            .collect()
     }
 
     #[test]
@@ -366,25 +374,8 @@ mod tests {
                 [p[0] * s, p[1], p[2]]
             })
             .collect();
-        let found = whats(&striped, &crop());
-        assert_eq!(found, vec!["stripes"], "{found:?}");
-        let (rr, mask) = render();
-        let w = WholeView {
-            n: N,
-            photo: &striped,
-            render: &rr,
-            mask: &mask,
-        };
-        let c = crop();
-        let u = unexplained(
-            &w,
-            &Crop {
-                n: N,
-                photo: &c,
-                render: &c,
-                spectrum_correlation: 0.95,
-            },
-        );
+        assert_eq!(whats(&striped, &crop()), vec!["stripes"]);
+        let u = found(&striped, &crop(), 0.95);
         assert!(
             u[0].detail.contains("rows") && u[0].detail.contains("red"),
             "{}",
@@ -417,22 +408,7 @@ mod tests {
             }
         }
         assert_eq!(whats(&r, &holed), vec!["gaps"]);
-        let (rr, mask) = render();
-        let c = crop();
-        let u = unexplained(
-            &WholeView {
-                n: N,
-                photo: &rr,
-                render: &rr,
-                mask: &mask,
-            },
-            &Crop {
-                n: N,
-                photo: &c,
-                render: &c,
-                spectrum_correlation: 0.4,
-            },
-        );
+        let u = found(&r, &crop(), 0.4);
         assert_eq!(u.iter().map(|u| u.what).collect::<Vec<_>>(), vec!["weave"]);
         assert!(u.iter().all(|u| u.measure.is_finite()));
     }
