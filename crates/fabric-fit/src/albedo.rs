@@ -225,35 +225,31 @@ impl Objective {
         let a: [[f64; 4]; 3] =
             std::array::from_fn(|c| albedo_columns(c).map(|i| CONTINUOUS[i].get(p)));
         let level = self.clamp().map(|l| l / gain.max(1e-12));
-        let dot = |x: &[f64; 4], c: usize| (0..4).map(|j| a[c][j] * x[j]).sum::<f64>();
+        // A sample's or pixel's three channels, clamped where the sensor clamps.
+        let value = |x: [f64; 4]| -> [f64; 3] {
+            std::array::from_fn(|c| {
+                let v: f64 = (0..4).map(|j| a[c][j] * x[j]).sum();
+                level.map_or(v, |cl| v.min(cl))
+            })
+        };
         let spp = self.lf.spp as usize;
         let lf: Vec<[f64; 3]> = match level {
-            None => b
-                .basis
-                .lf
-                .iter()
-                .map(|x| std::array::from_fn(|c| dot(x, c)))
-                .collect(),
-            Some(cl) => b
+            None => b.basis.lf.iter().map(|&x| value(x)).collect(),
+            Some(_) => b
                 .basis
                 .lf_samples
                 .chunks(spp)
                 .map(|px| {
-                    std::array::from_fn(|c| {
-                        px.iter()
-                            .map(|q| dot(&q.map(|v| v as f64), c).min(cl))
-                            .sum::<f64>()
-                            / spp as f64
-                    })
+                    let mut sum = [0.0; 3];
+                    for q in px {
+                        let v = value(q.map(|v| v as f64));
+                        (0..3).for_each(|c| sum[c] += v[c]);
+                    }
+                    sum.map(|s| s / spp as f64)
                 })
                 .collect(),
         };
-        let crop: Vec<[f64; 3]> = b
-            .basis
-            .crop
-            .iter()
-            .map(|x| std::array::from_fn(|c| level.map_or(dot(x, c), |cl| dot(x, c).min(cl))))
-            .collect();
+        let crop: Vec<[f64; 3]> = b.basis.crop.iter().map(|&x| value(x)).collect();
         self.loss_of_views(&lf, &crop, gain)
     }
 

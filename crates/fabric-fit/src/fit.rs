@@ -1917,7 +1917,6 @@ fn quality(
             mask: &mask,
         },
         &crate::residual::Crop {
-            n: cs,
             photo: &pc,
             render: &rc,
             spectrum_correlation,

@@ -342,10 +342,16 @@ impl Objective {
         if !jac || div <= 1 || self.settings.precise {
             return None;
         }
-        let last = self.last_views.lock().unwrap();
-        last.as_ref()
-            .filter(|v| v.params == *p && v.gain == gain)
-            .map(|v| (v.lf.clone(), v.crop.clone()))
+        // Taken, not copied: a later value evaluation at this point renders again anyway.
+        let mut last = self.last_views.lock().unwrap();
+        if last
+            .as_ref()
+            .is_some_and(|v| v.params == *p && v.gain == gain)
+        {
+            last.take().map(|v| (v.lf, v.crop))
+        } else {
+            None
+        }
     }
 
     fn view_with(
@@ -370,8 +376,7 @@ impl Objective {
         st: &RenderSettings,
         jac: bool,
     ) -> Result<(Vec<[f64; 3]>, Option<PixelJacobians>)> {
-        let unclamped = RenderSettings { clamp: None, ..*st };
-        let cached = self.geometry.iter().find(|g| *g.settings() == unclamped);
+        let cached = self.geometry_of(st);
         Ok(match (jac, self.settings.precise) {
             (false, false) => {
                 let img = match cached {
@@ -443,13 +448,21 @@ impl Objective {
         p: &FabricParams,
         st: &RenderSettings,
     ) -> Result<Vec<Option<(YarnKind, f32, f32)>>> {
-        let plain = RenderSettings { clamp: None, ..*st };
         let g = self
-            .geometry
-            .iter()
-            .find(|g| *g.settings() == plain)
+            .geometry_of(st)
             .expect("the objective's views have their geometry made with it");
         Ok(render_lobes_cached(p, g)?)
+    }
+
+    /// The cached sample geometry of view `st` (its clamp aside), where it was made.
+    fn geometry_of(&self, st: &RenderSettings) -> Option<&SampleGeometry> {
+        let unclamped = RenderSettings { clamp: None, ..*st };
+        self.geometry.iter().find(|g| *g.settings() == unclamped)
+    }
+
+    /// The low-frequency residual of pixel `i`, channel `c`, rendered as `value` at `gain`.
+    fn lf_residual(&self, i: usize, c: usize, value: f64, gain: f64) -> f64 {
+        (gain * value - self.lf_target[i][c]) / self.lf_scale
     }
 
     /// The loss (no gain prior) of views already rendered at `gain` with their clamps: the
@@ -458,7 +471,7 @@ impl Objective {
         let mut total = 0.0;
         for (v, &i) in lf.iter().zip(&self.lf_mask) {
             for c in 0..3 {
-                let r = (gain * v[c] - self.lf_target[i][c]) / self.lf_scale;
+                let r = self.lf_residual(i, c, v[c], gain);
                 total += 0.5 * r * r;
             }
         }
@@ -565,7 +578,7 @@ impl Objective {
         let (v, d) = (lf_v, lf_d);
         for &i in &self.lf_mask {
             for c in 0..3 {
-                let r = (gain * v[i][c] - self.lf_target[i][c]) / self.lf_scale;
+                let r = self.lf_residual(i, c, v[i][c], gain);
                 res.push(r);
                 terms.low_frequency += 0.5 * r * r;
                 if let Some(d) = &d {

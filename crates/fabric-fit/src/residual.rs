@@ -55,16 +55,16 @@ pub struct WholeView<'a> {
     pub mask: &'a [bool],
 }
 
-/// The centre crop: photo and render (display luminance, `n`² row-major) and their texture
+/// The centre crop: photo and render (display luminance, row-major) and their texture
 /// spectra's correlation.
 pub struct Crop<'a> {
-    pub n: usize,
     pub photo: &'a [f64],
     pub render: &'a [f64],
     pub spectrum_correlation: f64,
 }
 
-/// Everything the residual shows above its threshold, strongest first within each kind.
+/// Everything the residual shows above its threshold: shading, stripes (per axis), gaps,
+/// weave, in that order.
 pub fn unexplained(whole: &WholeView, crop: &Crop) -> Vec<Unexplained> {
     let mut out = Vec::new();
     let log_residual = log_residual(whole);
@@ -333,7 +333,6 @@ mod tests {
             mask: &mask,
         };
         let c = Crop {
-            n: N,
             photo: crop_photo,
             render: &cr,
             spectrum_correlation: correlation,
