@@ -200,16 +200,13 @@ impl<'a> DraftReader<'a> {
         let lattice = Lattice { densities, bins };
         let pattern = params.pattern.compile()?;
         let (warp_top, weft_top) = prototypes(&patch, &pattern, &lattice);
-        let protos = (&warp_top[..], &weft_top[..]);
+        let cells = CellView::new(&view, &lattice, (&warp_top, &weft_top));
         let (density_scale, phase) = match depth {
-            Depth::Full => refine_lattice(&view, protos, &lattice),
-            Depth::Scan => {
-                let grid = phase_grid([1.0; 2], [0.0; 2], 0.25, 2);
-                most_decisive(&view, protos, &lattice, grid)
-            }
+            Depth::Full => refine_lattice(&cells),
+            Depth::Scan => most_decisive(&cells, phase_grid([1.0; 2], [0.0; 2], 0.25, 2)),
         };
         let phase = phase.map(|v| v - v.round());
-        let votes = crossing_votes(&view, protos, &lattice, density_scale, phase);
+        let votes = cells.votes(density_scale, phase);
         Ok(
             best_repeat(&votes, self.max).map(|(draft, agreement)| DraftReading {
                 draft,
@@ -404,61 +401,121 @@ struct Vote {
     v: f64,
 }
 
-type Prototypes<'p> = (&'p [f64], &'p [f64]);
+/// The view in lattice units, ready to vote at any scale and phase: per pixel its cell
+/// coordinates at scale 1 and phase 0 (x = s·density_warp, y = t·density_weft, in cells) and
+/// its colour, with the prototypes' discriminant per bin. Every (scale, phase) the lattice
+/// search tries is an affine map of these, so nothing per pixel is recomputed but the bin.
+struct CellView {
+    xy: Vec<[f64; 2]>,
+    rgb: Vec<[f64; 3]>,
+    /// The extent of `xy`, to size the dense grid of cells without a pass over the pixels.
+    min: [f64; 2],
+    max: [f64; 2],
+    bins: [usize; 2],
+    /// Per bin and channel: warp-on-top minus weft-on-top, and their midpoint.
+    diff: Vec<f64>,
+    mid: Vec<f64>,
+    /// Per bin: half the discriminant's squared norm (the vote's scale).
+    norm: Vec<f64>,
+}
 
-fn crossing_votes(
-    view: &[ViewPixel],
-    (warp_top, weft_top): Prototypes,
-    lattice: &Lattice,
-    scale: [f64; 2],
-    phase: [f64; 2],
-) -> Vec<Vote> {
-    if view.is_empty() {
-        return Vec::new();
-    }
-    let b = lattice.bins;
-    let diff: Vec<f64> = (0..warp_top.len())
-        .map(|i| warp_top[i] - weft_top[i])
-        .collect();
-    let mid: Vec<f64> = (0..warp_top.len())
-        .map(|i| 0.5 * (warp_top[i] + weft_top[i]))
-        .collect();
-    // The view's cells as a dense grid.
-    let (mut lo, mut hi) = ([i64::MAX; 2], [i64::MIN; 2]);
-    for p in view {
-        let (x, y) = lattice.cell(p, scale, phase);
-        for (a, v) in [floor_i64(x), floor_i64(y)].into_iter().enumerate() {
-            lo[a] = lo[a].min(v);
-            hi[a] = hi[a].max(v);
+impl CellView {
+    fn new(view: &[ViewPixel], lattice: &Lattice, (warp_top, weft_top): (&[f64], &[f64])) -> Self {
+        let xy: Vec<[f64; 2]> = view
+            .iter()
+            .map(|p| {
+                let (x, y) = lattice.cell(p, [1.0; 2], [0.0; 2]);
+                [x, y]
+            })
+            .collect();
+        let mut min = [f64::INFINITY; 2];
+        let mut max = [f64::NEG_INFINITY; 2];
+        for c in &xy {
+            for a in 0..2 {
+                min[a] = min[a].min(c[a]);
+                max[a] = max[a].max(c[a]);
+            }
+        }
+        let diff: Vec<f64> = (0..warp_top.len())
+            .map(|i| warp_top[i] - weft_top[i])
+            .collect();
+        let mid = (0..warp_top.len())
+            .map(|i| 0.5 * (warp_top[i] + weft_top[i]))
+            .collect();
+        let norm = diff
+            .chunks_exact(3)
+            .map(|d| 0.5 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
+            .collect();
+        Self {
+            xy,
+            rgb: view.iter().map(|p| p.rgb).collect(),
+            min,
+            max,
+            bins: lattice.bins,
+            diff,
+            mid,
+            norm,
         }
     }
-    let w = (hi[0] - lo[0] + 1) as usize;
-    let h = (hi[1] - lo[1] + 1) as usize;
-    let mut cells = vec![(0.0, 0.0); w * h];
-    for p in view {
-        let (x, y) = lattice.cell(p, scale, phase);
-        let (j, k) = (floor_i64(x), floor_i64(y));
-        let bin = cell_bin(x - j as f64, y - k as f64, b);
-        let (mut d, mut norm) = (0.0, 0.0);
-        for c in 0..3 {
-            let wt = diff[bin * 3 + c];
-            d += (p.rgb[c] - mid[bin * 3 + c]) * wt;
-            norm += 0.5 * wt * wt;
+
+    /// Per crossing of the lattice scaled by `scale` and offset by `phase`: the
+    /// discriminant summed over its pixels and its norm, on a dense grid of cells (the
+    /// first cell's indices, the grid's width, the sums).
+    fn cell_sums(&self, scale: [f64; 2], phase: [f64; 2]) -> ([i64; 2], usize, Vec<(f64, f64)>) {
+        // Cell coordinates are increasing in x and y (scale > 0): the extent maps to the grid's.
+        let lo = [0, 1].map(|a| floor_i64(self.min[a] * scale[a] + phase[a]));
+        let hi = [0, 1].map(|a| floor_i64(self.max[a] * scale[a] + phase[a]));
+        let w = (hi[0] - lo[0] + 1).max(1) as usize;
+        let h = (hi[1] - lo[1] + 1).max(1) as usize;
+        let mut cells = vec![(0.0, 0.0); w * h];
+        let b = self.bins;
+        for (c, rgb) in self.xy.iter().zip(&self.rgb) {
+            let (x, y) = (c[0] * scale[0] + phase[0], c[1] * scale[1] + phase[1]);
+            let (j, k) = (floor_i64(x), floor_i64(y));
+            let bin = cell_bin(x - j as f64, y - k as f64, b);
+            let (d, m) = (&self.diff[bin * 3..bin * 3 + 3], &self.mid[bin * 3..bin * 3 + 3]);
+            let v = (rgb[0] - m[0]) * d[0] + (rgb[1] - m[1]) * d[1] + (rgb[2] - m[2]) * d[2];
+            let i = ((k - lo[1]) as usize * w + (j - lo[0]) as usize).min(w * h - 1);
+            let e = &mut cells[i];
+            e.0 += v;
+            e.1 += self.norm[bin];
         }
-        let e = &mut cells[(k - lo[1]) as usize * w + (j - lo[0]) as usize];
-        e.0 += d;
-        e.1 += norm;
+        (lo, w, cells)
     }
-    cells
-        .into_iter()
-        .enumerate()
-        .filter(|(_, (_, norm))| *norm > 0.0)
-        .map(|(i, (d, norm))| Vote {
-            j: lo[0] + (i % w) as i64,
-            k: lo[1] + (i / w) as i64,
-            v: (d / norm).clamp(-1.0, 1.0),
-        })
-        .collect()
+
+    /// Every crossing's vote (positive: the warp on top), the discriminant over its pixels
+    /// scaled to about ±1.
+    fn votes(&self, scale: [f64; 2], phase: [f64; 2]) -> Vec<Vote> {
+        if self.xy.is_empty() {
+            return Vec::new();
+        }
+        let (lo, w, cells) = self.cell_sums(scale, phase);
+        cells
+            .into_iter()
+            .enumerate()
+            .filter(|(_, (_, norm))| *norm > 0.0)
+            .map(|(i, (d, norm))| Vote {
+                j: lo[0] + (i % w) as i64,
+                k: lo[1] + (i / w) as i64,
+                v: (d / norm).clamp(-1.0, 1.0),
+            })
+            .collect()
+    }
+
+    /// The votes' [`decisiveness`] without the votes.
+    fn decisiveness(&self, scale: [f64; 2], phase: [f64; 2]) -> f64 {
+        if self.xy.is_empty() {
+            return 0.0;
+        }
+        let (_, _, cells) = self.cell_sums(scale, phase);
+        let (sum, n) = cells
+            .iter()
+            .filter(|(_, norm)| *norm > 0.0)
+            .fold((0.0, 0usize), |(s, n), (d, norm)| {
+                (s + (d / norm).clamp(-1.0, 1.0).abs(), n + 1)
+            });
+        sum / n.max(1) as f64
+    }
 }
 
 /// How decisive the votes are: their mean magnitude.
@@ -467,17 +524,9 @@ fn decisiveness(votes: &[Vote]) -> f64 {
 }
 
 /// The best (scale, phase) of `grid` by the votes' decisiveness.
-fn most_decisive(
-    view: &[ViewPixel],
-    protos: Prototypes,
-    lattice: &Lattice,
-    grid: Vec<([f64; 2], [f64; 2])>,
-) -> ([f64; 2], [f64; 2]) {
+fn most_decisive(cells: &CellView, grid: Vec<([f64; 2], [f64; 2])>) -> ([f64; 2], [f64; 2]) {
     grid.into_par_iter()
-        .map(|(scale, ph)| {
-            let v = crossing_votes(view, protos, lattice, scale, ph);
-            ((scale, ph), decisiveness(&v))
-        })
+        .map(|(scale, ph)| ((scale, ph), cells.decisiveness(scale, ph)))
         .reduce(
             || (([1.0; 2], [0.0; 2]), f64::NEG_INFINITY),
             |a, b| if b.1 > a.1 { b } else { a },
@@ -502,12 +551,8 @@ fn phase_grid(scale: [f64; 2], centre: [f64; 2], step: f64, n: i32) -> Vec<([f64
 /// holds one crossing and votes clearly; a scale off by 1 % drifts by a cell over a
 /// hundred. The phase over one cell first, then each axis's scale with its phase, then the
 /// phase again.
-fn refine_lattice(
-    view: &[ViewPixel],
-    protos: Prototypes,
-    lattice: &Lattice,
-) -> ([f64; 2], [f64; 2]) {
-    let best = |grid| most_decisive(view, protos, lattice, grid);
+fn refine_lattice(cells: &CellView) -> ([f64; 2], [f64; 2]) {
+    let best = |grid| most_decisive(cells, grid);
     let (mut scale, mut phase) = best(phase_grid([1.0; 2], [0.0; 2], 0.125, 4));
     for axis in 0..2 {
         for (step, n, pstep) in [(0.0025, 8, 0.1), (0.0008, 3, 0.04)] {
