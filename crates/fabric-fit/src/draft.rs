@@ -473,7 +473,10 @@ impl CellView {
             let (x, y) = (c[0] * scale[0] + phase[0], c[1] * scale[1] + phase[1]);
             let (j, k) = (floor_i64(x), floor_i64(y));
             let bin = cell_bin(x - j as f64, y - k as f64, b);
-            let (d, m) = (&self.diff[bin * 3..bin * 3 + 3], &self.mid[bin * 3..bin * 3 + 3]);
+            let (d, m) = (
+                &self.diff[bin * 3..bin * 3 + 3],
+                &self.mid[bin * 3..bin * 3 + 3],
+            );
             let v = (rgb[0] - m[0]) * d[0] + (rgb[1] - m[1]) * d[1] + (rgb[2] - m[2]) * d[2];
             let i = ((k - lo[1]) as usize * w + (j - lo[0]) as usize).min(w * h - 1);
             let e = &mut cells[i];

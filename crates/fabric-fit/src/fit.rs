@@ -26,8 +26,8 @@ use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, Registration};
 use crate::reparam::Layout;
 pub use crate::report::{
-    Budget, CandidateReport, DraftReport, Plan, Quality, Report, RotationInfo, StartInfo, Timings,
-    TruthCheck, Verdict,
+    Budget, CandidateReport, DraftReport, Plan, Quality, ReadLattice, Report, RotationInfo,
+    StartInfo, Timings, TruthCheck, Verdict,
 };
 use crate::spectrum::{estimate_rotation, fit_densities, measure, patch_geometry, ModelPatch};
 use crate::spectrum::{DensityEstimate, Marginals, PatchGeometry};
@@ -1522,9 +1522,13 @@ fn draft_candidate(
         chosen_loss: chosen.terms.total,
         entered: false,
         reason: String::new(),
+        lattice: None,
     };
-    if confirmed {
+    if let (true, Some(reading)) = (confirmed, &at_fitted) {
         report.reason = "the read draft is the chosen pattern".into();
+        let (chosen, lattice) =
+            adopt_read_lattice(objective, layout, chosen, reading, &opts.hold, opts.method)?;
+        report.lattice = Some(lattice);
         return Ok((chosen, report));
     }
     let mut best: Option<(f64, Refined, crate::draft::DraftReading, String)> = None;
@@ -1566,6 +1570,53 @@ fn draft_candidate(
         );
         Ok((chosen, report))
     }
+}
+
+/// The loss may rise by this fraction where a confirmed reading's densities replace the
+/// fitted ones, as for a hold: the texture term's density profile is rough at the scale of a
+/// few tenths of a percent (docs/results.md, "1-D loss profiles"), and within that the
+/// lattice knows better. On the held-out set the readings that raised the loss by more
+/// (6–22 %) were the ones further from the truth than the fit.
+pub const READ_LATTICE_TOLERANCE: f64 = HOLD_LOSS_TOLERANCE;
+
+/// Stage 7b: the densities of a reading that confirmed the chosen pattern. The reader's
+/// lattice (every crossing of a view up to 768² pixels, its scale resolved to 0.08 %)
+/// measures the densities more finely than the loss's 128² crop tells them apart: on the
+/// held-out set its median error was 0.24 % against the fit's 0.38 % (docs/results.md). Its
+/// densities replace the fitted ones (a density the user held stays) unless the loss rises
+/// by more than [`READ_LATTICE_TOLERANCE`].
+fn adopt_read_lattice(
+    objective: &Objective,
+    layout: &Layout,
+    chosen: Refined,
+    reading: &crate::draft::DraftReading,
+    hold: &[(usize, f64)],
+    method: Method,
+) -> Result<(Refined, ReadLattice)> {
+    let densities = reading.photo_densities();
+    let mut q = chosen.params.clone();
+    for (axis, d) in densities.into_iter().enumerate() {
+        let i = index_of([System::Warp, System::Weft][axis], Quantity::Density);
+        if !hold.iter().any(|h| h.0 == i) {
+            CONTINUOUS[i].set(&mut q, d);
+        }
+    }
+    let at = refine(objective, layout, &q, chosen.gain, method, 0, None)?;
+    let adopted = q != chosen.params
+        && at.terms.total.is_finite()
+        && at.terms.total <= chosen.terms.total * (1.0 + READ_LATTICE_TOLERANCE);
+    let lattice = ReadLattice {
+        densities: [q.warp.density, q.weft.density],
+        loss: at.terms.total,
+        fitted_loss: chosen.terms.total,
+        adopted,
+    };
+    let out = if adopted {
+        at_point(&chosen, &at, at.clone())
+    } else {
+        chosen
+    };
+    Ok((out, lattice))
 }
 
 /// A reading refined from the chosen answer: as the built-in it equals (cost 1) or as a
@@ -2029,6 +2080,66 @@ mod tests {
         assert_eq!((m.iterations, m.evaluations), (7, 14));
         assert_eq!(m.warnings, vec!["w3".to_string(), "w4".to_string()]);
         assert_eq!(merge(r(0.5, 3), r(0.2, 1)).terms.total, 0.2);
+    }
+
+    /// A reading whose lattice is the photo's moves the fitted densities there; a density
+    /// the user held stays, and a lattice that explains the photo worse is not adopted.
+    #[test]
+    fn a_confirmed_reading_sets_the_densities_the_loss_does_not_reject() {
+        let mut s = photo_scene(&Scene::default_cylinder(), 256);
+        s.image.exposure = 0.3;
+        let ps = s.prepare().unwrap();
+        let truth = FabricParams::example_twill();
+        let st = RenderSettings {
+            width: 256,
+            height: 256,
+            ..RenderSettings::full(&ps, 16, 3)
+        };
+        let photo = Photo::from_linear(256, render(&truth, &ps, &st, None).unwrap().rgb);
+        let settings = crate::objective::LossSettings {
+            lf_size: 16,
+            lf_spp: 64,
+            crop_size: 128,
+            crop_spp: 8,
+            ..Default::default()
+        };
+        let obj = Objective::new(&photo, &ps, settings, &truth, 1).unwrap();
+        let layout = default_layout(true);
+        let mut fitted = truth.clone();
+        fitted.warp.density *= 1.03;
+        fitted.weft.density *= 0.97;
+        let chosen = refine(&obj, &layout, &fitted, 1.0, Method::GaussNewton, 0, None).unwrap();
+        let reading = |scale: [f64; 2]| crate::draft::DraftReading {
+            draft: fitted.pattern.compile().unwrap().draft().to_vec(),
+            crossings: 1000,
+            agreement: 1.0,
+            density_scale: scale,
+            phase: [0.0; 2],
+            decisiveness: 0.9,
+            densities: [fitted.warp.density, fitted.weft.density],
+        };
+        let right = reading([1.0 / 1.03, 1.0 / 0.97]);
+        let gn = Method::GaussNewton;
+        let (r, l) = adopt_read_lattice(&obj, &layout, chosen.clone(), &right, &[], gn).unwrap();
+        assert!(l.adopted && l.loss < l.fitted_loss, "{l:?}");
+        assert!((r.params.warp.density / truth.warp.density - 1.0).abs() < 1e-9);
+        assert!((r.params.weft.density / truth.weft.density - 1.0).abs() < 1e-9);
+        let warp = index_of(System::Warp, Quantity::Density);
+        let held = [(warp, fitted.warp.density)];
+        let (r, l) = adopt_read_lattice(&obj, &layout, chosen.clone(), &right, &held, gn).unwrap();
+        assert!((r.params.warp.density / fitted.warp.density - 1.0).abs() < 1e-9);
+        assert!(
+            (l.densities[0] / fitted.warp.density - 1.0).abs() < 1e-9,
+            "{l:?}"
+        );
+        assert!(
+            (l.densities[1] / truth.weft.density - 1.0).abs() < 1e-9,
+            "{l:?}"
+        );
+        let wrong = reading([1.06, 0.94]);
+        let (r, l) = adopt_read_lattice(&obj, &layout, chosen.clone(), &wrong, &[], gn).unwrap();
+        assert!(!l.adopted, "{l:?}");
+        assert_eq!(r.params, chosen.params);
     }
 
     #[test]

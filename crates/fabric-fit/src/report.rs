@@ -145,6 +145,23 @@ pub struct DraftReport {
     /// Whether the read draft replaced the chosen pattern.
     pub entered: bool,
     pub reason: String,
+    /// Where the reading confirmed the chosen pattern: its lattice's densities tried in
+    /// place of the fitted ones.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lattice: Option<ReadLattice>,
+}
+
+/// The densities of a confirmed reading's lattice, tried at the chosen answer
+/// (`fit::adopt_read_lattice`).
+#[derive(Clone, Debug, Serialize)]
+pub struct ReadLattice {
+    /// The reading's densities (yarns/inch, warp and weft).
+    pub densities: [f64; 2],
+    /// The loss with them, and with the fitted ones.
+    pub loss: f64,
+    pub fitted_loss: f64,
+    /// Whether they replaced the fitted densities.
+    pub adopted: bool,
 }
 
 /// Which side of the fit is wrong, judged at the truth (docs/fit.md).
