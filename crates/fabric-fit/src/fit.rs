@@ -23,7 +23,7 @@ use crate::novel::novel_view_error;
 use crate::objective::{crop_window, Objective};
 use crate::optimise::{refine, refine_gain, Method, Refined};
 use crate::photo::{luminance, photo_scene, Photo};
-use crate::register::{register, Registration};
+use crate::register::{register, register_with, Registration};
 use crate::reparam::Layout;
 pub use crate::report::{
     Budget, CandidateReport, DraftReport, Plan, Quality, ReadLattice, Report, RotationInfo,
@@ -65,6 +65,7 @@ impl Budget {
                 polish_iterations: 4,
                 lattice_scan: false,
                 read_draft: false,
+                reregister: false,
             },
             Budget::Default => Plan {
                 loss: base,
@@ -78,6 +79,7 @@ impl Budget {
                 polish_iterations: 8,
                 lattice_scan: false,
                 read_draft: true,
+                reregister: true,
             },
             Budget::Best => Plan {
                 loss: LossSettings {
@@ -97,6 +99,7 @@ impl Budget {
                 polish_iterations: 15,
                 lattice_scan: true,
                 read_draft: true,
+                reregister: true,
             },
         }
     }
@@ -367,6 +370,32 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         &objective, &layout, &measures, starts, order, !from_net, opts, &plan, &mut log,
     )?;
     let (chosen, candidates) = choose(results, opts.no_refine);
+    let again = (plan.reregister && !opts.no_refine && registration.found)
+        .then(|| {
+            timed(
+                &mut log,
+                |t| &mut t.register_s,
+                |log| {
+                    register_again(
+                        photo,
+                        scene,
+                        &registration,
+                        &rotation,
+                        &chosen,
+                        &layout,
+                        opts,
+                        &plan,
+                        log,
+                    )
+                },
+            )
+        })
+        .transpose()?
+        .flatten();
+    let (fit_scene, objective, chosen, registration_again) = match again {
+        Some(a) => (a.scene, a.objective, a.refined, Some(a.registration)),
+        None => (fit_scene, objective, chosen, None),
+    };
     let (chosen, draft) = if opts.no_refine || opts.pattern.is_some() || !plan.read_draft {
         (chosen, None)
     } else {
@@ -454,6 +483,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             method: opts.method,
             plan,
             registration,
+            registration_again,
             rotation,
             start: start_info,
             candidates,
@@ -487,6 +517,97 @@ fn register_camera(photo: &Photo, scene: &Scene, log: &mut Log) -> Result<(Scene
         }
     }
     Ok((registered, registration))
+}
+
+/// The camera registered again only where it moves by more than this (a density changes
+/// by about 1 % per millimetre at the scene's 100 mm).
+pub const REGISTER_AGAIN_MIN_MM: f64 = 0.02;
+
+/// Stage 7a's result: the fit's scene in the camera registered with the answer, its
+/// objective, and the answer polished there.
+struct RegisteredAgain {
+    scene: Scene,
+    objective: Objective,
+    refined: Refined,
+    registration: Registration,
+}
+
+/// Stage 7a: the camera registered again, with the chosen answer as the edge templates'
+/// fabric. The first registration's grey template does not darken toward the limb as the
+/// photo's fabric does, which moved the camera by −0.19 … +0.60 mm on the held-out renders
+/// (whose camera is the nominal one) and every density with it; with the answer's fabric
+/// the move was under 0.1 mm (docs/results.md, "registered again"). Where the camera moves
+/// by more than [`REGISTER_AGAIN_MIN_MM`], the fit goes on in the new scene (the rotation
+/// kept): the densities scaled by the distances' ratio (at the scene's centre, the photo's
+/// yarn pitch in pixels is fixed), then `start_iterations` steps; only where the answer's
+/// silhouette points lie closer to the solved silhouette than the grey template's did.
+/// `None`: the camera stays.
+#[allow(clippy::too_many_arguments)]
+fn register_again(
+    photo: &Photo,
+    scene: &Scene,
+    first: &Registration,
+    rotation: &Option<RotationInfo>,
+    chosen: &Refined,
+    layout: &Layout,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<Option<RegisteredAgain>> {
+    log.say("register", Some("again"), 0, f64::NAN);
+    let nominal = photo_scene(scene, photo.side);
+    let (registered, again) = register_with(photo, &nominal, &chosen.params);
+    // The answer's template must explain the silhouette better than the grey one did: where
+    // the answer is wrong, so is its limb (two held-out fits, their edge RMS 1.4–2.8× the
+    // first's).
+    if !again.found
+        || !(again.edge_rms_px < first.edge_rms_px)
+        || (again.distance_mm - first.distance_mm).abs() <= REGISTER_AGAIN_MIN_MM
+    {
+        return Ok(None);
+    }
+    let deg = rotation
+        .as_ref()
+        .filter(|r| r.applied)
+        .map(|r| r.estimated_deg);
+    let fit_scene = match deg {
+        Some(d) => with_rotation(&registered, d),
+        None => registered,
+    };
+    let ps = fit_scene.prepare()?;
+    let objective = Objective::new(photo, &ps, plan.loss, &chosen.params, opts.seed)?;
+    let mut start = chosen.params.clone();
+    let ratio = first.distance_mm / again.distance_mm;
+    for i in [System::Warp, System::Weft].map(|y| index_of(y, Quantity::Density)) {
+        if !opts.hold.iter().any(|h| h.0 == i) {
+            let d = CONTINUOUS[i].get(&start) * ratio;
+            CONTINUOUS[i].set(&mut start, d);
+        }
+    }
+    let cb = refine_progress(log, "registered again");
+    let t = Instant::now();
+    let refined = refine(
+        &objective,
+        layout,
+        &start,
+        chosen.gain,
+        opts.method,
+        plan.start_iterations,
+        Some(&cb),
+    )?;
+    log.timings.refine_s += t.elapsed().as_secs_f64();
+    let refined = Refined {
+        iterations: chosen.iterations + refined.iterations,
+        evaluations: chosen.evaluations + refined.evaluations,
+        warnings: [chosen.warnings.clone(), refined.warnings].concat(),
+        ..refined
+    };
+    Ok(Some(RegisteredAgain {
+        scene: fit_scene,
+        objective,
+        refined,
+        registration: again,
+    }))
 }
 
 /// Stage 2: the sample's rotation, given or from the spectrum of the centre. An estimate is

@@ -233,6 +233,16 @@ fn match_shift(
 /// Solve the camera from the photo's silhouette; returns the registered scene (the input scene
 /// on failure) and what was found. `scene` is at the photo's resolution.
 pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
+    register_with(photo, scene, &template_params())
+}
+
+/// [`register`] with `fabric` as the edge templates' fabric (its limb shades as the photo's
+/// does where `fabric` is the photo's).
+pub fn register_with(
+    photo: &Photo,
+    scene: &Scene,
+    fabric: &fabric_model::FabricParams,
+) -> (Scene, Registration) {
     let nominal = fabric_distance_mm(scene).unwrap_or(f64::NAN);
     let fail = |why: &str| {
         (
@@ -309,13 +319,7 @@ pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
         t.camera.height = side;
         t.image.background = [0.0; 3];
         let ps = t.prepare().ok()?;
-        let img = render(
-            &template_params(),
-            &ps,
-            &RenderSettings::full(&ps, 1, 5),
-            None,
-        )
-        .ok()?;
+        let img = render(fabric, &ps, &RenderSettings::full(&ps, 1, 5), None).ok()?;
         let profiles = rows
             .iter()
             .map(|&y| profile(&img.rgb, side, y / n))
@@ -541,6 +545,31 @@ mod tests {
             assert!((reg.distance_change_mm - dz).abs() < 0.6, "{dz} {reg:?}");
             assert!((reg.sideways_mm - dx).abs() < 0.2, "{dx} {reg:?}");
             assert!((reg.roll_deg - roll).abs() < 0.2, "{roll} {reg:?}");
+        }
+    }
+
+    /// The photo's own fabric as the template: its limb darkens as the photo's does, and the
+    /// camera lands nearer the truth, its silhouette points closer to the solved one.
+    #[test]
+    fn the_photos_fabric_registers_better_than_the_grey_template() {
+        let scene = nominal(1024);
+        let mut dark = FabricParams::example_twill();
+        for y in [&mut dark.warp, &mut dark.weft] {
+            y.diffuse = y.diffuse.map(|v| v * 0.4);
+            y.roughness *= 0.5;
+        }
+        for fabric in [FabricParams::example_twill(), dark] {
+            let mut s = scene.clone();
+            s.image.background = [0.0; 3];
+            let ps = s.prepare().unwrap();
+            let img = render(&fabric, &ps, &RenderSettings::full(&ps, 4, 1), None).unwrap();
+            let photo = Photo::from_linear(1024, img.rgb);
+            let (_, grey) = register(&photo, &scene);
+            let (_, own) = register_with(&photo, &scene, &fabric);
+            assert!(grey.found && own.found);
+            assert!(own.edge_rms_px < grey.edge_rms_px, "{grey:?} {own:?}");
+            let (g, o) = (grey.distance_change_mm.abs(), own.distance_change_mm.abs());
+            assert!(o < g && o < 0.05, "{grey:?} {own:?}");
         }
     }
 

@@ -44,6 +44,9 @@ pub struct Plan {
     /// Stage 7b, the draft read from the photo at the fitted lattice (`fit::draft_candidate`;
     /// 0.4–0.9 s, and on the held-out renders it never replaced the built-in): all but `fast`.
     pub read_draft: bool,
+    /// Stage 7a, the camera registered again with the answer as the edge templates' fabric
+    /// (`fit::register_again`): all but `fast`.
+    pub reregister: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -204,6 +207,9 @@ pub struct Report {
     pub method: Method,
     pub plan: Plan,
     pub registration: Registration,
+    /// The camera registered again with the answer's fabric, where it moved (stage 7a).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub registration_again: Option<Registration>,
     pub rotation: Option<RotationInfo>,
     pub start: StartInfo,
     pub candidates: Vec<CandidateReport>,
