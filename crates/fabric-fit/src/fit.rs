@@ -370,32 +370,39 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         &objective, &layout, &measures, starts, order, !from_net, opts, &plan, &mut log,
     )?;
     let (chosen, candidates) = choose(results, opts.no_refine);
-    let again = (plan.reregister && !opts.no_refine && registration.found)
-        .then(|| {
-            timed(
-                &mut log,
-                |t| &mut t.register_s,
-                |log| {
-                    register_again(
-                        photo,
-                        scene,
-                        &registration,
-                        &rotation,
-                        &chosen,
-                        &layout,
-                        opts,
-                        &plan,
-                        log,
-                    )
-                },
-            )
-        })
-        .transpose()?
-        .flatten();
-    let (fit_scene, objective, chosen, registration_again) = match again {
-        Some(a) => (a.scene, a.objective, a.refined, Some(a.registration)),
-        None => (fit_scene, objective, chosen, None),
+    let state = FitState {
+        scene: fit_scene,
+        objective,
+        chosen,
+        registration: None,
     };
+    let state = if plan.reregister && !opts.no_refine && registration.found {
+        timed(
+            &mut log,
+            |t| &mut t.register_s,
+            |log| {
+                register_again(
+                    photo,
+                    scene,
+                    &registration,
+                    &rotation,
+                    state,
+                    &layout,
+                    opts,
+                    &plan,
+                    log,
+                )
+            },
+        )?
+    } else {
+        state
+    };
+    let FitState {
+        scene: fit_scene,
+        objective,
+        chosen,
+        registration: registration_again,
+    } = state;
     let (chosen, draft) = if opts.no_refine || opts.pattern.is_some() || !plan.read_draft {
         (chosen, None)
     } else {
@@ -523,13 +530,13 @@ fn register_camera(photo: &Photo, scene: &Scene, log: &mut Log) -> Result<(Scene
 /// by about 1 % per millimetre at the scene's 100 mm).
 pub const REGISTER_AGAIN_MIN_MM: f64 = 0.02;
 
-/// Stage 7a's result: the fit's scene in the camera registered with the answer, its
-/// objective, and the answer polished there.
-struct RegisteredAgain {
+/// Where the fit stands after the candidates: its scene, objective and answer, and the
+/// camera registered again where stage 7a moved it.
+struct FitState {
     scene: Scene,
     objective: Objective,
-    refined: Refined,
-    registration: Registration,
+    chosen: Refined,
+    registration: Option<Registration>,
 }
 
 /// Stage 7a: the camera registered again, with the chosen answer as the edge templates'
@@ -538,25 +545,25 @@ struct RegisteredAgain {
 /// (whose camera is the nominal one) and every density with it; with the answer's fabric
 /// the move was under 0.1 mm (docs/results.md, "registered again"). Where the camera moves
 /// by more than [`REGISTER_AGAIN_MIN_MM`], the fit goes on in the new scene (the rotation
-/// kept): the densities scaled by the distances' ratio (at the scene's centre, the photo's
-/// yarn pitch in pixels is fixed), then `start_iterations` steps; only where the answer's
+/// kept), the densities scaled by the distances' ratio (at the scene's centre, the photo's
+/// yarn pitch in pixels is fixed); only where the answer's
 /// silhouette points lie closer to the solved silhouette than the grey template's did.
-/// `None`: the camera stays.
+/// Elsewhere `state` comes back as it was.
 #[allow(clippy::too_many_arguments)]
 fn register_again(
     photo: &Photo,
     scene: &Scene,
     first: &Registration,
     rotation: &Option<RotationInfo>,
-    chosen: &Refined,
+    state: FitState,
     layout: &Layout,
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
-) -> Result<Option<RegisteredAgain>> {
+) -> Result<FitState> {
     log.say("register", Some("again"), 0, f64::NAN);
     let nominal = photo_scene(scene, photo.side);
-    let (registered, again) = register_with(photo, &nominal, &chosen.params);
+    let (registered, again) = register_with(photo, &nominal, &state.chosen.params);
     // The answer's template must explain the silhouette better than the grey one did: where
     // the answer is wrong, so is its limb (two held-out fits, their edge RMS 1.4–2.8× the
     // first's).
@@ -564,8 +571,13 @@ fn register_again(
         || !(again.edge_rms_px < first.edge_rms_px)
         || (again.distance_mm - first.distance_mm).abs() <= REGISTER_AGAIN_MIN_MM
     {
-        return Ok(None);
+        return Ok(state);
     }
+    let FitState {
+        objective, chosen, ..
+    } = state;
+    // One objective at a time (its views' cached geometry is most of the fit's memory).
+    drop(objective);
     let deg = rotation
         .as_ref()
         .filter(|r| r.applied)
@@ -584,30 +596,30 @@ fn register_again(
             CONTINUOUS[i].set(&mut start, d);
         }
     }
-    let cb = refine_progress(log, "registered again");
-    let t = Instant::now();
-    let refined = refine(
+    // Evaluated there, not refined: the draft's lattice and the holds' polish follow; four
+    // more steps here moved the held-out results by nothing the 20 photos can tell
+    // (docs/results.md) and cost 0.5 s.
+    let at = refine(
         &objective,
         layout,
         &start,
         chosen.gain,
         opts.method,
-        plan.start_iterations,
-        Some(&cb),
+        0,
+        None,
     )?;
-    log.timings.refine_s += t.elapsed().as_secs_f64();
     let refined = Refined {
-        iterations: chosen.iterations + refined.iterations,
-        evaluations: chosen.evaluations + refined.evaluations,
-        warnings: [chosen.warnings.clone(), refined.warnings].concat(),
-        ..refined
+        iterations: chosen.iterations,
+        evaluations: chosen.evaluations + at.evaluations,
+        warnings: [chosen.warnings.clone(), at.warnings].concat(),
+        ..at
     };
-    Ok(Some(RegisteredAgain {
+    Ok(FitState {
         scene: fit_scene,
         objective,
-        refined,
-        registration: again,
-    }))
+        chosen: refined,
+        registration: Some(again),
+    })
 }
 
 /// Stage 2: the sample's rotation, given or from the spectrum of the centre. An estimate is
