@@ -11,8 +11,10 @@
 //!    ([`refine_head`]); the better one's warp and weft exchanged ([`swap_restarts`]); then,
 //!    for those that can still win, Gauss–Newton (or L-BFGS) and a polish of each track
 //!    ([`refine_tail`]), the lower loss kept;
-//! 7. [`choose`]: the pattern, the loss against FabricNet's prior; [`draft_candidate`]: the
-//!    draft read from the photo, where it is another weave and fits better for its size;
+//! 7. [`choose`]: the pattern, the loss against FabricNet's prior; [`register_again`]: the
+//!    camera registered again with the answer as the silhouette's fabric; [`draft_candidate`]:
+//!    the draft read from the photo, where it is another weave and fits better for its size,
+//!    else its lattice's densities ([`adopt_read_lattice`]);
 //! 8. [`hold_unconstrained`]: hold what the photo cannot tell, if that costs no fit;
 //! 9. [`check_truth`]: on a synthetic photo, the objective at the truth;
 //! 10. [`quality`]: how the answer compares with the photo.
