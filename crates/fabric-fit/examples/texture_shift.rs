@@ -27,7 +27,9 @@ fn main() {
     let nominal = photo_scene(&Scene::default_cylinder(), 3072);
     let bands = Bands::new(128);
     let radial_energies = |dx_mm: f64| -> Vec<f64> {
-        let ps = moved_camera(&nominal, 0.0, dx_mm, 0.0).prepare().expect("the scene");
+        let ps = moved_camera(&nominal, 0.0, dx_mm, 0.0)
+            .prepare()
+            .expect("the scene");
         let st = RenderSettings {
             window: crop_window(3072, 128),
             width: 128,
