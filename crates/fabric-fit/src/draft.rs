@@ -478,8 +478,10 @@ impl CellView {
                 &self.mid[bin * 3..bin * 3 + 3],
             );
             let v = (rgb[0] - m[0]) * d[0] + (rgb[1] - m[1]) * d[1] + (rgb[2] - m[2]) * d[2];
-            let i = ((k - lo[1]) as usize * w + (j - lo[0]) as usize).min(w * h - 1);
-            let e = &mut cells[i];
+            // The extent's floor can differ from a pixel's by rounding: keep it on the grid.
+            let jx = (j - lo[0]).clamp(0, w as i64 - 1) as usize;
+            let ky = (k - lo[1]).clamp(0, h as i64 - 1) as usize;
+            let e = &mut cells[ky * w + jx];
             e.0 += v;
             e.1 += self.norm[bin];
         }

@@ -546,11 +546,11 @@ struct FitState {
 /// photo's fabric does, which moved the camera by −0.19 … +0.60 mm on the held-out renders
 /// (whose camera is the nominal one) and every density with it; with the answer's fabric
 /// the move was under 0.1 mm (docs/results.md, "registered again"). Where the camera moves
-/// by more than [`REGISTER_AGAIN_MIN_MM`], the fit goes on in the new scene (the rotation
-/// kept), the densities scaled by the distances' ratio (at the scene's centre, the photo's
-/// yarn pitch in pixels is fixed); only where the answer's
-/// silhouette points lie closer to the solved silhouette than the grey template's did.
-/// Elsewhere `state` comes back as it was.
+/// by more than [`REGISTER_AGAIN_MIN_MM`] and the answer's silhouette points lie closer to
+/// the solved silhouette than the grey template's did, the fit goes on in the new scene
+/// (the rotation kept), the densities scaled by the distances' ratio (at the scene's
+/// centre, the photo's yarn pitch in pixels is fixed). Elsewhere `state` comes back as it
+/// was.
 #[allow(clippy::too_many_arguments)]
 fn register_again(
     photo: &Photo,
@@ -590,14 +590,13 @@ fn register_again(
     };
     let ps = fit_scene.prepare()?;
     let objective = Objective::new(photo, &ps, plan.loss, &chosen.params, opts.seed)?;
-    let mut start = chosen.params.clone();
     let ratio = first.distance_mm / again.distance_mm;
-    for i in [System::Warp, System::Weft].map(|y| index_of(y, Quantity::Density)) {
-        if !opts.hold.iter().any(|h| h.0 == i) {
-            let d = CONTINUOUS[i].get(&start) * ratio;
-            CONTINUOUS[i].set(&mut start, d);
-        }
-    }
+    let p = &chosen.params;
+    let start = with_free_densities(
+        p,
+        [p.warp.density * ratio, p.weft.density * ratio],
+        &opts.hold,
+    );
     // Evaluated there, not refined: the draft's lattice and the holds' polish follow; four
     // more steps here moved the held-out results by nothing the 20 photos can tell
     // (docs/results.md) and cost 0.5 s.
@@ -1728,14 +1727,7 @@ fn adopt_read_lattice(
     hold: &[(usize, f64)],
     method: Method,
 ) -> Result<(Refined, ReadLattice)> {
-    let densities = reading.photo_densities();
-    let mut q = chosen.params.clone();
-    for (axis, d) in densities.into_iter().enumerate() {
-        let i = index_of([System::Warp, System::Weft][axis], Quantity::Density);
-        if !hold.iter().any(|h| h.0 == i) {
-            CONTINUOUS[i].set(&mut q, d);
-        }
-    }
+    let q = with_free_densities(&chosen.params, reading.photo_densities(), hold);
     let at = refine(objective, layout, &q, chosen.gain, method, 0, None)?;
     let adopted = q != chosen.params
         && at.terms.total.is_finite()
@@ -1752,6 +1744,22 @@ fn adopt_read_lattice(
         chosen
     };
     Ok((out, lattice))
+}
+
+/// `p` with its warp and weft densities set to `densities`, but for those held (`--hold`).
+fn with_free_densities(
+    p: &FabricParams,
+    densities: [f64; 2],
+    hold: &[(usize, f64)],
+) -> FabricParams {
+    let mut q = p.clone();
+    for (system, d) in [System::Warp, System::Weft].into_iter().zip(densities) {
+        let i = index_of(system, Quantity::Density);
+        if !hold.iter().any(|h| h.0 == i) {
+            CONTINUOUS[i].set(&mut q, d);
+        }
+    }
+    q
 }
 
 /// A reading refined from the chosen answer: as the built-in it equals (cost 1) or as a

@@ -42,7 +42,8 @@ pub struct Plan {
     /// for a draft (`fit::read_at_other_lattices`; 9–70 s where it runs: `best` only).
     pub lattice_scan: bool,
     /// Stage 7b, the draft read from the photo at the fitted lattice (`fit::draft_candidate`;
-    /// 0.4–0.9 s, and on the held-out renders it never replaced the built-in): all but `fast`.
+    /// 0.3–0.6 s): another weave where it fits better, else the reading's lattice densities
+    /// (`fit::adopt_read_lattice`): all but `fast`.
     pub read_draft: bool,
     /// Stage 7a, the camera registered again with the answer as the edge templates' fabric
     /// (`fit::register_again`): all but `fast`.
