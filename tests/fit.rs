@@ -480,6 +480,15 @@ fn a_flat_photo_is_fitted_without_a_scene_file() {
     assert!((c["distance_m"].as_f64().unwrap() - 0.02).abs() < 1e-12);
     assert_eq!(c["focal_from"], "default");
     assert_eq!(c["scale_dependent"][0], "warp.density");
+    // The yarn lattice and the weave family are read from the photo's spectrum, and only
+    // that family's built-ins start the fit.
+    assert_eq!(c["lattice_found"], true, "{c}");
+    assert_eq!(
+        (&c["weave"]["family"], &c["weave_read"]),
+        (&"plain".into(), &true.into()),
+        "{c}"
+    );
+    assert_eq!(report["pattern"], "plain");
     // The densities are measured at the given scale.
     let fitted = read_json(&out.join("flat.fit/params.json"));
     let truth = read_json(&ex);

@@ -239,10 +239,15 @@ fn fit_one(
         hold,
         pattern: given.pattern.cloned(),
         noise_level,
+        lattice_densities: flat.as_ref().and_then(|f| f.lattice_densities()),
+        weave_family: flat.as_ref().and_then(|f| f.weave_family()),
         truth: given.truth,
         progress: Some(&on_progress),
     };
-    let result = fit(&photo, scene, &opts)?;
+    let mut result = fit(&photo, scene, &opts)?;
+    if let Some(f) = flat.as_ref() {
+        mark_unfound_lattice(&mut result, f);
+    }
     bar.set_position(96);
     bar.set_detail("writing".into());
     results_dir::write(out, &results_dir::FIT, |dir| {
@@ -255,11 +260,19 @@ fn fit_one(
         ui::note(args.quiet, &format!("warning: {w}"));
     }
     if let Some(f) = flat.as_ref() {
-        if f.distance_from == "default" {
+        let why = match f.distance_from {
+            "default" => Some("a default".to_string()),
+            "yarn lattice" => Some(format!(
+                "where the photo's yarns read about {:.0} per inch; the true scale is unknown",
+                fabric_fit::flat::NOMINAL_DENSITY
+            )),
+            _ => None,
+        };
+        if let Some(why) = why {
             ui::note(
                 args.quiet,
                 &format!(
-                    "note: the densities assume the camera {:.0} cm from the fabric (a default): \
+                    "note: the densities assume the camera {:.1} cm from the fabric ({why}): \
                      give --distance or --mm-per-pixel, or --hold a density you know",
                     f.distance_m * 100.0
                 ),
@@ -276,6 +289,22 @@ fn fit_one(
         println!("{}", serde_json::to_string(&v)?);
     }
     Ok(())
+}
+
+/// A flat photo whose yarn pitches do not stand out of its spectrum: the densities and the
+/// weave were not measured, so the answer is not a confident one (the real-photo issue).
+fn mark_unfound_lattice(result: &mut FitResult, flat: &FlatCapture) {
+    if flat.lattice_found {
+        return;
+    }
+    let q = &mut result.report.quality;
+    q.lattice_found = false;
+    q.poor = true;
+    result.report.warnings.push(
+        "the photo's yarn lattice was not found (no yarn pitch stands out of its spectrum): \
+         the densities and the weave are guesses; a closer or sharper photo helps"
+            .into(),
+    );
 }
 
 /// The scale a flat photo is fitted at, from the flags.

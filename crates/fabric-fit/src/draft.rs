@@ -74,6 +74,9 @@ impl DraftReading {
 /// Readings below this agreement are no reading: the crossings do not tell the yarn on top.
 pub const MIN_AGREEMENT: f64 = 0.6;
 
+/// The largest repeat tried is at least this (a 5-end satin): fewer crossings are no reading.
+const MIN_REPEAT_READ: usize = 5;
+
 /// Fewest crossings per position of the largest repeat tried.
 const MIN_CROSSINGS_PER_POSITION: usize = 6;
 
@@ -188,7 +191,12 @@ impl<'a> DraftReader<'a> {
             Depth::Scan => self.view.len().min((SCAN_SIDE * SCAN_SIDE) as usize) as f64,
         };
         let cells = seen / (pitch[0] * pitch[1]);
-        if cells < (MIN_CROSSINGS_PER_POSITION * self.max * self.max) as f64 {
+        // The largest repeat the view holds enough crossings for (a photo of few, coarse
+        // yarns still tells a plain weave, a twill and a satin apart).
+        let max = self
+            .max
+            .min((cells / MIN_CROSSINGS_PER_POSITION as f64).sqrt() as usize);
+        if max < MIN_REPEAT_READ {
             return Ok(None);
         }
         let mut params = self.params.clone();
@@ -208,7 +216,7 @@ impl<'a> DraftReader<'a> {
         let phase = phase.map(|v| v - v.round());
         let votes = cells.votes(density_scale, phase);
         Ok(
-            best_repeat(&votes, self.max).map(|(draft, agreement)| DraftReading {
+            best_repeat(&votes, max).map(|(draft, agreement)| DraftReading {
                 draft,
                 crossings: votes.len(),
                 agreement,

@@ -140,6 +140,14 @@ pub struct FitOptions<'a> {
     pub pattern: Option<PatternSpec>,
     /// The noise level Q, known in advance (`--hold noise_level=Q`).
     pub noise_level: Option<i64>,
+    /// The densities (warp, weft) the photo's yarn lattice reads with no model
+    /// (`yarn_lattice.rs`, a flat photo's): every start begins there and the spectrum may
+    /// move them only within [`LATTICE_SPAN`], so that it cannot take a weave repeat or a
+    /// harmonic for the yarns.
+    pub lattice_densities: Option<[f64; 2]>,
+    /// The weave family the photo's spectrum reads with no model (`weave_family.rs`, a
+    /// flat photo's): without FabricNet, only that family's built-ins start.
+    pub weave_family: Option<crate::weave_family::WeaveFamily>,
     /// The true parameters of a synthetic photo: the report then judges the objective and
     /// the search at them ([`check_truth`]).
     pub truth: Option<&'a FabricParams>,
@@ -164,6 +172,10 @@ pub struct Renders {
     /// The photo's centre crop (`objective::crop_window`, at most 128²) at its resolution.
     pub crop: fabric_model::Image,
 }
+
+/// How far the spectrum may move densities that the photo's yarn lattice gave (×): well
+/// inside an octave, wide enough for the lattice's error on broad real peaks.
+pub const LATTICE_SPAN: (f64, f64) = (0.85, 1.0 / 0.85);
 
 /// Weight of FabricNet's pattern probability against the loss when candidates are compared
 /// (score = loss − T·ln p). Chosen on the first 24 photos of the held-out set of
@@ -354,7 +366,13 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     let measures = timed(
         &mut log,
         |t| &mut t.spectrum_s,
-        |log| StartMeasures::new(photo, &ps, marginals, &opts.hold, from_net, log),
+        |log| {
+            let mut m = StartMeasures::new(photo, &ps, marginals, &opts.hold, from_net, log);
+            if opts.lattice_densities.is_some() {
+                m.wide = LATTICE_SPAN;
+            }
+            m
+        },
     );
     // FabricNet's order stands, and each candidate is measured only when it is refined
     // (one may be pruned first, stage 6); without it every start is measured and the ones
@@ -706,6 +724,10 @@ fn make_starts(
         }
         None => BuiltinPattern::ALL
             .into_iter()
+            .filter(|&b| {
+                opts.weave_family
+                    .is_none_or(|f| crate::weave_family::WeaveFamily::of(b) == f)
+            })
             .map(|b| start(FabricParams::defaults(PatternSpec::Builtin(b)), None))
             .collect(),
     };
@@ -725,6 +747,13 @@ fn make_starts(
     if let Some(q) = opts.noise_level {
         for s in starts.iter_mut() {
             s.params.noise_level = q;
+        }
+    }
+    if let Some([warp, weft]) = opts.lattice_densities {
+        for s in starts.iter_mut() {
+            let r = fabric_model::params::DENSITY_RANGE;
+            s.params.warp.density = warp.clamp(r.min, r.max);
+            s.params.weft.density = weft.clamp(r.min, r.max);
         }
     }
     let source = if net.is_some() {

@@ -10,7 +10,10 @@
 
 use crate::error::{FitError, Result};
 use crate::exif::field_of_view_deg;
-use crate::photo::{luminance, Photo};
+use crate::photo::Photo;
+use crate::weave_family::{read_weave_family, WeaveFamily, WeaveReading};
+use crate::yarn_lattice::{lattice_of, welch_of, YarnLattice};
+use fabric_model::yarn::MM_PER_INCH;
 use fabric_model::Scene;
 use serde::Serialize;
 
@@ -20,8 +23,12 @@ pub const DEFAULT_FOCAL_35MM: f64 = 26.0;
 pub const DEFAULT_DISTANCE_M: f64 = 0.25;
 /// Flash beside the lens.
 pub const FLASH_OFFSET_M: f64 = 0.01;
-/// The lattice period is looked for between these (photo pixels).
-const PERIOD_PX: (f64, f64) = (2.5, 64.0);
+/// Where the photo's yarn lattice is found and the default distance would put its
+/// densities outside the model's range (Table 2's 45–335 yarns/inch), the camera is placed
+/// where the lattice reads this many yarns per inch (the range's geometric middle).
+pub const NOMINAL_DENSITY: f64 = 123.0;
+/// The model's densities (Table 2), yarns per inch.
+const DENSITY_RANGE: (f64, f64) = (45.0, 335.0);
 
 /// The numbers that scale with the assumed distance.
 pub const SCALE_DEPENDENT: [&str; 2] = ["warp.density", "weft.density"];
@@ -47,12 +54,18 @@ pub struct FlatCapture {
     /// "exif", "given" or "default".
     pub focal_from: &'static str,
     pub distance_m: f64,
-    /// "given", "mm-per-pixel" or "default".
+    /// "given", "mm-per-pixel", "default" or "yarn lattice" (no scale given, and the
+    /// default distance would put the found lattice outside the model's densities: placed
+    /// where it reads [`NOMINAL_DENSITY`]).
     pub distance_from: &'static str,
-    /// The photo's strongest periods along x and y (pixels), when one stands out: for a
-    /// person to set the scale by (measured: choosing the distance from them did worse
-    /// than the default, docs/capture.md).
-    pub lattice_period_px: Option<[f64; 2]>,
+    /// The photo's yarn pitch along x and y in pixels, with each one's prominence
+    /// (`yarn_lattice.rs`); `lattice_found` says whether both stand out.
+    pub yarn_lattice: Option<YarnLattice>,
+    pub lattice_found: bool,
+    /// The weave family the spectrum reads at the found lattice (`weave_family.rs`), and
+    /// whether it stands out enough to choose the fit's candidates by.
+    pub weave: Option<WeaveReading>,
+    pub weave_read: bool,
     pub mm_per_pixel: f64,
     pub field_of_view_deg: f64,
     /// Parameters whose values scale with the distance.
@@ -80,7 +93,13 @@ pub fn flat_capture(
         (None, None) => (DEFAULT_FOCAL_35MM, "default"),
     };
     let (w, h) = photo.original_size;
-    let period = lattice_period_px(photo);
+    let spectrum = (photo.side >= 64).then(|| welch_of(photo));
+    let lattice = spectrum.as_ref().map(lattice_of);
+    let found = lattice.is_some_and(|l| l.found());
+    let weave = match (&spectrum, lattice.filter(|_| found)) {
+        (Some((power, n)), Some(l)) => read_weave_family(power, *n, &l),
+        _ => None,
+    };
     let fov = field_of_view_deg(focal, w, h, w.min(h));
     let half_tan = (fov.to_radians() * 0.5).tan();
     // The square the fit sees spans 2·d·tan(fov/2) at distance d.
@@ -90,17 +109,28 @@ pub fn flat_capture(
             let m = positive(m, "the millimetres per pixel")?;
             (m * photo.side as f64 / (2000.0 * half_tan), "mm-per-pixel")
         }
-        FlatScale::Unknown => (DEFAULT_DISTANCE_M, "default"),
+        FlatScale::Unknown => match lattice.filter(|_| found) {
+            Some(l) => lattice_distance(l.period_px, photo.side, half_tan),
+            None => (DEFAULT_DISTANCE_M, "default"),
+        },
     };
     let mm_per_pixel = 2000.0 * distance * half_tan / photo.side as f64;
     // A sample larger than the view, so the fabric fills the frame; the light's intensity
     // gives the same irradiance as the cylinder scene's flash at its 14 cm.
     let view_mm = 2000.0 * distance * half_tan * 1.5;
     let intensity = 0.025 * (distance / 0.14).powi(2);
+    // Placed by its yarn lattice, the capture's scale is unknown: the whole capture is scaled
+    // (flash offset with the distance), so the photo's angles stay a phone's at 25 cm and
+    // only the fabric's size changes. A distance the user gives is a real one.
+    let flash = if distance_from == "yarn lattice" {
+        FLASH_OFFSET_M * distance / DEFAULT_DISTANCE_M
+    } else {
+        FLASH_OFFSET_M
+    };
     let scene = Scene::from_json_str(&format!(
         r#"{{"camera": {{"position": [0, 0, {distance}], "target": [0, 0, 0], "up": [0, 1, 0],
              "fov_y_deg": {fov}, "width": {s}, "height": {s}}},
-            "light": {{"flash_offset": [{FLASH_OFFSET_M}, 0, 0], "intensity": {intensity}}},
+            "light": {{"flash_offset": [{flash}, 0, 0], "intensity": {intensity}}},
             "surface": {{"type": "plane", "center": [0, 0, 0], "normal": [0, 0, 1],
              "warp_direction": [0, 1, 0], "sample_size_mm": [{view_mm}, {view_mm}]}},
             "image": {{"exposure": 1.0, "clamp": 1.0, "encoding": "srgb"}}}}"#,
@@ -115,57 +145,46 @@ pub fn flat_capture(
         mm_per_pixel,
         field_of_view_deg: fov,
         scale_dependent: SCALE_DEPENDENT.to_vec(),
-        lattice_period_px: period,
+        yarn_lattice: lattice,
+        lattice_found: found,
+        weave_read: weave.as_ref().is_some_and(|w| w.is_read()),
+        weave,
     })
 }
 
-/// The strongest periods of the photo's centre crop along x and y: the peak of each axis's
-/// marginal power spectrum (Hann-windowed luminance, mean removed) between [`PERIOD_PX`].
-pub fn lattice_period_px(photo: &Photo) -> Option<[f64; 2]> {
-    let n = [512usize, 256]
-        .into_iter()
-        .find(|&n| n <= photo.side as usize)?;
-    let c0 = (photo.side as usize - n) / 2;
-    let hann = crate::fft::hann(n);
-    let mut img: Vec<f64> = (0..n * n)
-        .map(|k| luminance(photo.at((c0 + k % n) as u32, (c0 + k / n) as u32)) as f64)
-        .collect();
-    let mean = img.iter().sum::<f64>() / img.len() as f64;
-    for (k, v) in img.iter_mut().enumerate() {
-        *v = (*v - mean) * hann[k % n] * hann[k / n];
+impl FlatCapture {
+    /// The densities (warp, weft) the found yarn lattice reads at this capture's scale:
+    /// warps run along the image's y, so their pitch is the x period.
+    pub fn lattice_densities(&self) -> Option<[f64; 2]> {
+        let l = self.yarn_lattice.filter(|_| self.lattice_found)?;
+        Some(l.period_px.map(|p| MM_PER_INCH / (p * self.mm_per_pixel)))
     }
-    let power = crate::fft::power_spectrum_2d(&img, n);
-    let peak = |along_x: bool| -> Option<f64> {
-        let (k_lo, k_hi) = (
-            (n as f64 / PERIOD_PX.1).ceil() as usize,
-            (n as f64 / PERIOD_PX.0) as usize,
-        );
-        let bands: Vec<(usize, f64)> = (k_lo.max(1)..=k_hi.min(n / 2 - 1))
-            .map(|k| {
-                let e: f64 = (0..n)
-                    .map(|o| {
-                        if along_x {
-                            power[o * n + k]
-                        } else {
-                            power[k * n + o]
-                        }
-                    })
-                    .sum();
-                (k, e)
-            })
-            .collect();
-        let mut sorted: Vec<f64> = bands.iter().map(|b| b.1).collect();
-        sorted.sort_by(f64::total_cmp);
-        let median = sorted[sorted.len() / 2];
-        let total: f64 = sorted.iter().sum();
-        // A peak, not the largest of a flat (or empty) spectrum.
-        bands
-            .into_iter()
-            .max_by(|a, b| a.1.total_cmp(&b.1))
-            .filter(|&(_, e)| e > 4.0 * median && e > 1e-9 * total.max(1e-300) && total > 1e-20)
-            .map(|(k, _)| n as f64 / k as f64)
-    };
-    Some([peak(true)?, peak(false)?])
+
+    /// The weave family the spectrum reads, where it stands out.
+    pub fn weave_family(&self) -> Option<WeaveFamily> {
+        self.weave
+            .as_ref()
+            .filter(|_| self.weave_read)
+            .map(|w| w.family)
+    }
+}
+
+/// The distance for a photo of unknown scale whose yarn lattice was found: the default,
+/// unless it would put a density outside the model's range; then where the lattice reads
+/// [`NOMINAL_DENSITY`] (geometric mean of the two axes).
+fn lattice_distance(period_px: [f64; 2], side: u32, half_tan: f64) -> (f64, &'static str) {
+    let mm_per_px = |d: f64| 2000.0 * d * half_tan / side as f64;
+    let density = |p: f64, d: f64| MM_PER_INCH / (p * mm_per_px(d));
+    let in_range = period_px.iter().all(|&p| {
+        let v = density(p, DEFAULT_DISTANCE_M);
+        (DENSITY_RANGE.0..=DENSITY_RANGE.1).contains(&v)
+    });
+    if in_range {
+        return (DEFAULT_DISTANCE_M, "default");
+    }
+    let pitch = (period_px[0] * period_px[1]).sqrt();
+    let m = MM_PER_INCH / (NOMINAL_DENSITY * pitch);
+    (m * side as f64 / (2000.0 * half_tan), "yarn lattice")
 }
 
 #[cfg(test)]
@@ -200,8 +219,8 @@ mod tests {
     }
 
     #[test]
-    fn the_strongest_periods_are_found_and_reported() {
-        // Stripes 8 pixels apart along x, 12 along y.
+    fn a_found_lattice_out_of_the_models_range_sets_the_distance() {
+        // Yarns 8 pixels apart along x, 12 along y: at the default 25 cm, 5–7 yarns per inch.
         let side = 512u32;
         let rgb = (0..side * side)
             .map(|k| {
@@ -213,20 +232,28 @@ mod tests {
             })
             .collect();
         let p = Photo::from_linear(side, rgb);
-        let [px, py] = lattice_period_px(&p).unwrap();
-        assert!(
-            (px - 8.0).abs() < 0.2 && (py - 12.0).abs() < 0.3,
-            "{px} {py}"
-        );
         let c = flat_capture(&p, FlatScale::Unknown, None).unwrap();
-        assert_eq!(c.lattice_period_px, Some([px, py]));
+        let l = c.yarn_lattice.unwrap();
+        assert!(c.lattice_found);
+        assert!(
+            (l.period_px[0] - 8.0).abs() < 0.2 && (l.period_px[1] - 12.0).abs() < 0.3,
+            "{l:?}"
+        );
+        assert_eq!(c.distance_from, "yarn lattice");
+        let density = |p: f64| MM_PER_INCH / (p * c.mm_per_pixel);
+        let mean = (density(l.period_px[0]) * density(l.period_px[1])).sqrt();
+        assert!((mean / NOMINAL_DENSITY - 1.0).abs() < 1e-9, "{mean}");
+        // A distance the user gives wins.
+        let given = flat_capture(&p, FlatScale::Distance(0.25), None).unwrap();
+        assert_eq!((given.distance_from, given.distance_m), ("given", 0.25));
+        // A featureless photo has no lattice: the default distance.
+        let blank = Photo::from_linear(side, vec![[0.5; 3]; (side * side) as usize]);
+        let c = flat_capture(&blank, FlatScale::Unknown, None).unwrap();
+        assert!(!c.lattice_found);
         assert_eq!(
             (c.distance_from, c.distance_m),
             ("default", DEFAULT_DISTANCE_M)
         );
-        // A featureless photo has no period that stands out.
-        let blank = Photo::from_linear(side, vec![[0.5; 3]; (side * side) as usize]);
-        assert_eq!(lattice_period_px(&blank), None);
     }
 
     #[test]

@@ -36,6 +36,8 @@ pub mod spectrum;
 pub mod swaps;
 pub mod texture;
 pub mod uncertainty;
+pub mod weave_family;
+pub mod yarn_lattice;
 
 pub use error::FitError;
 pub use fit::{fit, FitOptions, FitResult};
