@@ -5,6 +5,7 @@
 #
 #   scripts/eval-weave.sh PHOTO_DIR [WORK_DIR] [EVERY]
 #   RESULT_INFO=.../Resultdata/ResultInfo.txt scripts/eval-weave.sh ...   (repeat sizes too)
+#   FABRICFIT=/path/to/fabricfit scripts/eval-weave.sh ...   (another binary; default: this build)
 #
 # PHOTO_DIR: the fetched repository's TestPicture/ (plainNNN.BMP, twillNNN.BMP, satinNNN.BMP).
 # Only odd NNN are used (the even ones are kept for an independent check); EVERY=k keeps
@@ -28,7 +29,7 @@ for family in plain twill satin; do
     [ $((n % 2)) -eq 1 ] || continue
     i=$((i + 1))
     [ $(((i - 1) % EVERY)) -eq 0 ] || continue
-    if target/release/fabricfit fit "$photo" --flat -o "$WORK" --json --quiet > "$WORK/$name.json" 2> "$WORK/$name.log"; then
+    if ${FABRICFIT:-target/release/fabricfit} fit "$photo" --flat -o "$WORK" --json --quiet > "$WORK/$name.json" 2> "$WORK/$name.log"; then
       python3 -c "
 import json, sys
 r = json.load(open('$WORK/$name.json'))

@@ -206,6 +206,10 @@ pub struct TrainArgs {
     /// Use only the first N samples of the training split (for quick comparisons).
     #[arg(long)]
     pub max_train: Option<usize>,
+    /// Start from these weights instead of a random initialisation (fine-tuning, e.g. the
+    /// flat capture's network from the default one).
+    #[arg(long, value_name = "WEIGHTS")]
+    pub init: Option<PathBuf>,
     /// Score weights on this dataset instead of training.
     #[arg(long, value_name = "DATASET_DIR", conflicts_with_all = ["dataset", "output", "resume"])]
     pub evaluate: Option<PathBuf>,

@@ -2,7 +2,7 @@
 //! render.png, compare.png, report.json), written whole or not at all.
 
 use crate::cli::{BudgetArg, FitArgs, Hold, MethodArg};
-use crate::commands::train::bundled_weights;
+use crate::commands::train::bundled_weights_for;
 use crate::io;
 use crate::results_dir;
 use crate::ui;
@@ -38,7 +38,9 @@ pub fn run(args: &FitArgs) -> Result<()> {
             Some(w) => {
                 Predictor::load(w).with_context(|| format!("FabricNet weights {}", w.display()))?
             }
-            None => bundled_weights()?,
+            None => bundled_weights_for(
+                args.flat || matches!(scene.surface, fabric_model::scene::Surface::Plane { .. }),
+            )?,
         })
     };
     let outputs = output_dirs(args)?;

@@ -16,6 +16,10 @@ use std::sync::Mutex;
 const BUNDLED_WEIGHTS: &[u8] = include_bytes!("../../assets/fabricnet/default.safetensors");
 const BUNDLED_META: &str = include_str!("../../assets/fabricnet/default.json");
 
+/// The flat capture's weights (assets/fabricnet/flat.*, `scripts/train-flat.sh`).
+const BUNDLED_FLAT_WEIGHTS: &[u8] = include_bytes!("../../assets/fabricnet/flat.safetensors");
+const BUNDLED_FLAT_META: &str = include_str!("../../assets/fabricnet/flat.json");
+
 pub fn bundled_weights() -> Result<Predictor> {
     Predictor::from_bytes(
         BUNDLED_WEIGHTS,
@@ -23,6 +27,20 @@ pub fn bundled_weights() -> Result<Predictor> {
         Path::new("the bundled FabricNet weights"),
     )
     .context("the bundled FabricNet weights")
+}
+
+/// The bundled weights for a capture: the flat network for a flat one (`--flat`, or a
+/// scene whose sample is a plane), the default (cylinder) one otherwise.
+pub fn bundled_weights_for(flat: bool) -> Result<Predictor> {
+    if !flat {
+        return bundled_weights();
+    }
+    Predictor::from_bytes(
+        BUNDLED_FLAT_WEIGHTS,
+        BUNDLED_FLAT_META,
+        Path::new("the bundled flat-capture FabricNet weights"),
+    )
+    .context("the bundled flat-capture FabricNet weights")
 }
 
 struct Progress {
@@ -139,6 +157,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         code_version: crate::code_version(),
         stop_after_steps: None,
         max_train: args.max_train,
+        init: args.init.clone(),
     };
     let obs = Progress {
         quiet: args.quiet,
@@ -232,5 +251,10 @@ mod tests {
         let p = super::bundled_weights().unwrap();
         assert_eq!(p.view_size(), p.meta.config.view_size);
         assert!(p.meta.dataset.scene.camera.width > 0);
+        let f = super::bundled_weights_for(true).unwrap();
+        assert!(matches!(
+            f.meta.dataset.scene.surface,
+            fabric_model::scene::Surface::Plane { .. }
+        ));
     }
 }

@@ -31,9 +31,12 @@ pub use crate::report::{
     Budget, CandidateReport, DraftReport, Plan, Quality, ReadLattice, Report, RotationInfo,
     StartInfo, Timings, TruthCheck, Verdict,
 };
-use crate::spectrum::{estimate_rotation, fit_densities, measure, patch_geometry, ModelPatch};
+use crate::spectrum::{
+    estimate_rotation_within, fit_densities, measure, patch_geometry, ModelPatch,
+};
 use crate::spectrum::{DensityEstimate, Marginals, PatchGeometry};
 use crate::uncertainty::{apply_holds, laplace, to_hold, Held, Uncertainty};
+use fabric_data::dataset::ViewSpec;
 use fabric_data::image_io::encode;
 use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS};
 use fabric_model::params::{PatternSpec, MAX_NOISE_LEVEL};
@@ -173,6 +176,10 @@ pub struct Renders {
     pub crop: fabric_model::Image,
 }
 
+/// The sample's turn is searched within this where the photo's yarn lattice was found on
+/// its axes (their band is ±4°).
+pub const LATTICE_ROTATION_LIMIT_DEG: f64 = 5.0;
+
 /// How far the spectrum may move densities that the photo's yarn lattice gave (×): well
 /// inside an octave, wide enough for the lattice's error on broad real peaks.
 pub const LATTICE_SPAN: (f64, f64) = (0.85, 1.0 / 0.85);
@@ -237,6 +244,48 @@ pub fn same_scene(a: &Scene, b: &Scene) -> bool {
         serde_json::to_value(&s).expect("scene serialises")
     };
     json_close(&norm(a), &norm(b))
+}
+
+/// Whether weights trained on `net` (its views cut from photos of `views.photo_size`) start
+/// a fit of a photo of `side` pixels under `scene`, and at what scale their crop is cut:
+/// photo pixels per training-photo pixel. The same scene (camera resolution aside) is cut
+/// as it was trained. Two flat captures seen straight down differ only in scale (distance
+/// and field of view), so the crop is cut where it covers the training crop's millimetres
+/// (docs/net.md, "The flat capture's network").
+pub fn net_crop_scale(net: &Scene, views: &ViewSpec, scene: &Scene, side: u32) -> Option<f64> {
+    if same_scene(net, scene) {
+        return Some(side as f64 / views.photo_size as f64);
+    }
+    if !(looks_straight_down(net) && looks_straight_down(scene)) {
+        return None;
+    }
+    let m_net =
+        crate::spectrum::centre_mm_per_px(&photo_scene(net, views.photo_size).prepare().ok()?)?;
+    let m_fit = crate::spectrum::centre_mm_per_px(&photo_scene(scene, side).prepare().ok()?)?;
+    Some(m_net / m_fit)
+}
+
+/// A plane seen along its normal (within 2°), the camera on the plane's axis: a flat capture.
+fn looks_straight_down(scene: &Scene) -> bool {
+    let Surface::Plane { center, normal, .. } = scene.surface else {
+        return false;
+    };
+    let c = &scene.camera;
+    let v: Vec<f64> = (0..3).map(|i| c.position[i] - c.target[i]).collect();
+    let n = normal;
+    let dot = v[0] * n[0] + v[1] * n[1] + v[2] * n[2];
+    let (lv, ln) = (
+        v.iter().map(|x| x * x).sum::<f64>().sqrt(),
+        n.iter().map(|x| x * x).sum::<f64>().sqrt(),
+    );
+    let off_axis = (0..3)
+        .map(|i| (c.target[i] - center[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    lv > 0.0
+        && ln > 0.0
+        && (dot / (lv * ln)).abs() > 2f64.to_radians().cos()
+        && off_axis < 1e-3 * lv
 }
 
 fn json_close(a: &serde_json::Value, b: &serde_json::Value) -> bool {
@@ -336,14 +385,29 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     let (fit_scene, rotation, marginals) = timed(
         &mut log,
         |t| &mut t.spectrum_s,
-        |_| sample_rotation(photo, &registered, opts.rotation_deg),
+        |_| {
+            // A lattice found on the photo's axes bounds the turn (`yarn_lattice.rs`).
+            let limit = if opts.lattice_densities.is_some() {
+                LATTICE_ROTATION_LIMIT_DEG
+            } else {
+                45.0
+            };
+            sample_rotation(photo, &registered, opts.rotation_deg, limit)
+        },
     )?;
-    let ps = fit_scene.prepare()?;
     let (mut starts, start_info) = timed(
         &mut log,
         |t| &mut t.start_s,
         |log| make_starts(photo, scene, opts, &plan, log),
     )?;
+    let mut fit_scene = fit_scene;
+    let vignette_sigma_px = timed(
+        &mut log,
+        |t| &mut t.start_s,
+        |_| flat_vignette(photo, &fit_scene, &starts[0].params, opts.seed),
+    )?;
+    fit_scene.image.vignette_sigma_px = fit_scene.image.vignette_sigma_px.or(vignette_sigma_px);
+    let ps = fit_scene.prepare()?;
 
     let objective = Objective::new(photo, &ps, plan.loss, &starts[0].params, opts.seed)?;
     if objective.mask_len() < 16 {
@@ -369,7 +433,9 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         |log| {
             let mut m = StartMeasures::new(photo, &ps, marginals, &opts.hold, from_net, log);
             if opts.lattice_densities.is_some() {
+                // The lattice measured the yarn pitch itself: no octave to choose.
                 m.wide = LATTICE_SPAN;
+                m.octaves = false;
             }
             m
         },
@@ -505,6 +571,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     })?;
     Ok(FitResult {
         report: Report {
+            vignette_sigma_px,
             photo_side: photo.side,
             budget: opts.budget,
             method: opts.method,
@@ -649,6 +716,7 @@ fn sample_rotation(
     photo: &Photo,
     registered: &Scene,
     given: Option<f64>,
+    limit_deg: f64,
 ) -> Result<(Scene, Option<RotationInfo>, Option<Marginals>)> {
     if let Some(deg) = given {
         let info = RotationInfo {
@@ -663,7 +731,7 @@ fn sample_rotation(
     let Some(m) = patch_geometry(&ps, 0.0).and_then(|g| photo_marginals(photo, &ps, &g)) else {
         return Ok((registered.clone(), None, None));
     };
-    let (deg, ratio) = estimate_rotation(&m);
+    let (deg, ratio) = estimate_rotation_within(&m, limit_deg);
     let applied = deg.abs() >= 0.5 && ratio > 1.5;
     // Unrotated, the spectrum stage measures the same patch of the same scene again.
     let (scene, m) = if applied {
@@ -684,6 +752,73 @@ fn photo_marginals(photo: &Photo, ps: &PreparedScene, g: &PatchGeometry) -> Opti
     measure(ps, g, &|x, y| luminance(photo.bilinear(x, y)) as f64)
 }
 
+/// Side of the views the vignetting is measured on: coarse enough to average the yarns away.
+const VIGNETTE_SIDE: u32 = 64;
+/// A fitted vignette is kept only where it explains this share of the log brightness
+/// ratio's variance between photo and render.
+const VIGNETTE_MIN_EXPLAINED: f64 = 0.05;
+
+/// Stage 3b: a flat capture's lens falloff, which a phone adds to the flash's (a pinhole
+/// renders only the flash's): the photo over the start's render, both area-averaged to 64²,
+/// as ln ratio = c − r²/(2σ²) by least squares in r² (r from the centre, photo pixels).
+/// `None` where the scene is no flat capture seen straight down or gives its own vignette,
+/// where the photo falls off no faster than the render, or where the fit explains under
+/// [`VIGNETTE_MIN_EXPLAINED`] of the ratio's variance.
+fn flat_vignette(
+    photo: &Photo,
+    scene: &Scene,
+    params: &FabricParams,
+    seed: u64,
+) -> Result<Option<f64>> {
+    if !looks_straight_down(scene) || scene.image.vignette_sigma_px.is_some() {
+        return Ok(None);
+    }
+    let ps = scene.prepare()?;
+    let n = VIGNETTE_SIDE.min(photo.side);
+    let st = RenderSettings {
+        width: n,
+        height: n,
+        ..RenderSettings::full(&ps, 4, seed ^ 0x716e)
+    };
+    let img = render(params, &ps, &st, None)?;
+    let s = photo.side as f64;
+    let ph = photo.area_resample([0.0, 0.0, s, s], n);
+    let px = s / n as f64;
+    let points: Vec<(f64, f64)> = (0..(n * n) as usize)
+        .filter(|&i| img.coverage[i] >= 1.0)
+        .filter_map(|i| {
+            let (a, b) = (luminance(ph[i]) as f64, luminance(img.rgb[i]) as f64);
+            (a > 0.0 && b > 0.0).then(|| {
+                let (x, y) = ((i % n as usize) as f64 + 0.5, (i / n as usize) as f64 + 0.5);
+                let r2 = ((x - 0.5 * n as f64).powi(2) + (y - 0.5 * n as f64).powi(2)) * px * px;
+                (r2, (a / b).ln())
+            })
+        })
+        .collect();
+    if points.len() < 64 {
+        return Ok(None);
+    }
+    let m = points.len() as f64;
+    let (mr, my) = points
+        .iter()
+        .fold((0.0, 0.0), |a, p| (a.0 + p.0 / m, a.1 + p.1 / m));
+    let (mut srr, mut sry, mut syy) = (0.0, 0.0, 0.0);
+    for &(r, y) in &points {
+        srr += (r - mr) * (r - mr);
+        sry += (r - mr) * (y - my);
+        syy += (y - my) * (y - my);
+    }
+    if srr <= 0.0 || syy <= 0.0 {
+        return Ok(None);
+    }
+    let slope = sry / srr;
+    let explained = sry * sry / (srr * syy);
+    if slope >= 0.0 || explained < VIGNETTE_MIN_EXPLAINED {
+        return Ok(None);
+    }
+    Ok(Some((-0.5 / slope).sqrt()))
+}
+
 /// Stage 3: where the refinement starts. FabricNet's candidates when its weights were
 /// trained for this scene, else every pattern at its defaults. A pattern or noise level the
 /// user gave replaces the candidates' own.
@@ -702,32 +837,59 @@ fn make_starts(
     };
     let mut note = None;
     let net = match opts.predictor {
-        Some(p) if same_scene(&p.meta.dataset.scene, scene) => Some(p),
-        Some(_) => {
-            let n = "the weights were trained for another scene: started from the spectrum and image statistics alone";
-            log.warn(n);
-            note = Some(n.to_string());
-            None
-        }
+        Some(p) => match net_crop_scale(
+            &p.meta.dataset.scene,
+            &p.meta.dataset.views,
+            scene,
+            photo.side,
+        ) {
+            Some(scale) => Some((p, scale)),
+            None => {
+                let n = "the weights were trained for another capture: started from the spectrum and image statistics alone";
+                log.warn(n);
+                note = Some(n.to_string());
+                None
+            }
+        },
         None => {
             note = Some("--no-net: started from the spectrum and image statistics alone".into());
             None
         }
     };
+    let in_family = |b: BuiltinPattern| {
+        opts.weave_family
+            .is_none_or(|f| crate::weave_family::WeaveFamily::of(b) == f)
+    };
     let mut starts: Vec<Start> = match net {
-        Some(p) => {
-            let (whole, crop) = photo.net_views(&p.meta.dataset.views, p.view_size() as u32);
-            p.candidates(&whole, &crop)?
+        Some((p, scale)) => {
+            let (whole, crop) = photo.net_views(&p.meta.dataset.views, p.view_size() as u32, scale);
+            let mut c: Vec<Start> = p
+                .candidates(&whole, &crop)?
                 .into_iter()
                 .map(|c| start(c.params, Some(c.probability)))
-                .collect()
+                .collect();
+            // The family the spectrum read stands over the network's pattern (the network
+            // keeps the order and the continuous estimate within it).
+            if opts.weave_family.is_some() && opts.pattern.is_none() {
+                let best = c[0].params.clone();
+                c.retain(|s| matches!(s.params.pattern, PatternSpec::Builtin(b) if in_family(b)));
+                if c.is_empty() {
+                    c = BuiltinPattern::ALL
+                        .into_iter()
+                        .filter(|&b| in_family(b))
+                        .map(|b| {
+                            let mut q = best.clone();
+                            q.pattern = PatternSpec::Builtin(b);
+                            start(q, None)
+                        })
+                        .collect();
+                }
+            }
+            c
         }
         None => BuiltinPattern::ALL
             .into_iter()
-            .filter(|&b| {
-                opts.weave_family
-                    .is_none_or(|f| crate::weave_family::WeaveFamily::of(b) == f)
-            })
+            .filter(|&b| in_family(b))
             .map(|b| start(FabricParams::defaults(PatternSpec::Builtin(b)), None))
             .collect(),
     };
@@ -781,6 +943,8 @@ struct StartMeasures {
     /// How far the spectrum may move a start's densities: FabricNet's are trusted to ×1.67,
     /// defaults are not (×0.4 to ×3.5).
     wide: (f64, f64),
+    /// Whether the 2-D lattice chooses among ×½, ×1 and ×2 per axis (`spectrum::fit_densities`).
+    octaves: bool,
 }
 
 impl StartMeasures {
@@ -828,6 +992,7 @@ impl StartMeasures {
             colours,
             held,
             wide,
+            octaves: true,
         }
     }
 
@@ -842,7 +1007,14 @@ impl StartMeasures {
     ) {
         if let Some((m, model)) = &self.spectrum {
             let t = Instant::now();
-            start.spectrum = fit_densities(&mut start.params, model, m, self.held, self.wide);
+            start.spectrum = fit_densities(
+                &mut start.params,
+                model,
+                m,
+                self.held,
+                self.wide,
+                self.octaves,
+            );
             log.timings.spectrum_s += t.elapsed().as_secs_f64();
             if start.spectrum.is_none() {
                 log.warn(format!(
@@ -2232,6 +2404,28 @@ mod tests {
         assert!(same_scene(&a, &b));
         b.light.intensity *= 1.01;
         assert!(!same_scene(&a, &b));
+    }
+    /// A flat network starts any flat capture seen straight down, its crop cut where it
+    /// covers the training crop's fabric; a cylinder's weights start only their own scene.
+    #[test]
+    fn a_flat_networks_crop_follows_the_captures_scale() {
+        let views = ViewSpec::default();
+        let plane =
+            Scene::from_json_str(include_str!("../../../assets/scenes/plane.json")).unwrap();
+        let cyl = Scene::default_cylinder();
+        let same = net_crop_scale(&cyl, &views, &cyl, 1536).unwrap();
+        assert!((same - 0.5).abs() < 1e-12);
+        assert!(net_crop_scale(&cyl, &views, &plane, 3072).is_none());
+        assert!(net_crop_scale(&plane, &views, &cyl, 3072).is_none());
+        // Twice as far: twice the millimetres per pixel, so half the photo pixels.
+        let mut far = plane.clone();
+        far.camera.position[2] *= 2.0;
+        let s = net_crop_scale(&plane, &views, &far, 3072).unwrap();
+        assert!((s - 0.5).abs() < 0.01, "{s}");
+        // A camera looking at the plane obliquely is no flat capture.
+        let mut oblique = plane.clone();
+        oblique.camera.position[0] = 0.05;
+        assert!(net_crop_scale(&plane, &views, &oblique, 3072).is_none());
     }
 
     #[test]

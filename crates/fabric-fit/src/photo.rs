@@ -184,12 +184,13 @@ impl Photo {
         out
     }
 
-    /// FabricNet's two views (linear RGB, CHW, `size`² each): the whole photo and its centre
-    /// at the scale of a `views.photo_size` photo, however large this photo is.
-    pub fn net_views(&self, views: &ViewSpec, size: u32) -> (Vec<f32>, Vec<f32>) {
+    /// FabricNet's two views (linear RGB, CHW, `size`² each): the whole photo, and its centre
+    /// over `views.crop.size × scale` photo pixels (`fit::net_crop_scale`: the training crop's
+    /// fabric, however large this photo is and however far its camera was).
+    pub fn net_views(&self, views: &ViewSpec, size: u32, scale: f64) -> (Vec<f32>, Vec<f32>) {
         let s = self.side as f64;
         let whole = self.area_resample([0.0, 0.0, s, s], size);
-        let half = 0.5 * views.crop.size as f64 * s / views.photo_size as f64;
+        let half = (0.5 * views.crop.size as f64 * scale).min(0.5 * s);
         let c = 0.5 * s;
         let crop = self.area_resample([c - half, c - half, c + half, c + half], size);
         (to_chw(&whole), to_chw(&crop))

@@ -212,6 +212,10 @@ pub struct Report {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub registration_again: Option<Registration>,
     pub rotation: Option<RotationInfo>,
+    /// The lens falloff fitted to a flat capture (stage 3b; docs/fit.md §3, "Vignetting of
+    /// a flat photo"): the Gaussian σ in photo pixels written to `scene.json`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vignette_sigma_px: Option<f64>,
     pub start: StartInfo,
     pub candidates: Vec<CandidateReport>,
     /// The draft read from the photo and whether it entered the fit (docs/fit.md §5c).

@@ -327,6 +327,13 @@ pub fn match_axis(
 /// which the spectrum's strongest peaks line up in rows and columns, as a lattice aligned with
 /// the axes does. Returns (angle, score at that angle / score at 0).
 pub fn estimate_rotation(m: &Marginals) -> (f64, f64) {
+    estimate_rotation_within(m, 45.0)
+}
+
+/// [`estimate_rotation`] searched within ±`limit_deg` only: where the photo's yarn lattice
+/// was found on its axes (`yarn_lattice.rs`, ±4°), a plain weave's checkerboard must not
+/// turn it by 45°.
+pub fn estimate_rotation_within(m: &Marginals, limit_deg: f64) -> (f64, f64) {
     let n = m.n as i64;
     let at = |kx: i64, ky: i64| m.power[(ky.rem_euclid(n) * n + kx.rem_euclid(n)) as usize];
     let mut pk: Vec<(f64, f64, f64)> = Vec::new();
@@ -367,8 +374,9 @@ pub fn estimate_rotation(m: &Marginals) -> (f64, f64) {
     };
     let s0 = score(0.0).max(1e-300);
     let mut best = (0.0, s0);
-    let mut deg = -44.75;
-    while deg <= 45.0 {
+    let limit = limit_deg.clamp(0.25, 45.0);
+    let mut deg = -limit + 0.25;
+    while deg <= limit {
         let s = score(deg);
         if s > best.1 {
             best = (deg, s);
@@ -566,6 +574,7 @@ pub fn fit_densities(
     photo: &Marginals,
     held: [bool; 2],
     wide: (f64, f64),
+    octaves: bool,
 ) -> Option<DensityEstimate> {
     let valid =
         |d: f64| d.is_finite() && (MEASURABLE_DENSITY.0..=MEASURABLE_DENSITY.1).contains(&d);
@@ -587,7 +596,9 @@ pub fn fit_densities(
     if let Some(e) = &est {
         apply(p, e);
     }
-    *p = octave_check(p, patch, photo, held, &valid);
+    if octaves {
+        *p = octave_check(p, patch, photo, held, &valid);
+    }
     for _ in 0..2 {
         if let Some(e) = estimate_densities(p, patch, photo, (0.9, 1.1)) {
             apply(p, &e);

@@ -47,6 +47,9 @@ pub struct TrainOptions {
     pub stop_after_steps: Option<usize>,
     /// Train on only the first N samples of the training split (quick comparisons).
     pub max_train: Option<usize>,
+    /// Start from these weights (same architecture) instead of a random initialisation:
+    /// a network for another capture fine-tuned from the default one.
+    pub init: Option<PathBuf>,
 }
 
 /// Progress of one step, for a progress bar.
@@ -80,6 +83,8 @@ struct RunKey {
     augment: bool,
     config: NetConfig,
     max_train: Option<usize>,
+    #[serde(default)]
+    init: Option<String>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -226,6 +231,9 @@ pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
             }
         }
     }
+    if let Some(init) = &opts.init {
+        fill_varmap(&vm, &load_tensors(init)?, init)?;
+    }
     let mut opt = AdamW::new(
         vm.data().lock().expect("varmap lock").clone(),
         AdamWConfig {
@@ -244,6 +252,7 @@ pub fn train(opts: &TrainOptions, obs: &dyn Observer) -> Result<WeightsMeta> {
         augment: opts.augment,
         config: opts.config.clone(),
         max_train: opts.max_train,
+        init: opts.init.as_ref().map(|p| p.display().to_string()),
     };
     let (state_w, state_j) = state_paths(&opts.output);
     let mut state = TrainState {

@@ -52,6 +52,7 @@ fn options(ds: &Path, out: &Path, epochs: usize) -> TrainOptions {
         code_version: "test".into(),
         stop_after_steps: None,
         max_train: None,
+        init: None,
     }
 }
 
