@@ -33,8 +33,17 @@ for family in plain twill satin; do
       python3 -c "
 import json, sys
 r = json.load(open('$WORK/$name.json'))
-fam = r['pattern'].split('-')[0]
 p = json.load(open('$WORK/$name.fit/params.json'))['pattern']
+def draft_family(d):
+    # A regular draft: each row the one below it shifted by the same step.
+    h, w = len(d), len(d[0])
+    if (h, w) == (2, 2):
+        return 'plain'
+    for step in range(w):
+        if all(d[(k + 1) % h] == d[k][-step:] + d[k][:-step] if step else d[(k + 1) % h] == d[k] for k in range(h)):
+            return 'twill' if step in (1, w - 1) else 'satin'
+    return 'other'
+fam = draft_family(p['draft']) if isinstance(p, dict) else r['pattern'].split('-')[0]
 size = {'plain': [2, 2], 'twill': [4, 4], 'twill-90': [4, 4], 'satin': [5, 5], 'satin-90': [5, 5]}
 rep = [len(p['draft'][0]), len(p['draft'])] if isinstance(p, dict) else size[p]
 label = None

@@ -243,6 +243,7 @@ fn fit_one(
         noise_level,
         lattice_densities: flat.as_ref().and_then(|f| f.lattice_densities()),
         weave_family: flat.as_ref().and_then(|f| f.weave_family()),
+        weave_draft: flat.as_ref().and_then(|f| f.weave_draft()),
         truth: given.truth,
         progress: Some(&on_progress),
     };

@@ -151,6 +151,10 @@ pub struct FitOptions<'a> {
     /// The weave family the photo's spectrum reads with no model (`weave_family.rs`, a
     /// flat photo's): without FabricNet, only that family's built-ins start.
     pub weave_family: Option<crate::weave_family::WeaveFamily>,
+    /// The draft the photo's spectrum reads where its repeat is none of the built-ins
+    /// (`FlatCapture::weave_draft`): it and its complement start beside the family's
+    /// built-ins, the first of them kept, and the loss chooses.
+    pub weave_draft: Option<Vec<Vec<u8>>>,
     /// The true parameters of a synthetic photo: the report then judges the objective and
     /// the search at them ([`check_truth`]).
     pub truth: Option<&'a FabricParams>,
@@ -909,6 +913,19 @@ fn make_starts(
     if let Some(q) = opts.noise_level {
         for s in starts.iter_mut() {
             s.params.noise_level = q;
+        }
+    }
+    if let (Some(d), None) = (&opts.weave_draft, &opts.pattern) {
+        // Second and third, so that keeping two candidates keeps the best built-in and the
+        // read draft.
+        let complement: Vec<Vec<u8>> = d
+            .iter()
+            .map(|r| r.iter().map(|b| 1 - b).collect())
+            .collect();
+        for (k, draft) in [d.clone(), complement].into_iter().enumerate() {
+            let mut q = starts[0].params.clone();
+            q.pattern = PatternSpec::Draft(draft);
+            starts.insert((1 + k).min(starts.len()), start(q, None));
         }
     }
     if let Some([warp, weft]) = opts.lattice_densities {

@@ -160,6 +160,18 @@ impl FlatCapture {
         Some(l.period_px.map(|p| MM_PER_INCH / (p * self.mm_per_pixel)))
     }
 
+    /// The draft the spectrum reads, where its family is read and its repeat is none of the
+    /// family's built-ins (a 3- or 8-end twill, a 7- or 8-end satin).
+    pub fn weave_draft(&self) -> Option<Vec<Vec<u8>>> {
+        let w = self.weave.as_ref().filter(|_| self.weave_read)?;
+        let builtin = match w.family {
+            WeaveFamily::Plain => 2,
+            WeaveFamily::Twill => 4,
+            WeaveFamily::Satin => 5,
+        };
+        (w.repeat != builtin).then(|| w.draft.clone())
+    }
+
     /// The weave family the spectrum reads, where it stands out.
     pub fn weave_family(&self) -> Option<WeaveFamily> {
         self.weave

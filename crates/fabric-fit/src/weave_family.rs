@@ -60,6 +60,10 @@ pub struct WeaveReading {
     pub family: WeaveFamily,
     /// The best draft's repeat (yarns).
     pub repeat: usize,
+    /// The best draft in the model's frame (rows = wefts, the first at the bottom of the
+    /// image as the fabric's t runs up it; 1 = warp on top). Which yarn is on top is not in
+    /// the spectrum: its complement is as likely.
+    pub draft: Vec<Vec<u8>>,
     /// Each family's best correlation, plain, twill, satin.
     pub correlation: [f64; 3],
 }
@@ -215,6 +219,7 @@ pub fn read_weave_family(power: &[f64], n: usize, lattice: &YarnLattice) -> Opti
         return None;
     }
     let mut best: [(f64, usize); 3] = [(f64::NEG_INFINITY, 0); 3];
+    let mut best_draft: [Vec<Vec<u8>>; 3] = Default::default();
     for c in candidates() {
         let r = c.draft.len();
         let d = draft_power(&c.draft);
@@ -236,6 +241,7 @@ pub fn read_weave_family(power: &[f64], n: usize, lattice: &YarnLattice) -> Opti
             .unwrap();
         if corr > best[k].0 {
             best[k] = (corr, r);
+            best_draft[k] = c.draft.clone();
         }
     }
     let (k, &(_, repeat)) = best
@@ -245,6 +251,8 @@ pub fn read_weave_family(power: &[f64], n: usize, lattice: &YarnLattice) -> Opti
     Some(WeaveReading {
         family: WeaveFamily::ALL[k],
         repeat,
+        // The candidates' rows run down the image; the fabric's t runs up it.
+        draft: best_draft[k].iter().rev().cloned().collect(),
         correlation: best.map(|b| if b.0.is_finite() { b.0 } else { 0.0 }),
     })
 }
@@ -289,7 +297,7 @@ fn correlation(pairs: impl Iterator<Item = (f64, f64)>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::yarn_lattice::tests::flat_render;
+    use crate::yarn_lattice::tests::{flat_render, flat_render_draft};
     use crate::yarn_lattice::{welch_of, yarn_lattice};
 
     /// Renders of every built-in weave at two lattices: the family read is the weave's.
@@ -308,6 +316,38 @@ mod tests {
                 );
                 assert!(r.is_read(), "{pattern:?} {period:?}: {r:?}");
             }
+        }
+    }
+
+    /// A 3-end twill and a 7-end satin, beyond the built-ins: the draft read is the weave's
+    /// (up to a shift, or its complement: which yarn is on top is not in the spectrum).
+    #[test]
+    fn drafts_beyond_the_builtins_are_read_in_the_models_frame() {
+        use fabric_model::pattern::same_up_to_shift;
+        let twill3 = vec![vec![1, 1, 0], vec![0, 1, 1], vec![1, 0, 1]];
+        let satin7: Vec<Vec<u8>> = (0..7)
+            .map(|y| {
+                (0..7)
+                    .map(|x| u8::from((x + 49 - 3 * y) % 7 == 0))
+                    .collect()
+            })
+            .collect();
+        for (truth, family) in [(twill3, WeaveFamily::Twill), (satin7, WeaveFamily::Satin)] {
+            let photo = flat_render_draft(&truth, [8.0, 10.0]);
+            let lattice = yarn_lattice(&photo).unwrap();
+            let (power, n) = welch_of(&photo);
+            let r = read_weave_family(&power, n, &lattice).unwrap();
+            let complement: Vec<Vec<u8>> = r
+                .draft
+                .iter()
+                .map(|row| row.iter().map(|b| 1 - b).collect())
+                .collect();
+            assert_eq!(r.family, family, "{r:?}");
+            assert!(
+                same_up_to_shift(&r.draft, &truth) || same_up_to_shift(&complement, &truth),
+                "{:?} against {truth:?}",
+                r.draft
+            );
         }
     }
 

@@ -169,6 +169,15 @@ pub(crate) mod tests {
 
     /// A flat fabric rendered straight from above, its yarns `period` pixels apart.
     pub(crate) fn flat_render(pattern: BuiltinPattern, period: [f64; 2]) -> Photo {
+        render_flat(PatternSpec::Builtin(pattern), period)
+    }
+
+    /// [`flat_render`] of any draft (rows = wefts, 1 = warp on top).
+    pub(crate) fn flat_render_draft(draft: &[Vec<u8>], period: [f64; 2]) -> Photo {
+        render_flat(PatternSpec::Draft(draft.to_vec()), period)
+    }
+
+    fn render_flat(pattern: PatternSpec, period: [f64; 2]) -> Photo {
         let side = 384u32;
         let mm_per_px = 0.05;
         let distance = 0.1;
@@ -185,7 +194,7 @@ pub(crate) mod tests {
                 "image": {{"exposure": 1.0, "clamp": 1.0, "encoding": "linear"}}}}"#
         ))
         .unwrap();
-        let mut p = FabricParams::defaults(PatternSpec::Builtin(pattern));
+        let mut p = FabricParams::defaults(pattern);
         // Yarns per inch that put `period` pixels between yarns at this scale.
         p.warp.density = 25.4 / (period[0] * mm_per_px);
         p.weft.density = 25.4 / (period[1] * mm_per_px);
