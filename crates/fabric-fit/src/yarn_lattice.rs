@@ -13,7 +13,8 @@
 //! The estimate: the photo's square cut into half-overlapping tiles (Welch averaging: real
 //! yarn peaks are broad and one tile's periodogram is noisy), each Hann-windowed and mean
 //! removed; per axis, the energy of a narrow band around the axis (±4°, so a slightly turned
-//! photo keeps its peak in the band); a frequency's prominence is its band energy over the
+//! photo keeps its peak in the band; at least one bin either side, and no more: at low
+//! frequencies two bins reach a satin's off-axis peaks); a frequency's prominence is its band energy over the
 //! median of its neighbourhood (×1/1.6 … ×1.6 around it, the peak itself left out), which
 //! removes the 1/f shading of real photos; the most prominent frequency, refined by a
 //! parabola through the log energies, is the pitch. Prominences below
@@ -103,7 +104,7 @@ fn welch_power(img: &[f64], side: usize, n: usize) -> Vec<f64> {
 /// prominence).
 fn axis_pitch(power: &[f64], n: usize, along_x: bool) -> (f64, f64) {
     let band = |k: usize| -> f64 {
-        let w = ((k as f64 * AXIS_BAND_DEG.to_radians().tan()).ceil() as usize).max(2);
+        let w = ((k as f64 * AXIS_BAND_DEG.to_radians().tan()).ceil() as usize).max(1);
         (0..=2 * w)
             .map(|o| (o + n - w) % n)
             .map(|o| {
