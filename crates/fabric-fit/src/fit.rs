@@ -802,16 +802,7 @@ fn flat_vignette(
     if points.len() < 64 {
         return Ok(None);
     }
-    let m = points.len() as f64;
-    let (mr, my) = points
-        .iter()
-        .fold((0.0, 0.0), |a, p| (a.0 + p.0 / m, a.1 + p.1 / m));
-    let (mut srr, mut sry, mut syy) = (0.0, 0.0, 0.0);
-    for &(r, y) in &points {
-        srr += (r - mr) * (r - mr);
-        sry += (r - mr) * (y - my);
-        syy += (y - my) * (y - my);
-    }
+    let (srr, sry, syy) = crate::metrics::centred_moments(&points);
     if srr <= 0.0 || syy <= 0.0 {
         return Ok(None);
     }

@@ -10,6 +10,22 @@ use crate::texture::Bands;
 const C1: f64 = 0.01 * 0.01;
 const C2: f64 = 0.03 * 0.03;
 
+/// Sums of centred squares and products of (a, b) pairs: Σ(a−ā)², Σ(a−ā)(b−b̄), Σ(b−b̄)²
+/// (a correlation, a least-squares slope and its explained share).
+pub fn centred_moments(pairs: &[(f64, f64)]) -> (f64, f64, f64) {
+    let n = pairs.len() as f64;
+    let (ma, mb) = pairs
+        .iter()
+        .fold((0.0, 0.0), |s, p| (s.0 + p.0 / n, s.1 + p.1 / n));
+    let (mut saa, mut sab, mut sbb) = (0.0, 0.0, 0.0);
+    for &(a, b) in pairs {
+        saa += (a - ma) * (a - ma);
+        sab += (a - ma) * (b - mb);
+        sbb += (b - mb) * (b - mb);
+    }
+    (saa, sab, sbb)
+}
+
 /// Mean SSIM of two w×h images with an 11×11 Gaussian window (σ = 1.5), averaged over the
 /// pixels where `mask` is true (all pixels when `None`).
 pub fn ssim(a: &[f64], b: &[f64], w: usize, h: usize, mask: Option<&[bool]>) -> f64 {

@@ -277,16 +277,7 @@ fn add_blob(raster: &mut [f64], size: [usize; 2], half: [i64; 2], centre: [f64; 
 /// Pearson's correlation of (a, b) pairs; 0 where either is constant.
 fn correlation(pairs: impl Iterator<Item = (f64, f64)>) -> f64 {
     let v: Vec<(f64, f64)> = pairs.collect();
-    let n = v.len() as f64;
-    let (ma, mb) = v
-        .iter()
-        .fold((0.0, 0.0), |s, p| (s.0 + p.0 / n, s.1 + p.1 / n));
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for &(a, b) in &v {
-        sab += (a - ma) * (b - mb);
-        saa += (a - ma) * (a - ma);
-        sbb += (b - mb) * (b - mb);
-    }
+    let (saa, sab, sbb) = crate::metrics::centred_moments(&v);
     if saa <= 0.0 || sbb <= 0.0 {
         0.0
     } else {
