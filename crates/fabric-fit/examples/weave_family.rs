@@ -18,7 +18,10 @@ fn main() {
                 continue;
             }
         };
-        let spectrum = welch_of(&photo);
+        let Some(spectrum) = welch_of(&photo) else {
+            eprintln!("{arg}: under 64 pixels");
+            continue;
+        };
         let lattice = lattice_of(&spectrum);
         let reading = read_weave_family(&spectrum.0, spectrum.1, &lattice);
         let line = serde_json::json!({

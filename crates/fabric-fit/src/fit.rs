@@ -865,13 +865,12 @@ fn make_starts(
                 .collect();
             // The family the spectrum read stands over the network's pattern (the network
             // keeps the order and the continuous estimate within it).
-            if opts.weave_family.is_some() && opts.pattern.is_none() {
+            if let (Some(f), None) = (opts.weave_family, &opts.pattern) {
                 let best = c[0].params.clone();
                 c.retain(|s| matches!(s.params.pattern, PatternSpec::Builtin(b) if in_family(b)));
                 if c.is_empty() {
-                    c = BuiltinPattern::ALL
-                        .into_iter()
-                        .filter(|&b| in_family(b))
+                    c = f
+                        .builtins()
                         .map(|b| {
                             let mut q = best.clone();
                             q.pattern = PatternSpec::Builtin(b);

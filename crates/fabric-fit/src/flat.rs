@@ -13,6 +13,7 @@ use crate::exif::field_of_view_deg;
 use crate::photo::Photo;
 use crate::weave_family::{read_weave_family, WeaveFamily, WeaveReading};
 use crate::yarn_lattice::{lattice_of, welch_of, YarnLattice};
+use fabric_model::params::PatternSpec;
 use fabric_model::yarn::MM_PER_INCH;
 use fabric_model::Scene;
 use serde::Serialize;
@@ -27,8 +28,14 @@ pub const FLASH_OFFSET_M: f64 = 0.01;
 /// densities outside the model's range (Table 2's 45–335 yarns/inch), the camera is placed
 /// where the lattice reads this many yarns per inch (the range's geometric middle).
 pub const NOMINAL_DENSITY: f64 = 123.0;
-/// The model's densities (Table 2), yarns per inch.
-const DENSITY_RANGE: (f64, f64) = (45.0, 335.0);
+/// The model's densities (Table 2's range, yarns per inch: the density targets' span).
+fn density_range() -> (f64, f64) {
+    use fabric_model::param_table::{index_of, Quantity, System, CONTINUOUS};
+    let t = CONTINUOUS[index_of(System::Warp, Quantity::Density)]
+        .target
+        .expect("the density is a network target");
+    (t.lo, t.hi)
+}
 
 /// The numbers that scale with the assumed distance.
 pub const SCALE_DEPENDENT: [&str; 2] = ["warp.density", "weft.density"];
@@ -93,11 +100,11 @@ pub fn flat_capture(
         (None, None) => (DEFAULT_FOCAL_35MM, "default"),
     };
     let (w, h) = photo.original_size;
-    let spectrum = (photo.side >= 64).then(|| welch_of(photo));
+    let spectrum = welch_of(photo);
     let lattice = spectrum.as_ref().map(lattice_of);
-    let found = lattice.is_some_and(|l| l.found());
-    let weave = match (&spectrum, lattice.filter(|_| found)) {
-        (Some((power, n)), Some(l)) => read_weave_family(power, *n, &l),
+    let found_lattice = lattice.filter(|l| l.found());
+    let weave = match (&spectrum, &found_lattice) {
+        (Some((power, n)), Some(l)) => read_weave_family(power, *n, l),
         _ => None,
     };
     let fov = field_of_view_deg(focal, w, h, w.min(h));
@@ -109,7 +116,7 @@ pub fn flat_capture(
             let m = positive(m, "the millimetres per pixel")?;
             (m * photo.side as f64 / (2000.0 * half_tan), "mm-per-pixel")
         }
-        FlatScale::Unknown => match lattice.filter(|_| found) {
+        FlatScale::Unknown => match found_lattice {
             Some(l) => lattice_distance(l.period_px, photo.side, half_tan),
             None => (DEFAULT_DISTANCE_M, "default"),
         },
@@ -146,7 +153,7 @@ pub fn flat_capture(
         field_of_view_deg: fov,
         scale_dependent: SCALE_DEPENDENT.to_vec(),
         yarn_lattice: lattice,
-        lattice_found: found,
+        lattice_found: found_lattice.is_some(),
         weave_read: weave.as_ref().is_some_and(|w| w.is_read()),
         weave,
     })
@@ -164,12 +171,12 @@ impl FlatCapture {
     /// family's built-ins (a 3- or 8-end twill, a 7- or 8-end satin).
     pub fn weave_draft(&self) -> Option<Vec<Vec<u8>>> {
         let w = self.weave.as_ref().filter(|_| self.weave_read)?;
-        let builtin = match w.family {
-            WeaveFamily::Plain => 2,
-            WeaveFamily::Twill => 4,
-            WeaveFamily::Satin => 5,
-        };
-        (w.repeat != builtin).then(|| w.draft.clone())
+        let built_in = w.family.builtins().any(|b| {
+            PatternSpec::Builtin(b)
+                .compile()
+                .is_ok_and(|p| p.warps() == w.repeat)
+        });
+        (!built_in).then(|| w.draft.clone())
     }
 
     /// The weave family the spectrum reads, where it stands out.
@@ -187,10 +194,10 @@ impl FlatCapture {
 fn lattice_distance(period_px: [f64; 2], side: u32, half_tan: f64) -> (f64, &'static str) {
     let mm_per_px = |d: f64| 2000.0 * d * half_tan / side as f64;
     let density = |p: f64, d: f64| MM_PER_INCH / (p * mm_per_px(d));
-    let in_range = period_px.iter().all(|&p| {
-        let v = density(p, DEFAULT_DISTANCE_M);
-        (DENSITY_RANGE.0..=DENSITY_RANGE.1).contains(&v)
-    });
+    let (lo, hi) = density_range();
+    let in_range = period_px
+        .iter()
+        .all(|&p| (lo..=hi).contains(&density(p, DEFAULT_DISTANCE_M)));
     if in_range {
         return (DEFAULT_DISTANCE_M, "default");
     }

@@ -38,6 +38,13 @@ impl WeaveFamily {
         }
     }
 
+    /// The built-in patterns of this family.
+    pub fn builtins(self) -> impl Iterator<Item = BuiltinPattern> {
+        BuiltinPattern::ALL
+            .into_iter()
+            .filter(move |&b| WeaveFamily::of(b) == self)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             WeaveFamily::Plain => "plain",
@@ -298,7 +305,7 @@ mod tests {
             for period in [[9.0, 13.0], [12.0, 7.0]] {
                 let photo = flat_render(pattern, period);
                 let lattice = yarn_lattice(&photo).unwrap();
-                let (power, n) = welch_of(&photo);
+                let (power, n) = welch_of(&photo).unwrap();
                 let r = read_weave_family(&power, n, &lattice).unwrap();
                 assert_eq!(
                     r.family,
@@ -326,7 +333,7 @@ mod tests {
         for (truth, family) in [(twill3, WeaveFamily::Twill), (satin7, WeaveFamily::Satin)] {
             let photo = flat_render_draft(&truth, [8.0, 10.0]);
             let lattice = yarn_lattice(&photo).unwrap();
-            let (power, n) = welch_of(&photo);
+            let (power, n) = welch_of(&photo).unwrap();
             let r = read_weave_family(&power, n, &lattice).unwrap();
             let complement: Vec<Vec<u8>> = r
                 .draft

@@ -10,12 +10,12 @@
 //! yarn pitch along x is the first on-axis peak, not the strongest peak of the marginal
 //! spectrum (that is as often the repeat or a harmonic, docs/results.md).
 //!
-//! The estimate: the photo's square cut into half-overlapping tiles (Welch averaging: real
-//! yarn peaks are broad and one tile's periodogram is noisy), each Hann-windowed and mean
-//! removed; per axis, the energy of a narrow band around the axis (±4°, so a slightly turned
-//! photo keeps its peak in the band; at least one bin either side, and no more: at low
-//! frequencies two bins reach a satin's off-axis peaks); a frequency's prominence is its band energy over the
-//! median of its neighbourhood (×1/1.6 … ×1.6 around it, the peak itself left out), which
+//! The estimate: the photo's square cut into tiles at quarter-tile steps (Welch averaging:
+//! real yarn peaks are broad and one tile's periodogram is noisy), each Hann-windowed and
+//! mean removed; per axis, the energy of a narrow band around the axis (±4°, so a slightly
+//! turned photo keeps its peak in the band; at least one bin either side, and no more: at
+//! low frequencies two bins reach a satin's off-axis peaks); a frequency's prominence is its
+//! band energy over the median of its neighbourhood (×1/1.6 … ×1.6 around it, the peak itself left out), which
 //! removes the 1/f shading of real photos; the most prominent frequency, refined by a
 //! parabola through the log energies, is the pitch. Prominences below
 //! [`MIN_PROMINENCE`] are no lattice.
@@ -53,7 +53,7 @@ impl YarnLattice {
 
 /// The yarn lattice of `photo` (its whole square), or `None` for a photo under 64 pixels.
 pub fn yarn_lattice(photo: &Photo) -> Option<YarnLattice> {
-    (photo.side >= 64).then(|| lattice_of(&welch_of(photo)))
+    welch_of(photo).map(|s| lattice_of(&s))
 }
 
 /// The yarn lattice of a mean power spectrum from [`welch_of`].
@@ -66,17 +66,21 @@ pub fn lattice_of((power, n): &(Vec<f64>, usize)) -> YarnLattice {
     }
 }
 
-/// The photo's mean luminance power spectrum over half-overlapping tiles, and the tiles'
-/// side n (256, or 512 for photos of 1024 pixels and more; at most half the photo's side).
-pub fn welch_of(photo: &Photo) -> (Vec<f64>, usize) {
+/// The photo's mean luminance power spectrum over tiles at quarter-tile steps, and the
+/// tiles' side n (256, or 512 for photos of 1024 pixels and more; at most half the photo's
+/// side); `None` for a photo under 64 pixels.
+pub fn welch_of(photo: &Photo) -> Option<(Vec<f64>, usize)> {
     let side = photo.side as usize;
+    if side < 64 {
+        return None;
+    }
     let n = if side >= 1024 { 512 } else { 256 };
-    let n = n.min(side.next_power_of_two() / 2).max(32);
+    let n = n.min(side.next_power_of_two() / 2);
     let lum: Vec<f64> = photo.rgb.iter().map(|p| luminance(*p) as f64).collect();
-    (welch_power(&lum, side, n), n)
+    Some((welch_power(&lum, side, n), n))
 }
 
-/// The mean periodogram of the half-overlapping n² tiles of a side² image (row-major),
+/// The mean periodogram of the n² tiles at quarter-tile steps of a side² image (row-major),
 /// each mean-free and Hann-windowed; bin (kx, ky) at `ky * n + kx`.
 fn welch_power(img: &[f64], side: usize, n: usize) -> Vec<f64> {
     let hann = crate::fft::hann(n);
