@@ -211,7 +211,7 @@ impl<'a> DraftReader<'a> {
         let cells = CellView::new(&view, &lattice, (&warp_top, &weft_top));
         let (density_scale, phase) = match depth {
             Depth::Full => refine_lattice(&cells),
-            Depth::Scan => most_decisive(&cells, phase_grid([1.0; 2], [0.0; 2], 0.25, 2)),
+            Depth::Scan => scan_lattice(&cells),
         };
         let phase = phase.map(|v| v - v.round());
         let votes = cells.votes(density_scale, phase);
@@ -583,6 +583,27 @@ fn refine_lattice(cells: &CellView) -> ([f64; 2], [f64; 2]) {
         }
     }
     best(phase_grid(scale, phase, 0.03, 2))
+}
+
+/// A scan's lattice: the phase on a quarter-cell grid, then each axis's scale within
+/// ±0.6 % (a lattice from the repeat's comb is that close; over the 256² pixels a scan
+/// reads, 0.4 % drifts a 2.6-pixel yarn by 0.4 of a cell, and its votes no longer decide).
+fn scan_lattice(cells: &CellView) -> ([f64; 2], [f64; 2]) {
+    let (mut scale, mut phase) = most_decisive(cells, phase_grid([1.0; 2], [0.0; 2], 0.25, 2));
+    for axis in 0..2 {
+        let grid: Vec<([f64; 2], [f64; 2])> = around(1.0, 0.002, 3)
+            .flat_map(|sc| {
+                around(phase[axis], 0.1, 2).map(move |ph| {
+                    let (mut s2, mut p2) = (scale, phase);
+                    s2[axis] = sc;
+                    p2[axis] = ph;
+                    (s2, p2)
+                })
+            })
+            .collect();
+        (scale, phase) = most_decisive(cells, grid);
+    }
+    (scale, phase)
 }
 
 /// The repeat that explains the votes best (module doc, step 3), as a valid smallest-repeat

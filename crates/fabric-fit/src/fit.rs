@@ -1820,6 +1820,79 @@ fn read_at_other_lattices(
     Ok(out)
 }
 
+/// Lattices of the repeat's comb read in full after their scan ([`read_at_comb_lattices`]).
+const COMB_LATTICES_READ: usize = 3;
+
+/// A fitted density within this of a multiple of the repeat's comb lies on it (the comb is
+/// within 0.4 % of the truth on the random drafts of docs/results.md).
+const COMB_TOLERANCE: f64 = 0.02;
+
+/// Stage 7b, where the fitted lattice does not confirm the chosen pattern: the draft read at
+/// the lattices of the photo's repeat comb ([`crate::repeat_comb`]). The comb gives the
+/// repeat's period along each axis and no pattern; a draft W × H has its yarns at W and H
+/// times the comb's frequencies, so every W × H up to [`MAX_READ_DRAFT`] is scanned (a
+/// reading stands where its smallest repeat is W × H itself: a smaller one would repeat
+/// more often than the photo does). Every such lattice is commensurate with the photo's
+/// repeat, so every reading is consistent; but at a wrong one each cell mixes parts of two
+/// crossings and the votes are weaker, so the [`COMB_LATTICES_READ`] of highest
+/// [`crate::draft::DraftReading::quality`] are read in full for the caller to refine, and
+/// the loss decides there (ranked by the loss at the chosen answer's other parameters
+/// instead, the lattice nearest the wrong answer's won on the random drafts of
+/// docs/results.md). A density the user gave stays, and only multiples near it are read.
+fn read_at_comb_lattices(
+    reader: &crate::draft::DraftReader,
+    comb: &crate::repeat_comb::RepeatComb,
+    fitted: [f64; 2],
+    hold: &[(usize, f64)],
+) -> Result<Vec<crate::draft::DraftReading>> {
+    use crate::draft::Depth;
+    let ps = reader.scene();
+    let spec = &CONTINUOUS[index_of(System::Warp, Quantity::Density)];
+    let finest = crate::spectrum::centre_mm_per_px(ps).map_or(spec.valid.max, |mm| {
+        fabric_model::yarn::MM_PER_INCH / (crate::yarn_lattice::PERIOD_PX.0 * mm)
+    });
+    let held = [System::Warp, System::Weft].map(|sys| {
+        hold.iter()
+            .find(|h| h.0 == index_of(sys, Quantity::Density))
+            .map(|h| h.1)
+    });
+    let mut scanned: Vec<(f64, [f64; 2])> = Vec::new();
+    for ends in 2..=MAX_READ_DRAFT {
+        for picks in 2..=MAX_READ_DRAFT {
+            let mut d = comb.densities(ends, picks);
+            let usable = (0..2).all(|a| {
+                let in_range = (spec.valid.min..=spec.valid.max.min(finest)).contains(&d[a]);
+                in_range && held[a].is_none_or(|h| (d[a] / h - 1.0).abs() < 0.02)
+            });
+            let at_fitted = (0..2).all(|a| (d[a] / fitted[a] - 1.0).abs() < 0.01);
+            if !usable || at_fitted {
+                continue;
+            }
+            for a in 0..2 {
+                d[a] = held[a].unwrap_or(d[a]);
+            }
+            let Some(r) = reader.read(d, Depth::Scan)? else {
+                continue;
+            };
+            if !r.is_read() || r.draft.len() != picks || r.draft[0].len() != ends {
+                continue;
+            }
+            // The size's cost as in the choice: at half-yarn cells a reading is as
+            // consistent as at whole ones.
+            let (_, cost) = pattern_of_reading(&r.draft);
+            scanned.push((r.quality() / cost, d));
+        }
+    }
+    scanned.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut out = Vec::new();
+    for (_, d) in scanned.into_iter().take(COMB_LATTICES_READ) {
+        if let Some(r) = reader.read(d, Depth::Full)? {
+            out.push(r);
+        }
+    }
+    Ok(out)
+}
+
 /// Stage 7b: the draft read from the photo at the chosen candidate's lattice
 /// ([`crate::draft`]). Where it is not the chosen pattern (up to a shift), it is refined from
 /// the chosen answer (a built-in it equals as itself, any other as a draft: Q searched,
@@ -1851,9 +1924,26 @@ fn draft_candidate(
         |r: &crate::draft::DraftReading| r.is_read() && !same_up_to_shift(&r.draft, &chosen_draft);
     let confirmed = at_fitted.as_ref().is_some_and(|r| r.is_read() && !other(r));
     let mut readings: Vec<crate::draft::DraftReading> = at_fitted.iter().cloned().collect();
-    if let (false, true, Some(reader)) = (confirmed, plan.lattice_scan, &reader) {
-        if texture_match(photo, &ps, &chosen.params, opts.seed)? < SCAN_BELOW_SPECTRUM_CORRELATION {
-            readings.extend(read_at_other_lattices(photo, reader, fitted, &opts.hold)?);
+    if let (false, Some(reader)) = (confirmed, &reader) {
+        // The photo's repeat comb (`repeat_comb.rs`): the chosen pattern's repeat at the
+        // fitted lattice is the photo's repeat, or the lattice is a multiple of some other.
+        let comb = patch_geometry(&ps, 0.0)
+            .and_then(|g| photo_marginals(photo, &ps, &g))
+            .and_then(|m| crate::repeat_comb::repeat_comb(&m));
+        let on_comb = comb.is_none_or(|c| {
+            let d = c.densities(chosen_draft[0].len(), chosen_draft.len());
+            (0..2).all(|a| (fitted[a] / d[a] - 1.0).abs() < COMB_TOLERANCE)
+        });
+        let explained = on_comb
+            && texture_match(photo, &ps, &chosen.params, opts.seed)?
+                >= SCAN_BELOW_SPECTRUM_CORRELATION;
+        if !explained {
+            if let Some(c) = &comb {
+                readings.extend(read_at_comb_lattices(reader, c, fitted, &opts.hold)?);
+            }
+            if plan.lattice_scan {
+                readings.extend(read_at_other_lattices(photo, reader, fitted, &opts.hold)?);
+            }
         }
     }
     let mut report = DraftReport {
@@ -1873,14 +1963,25 @@ fn draft_candidate(
         report.lattice = Some(lattice);
         return Ok((chosen, report));
     }
-    let mut best: Option<(f64, Refined, crate::draft::DraftReading, String)> = None;
+    // Every reading's short runs, then the rest of the refinement for the one that leads
+    // (with its size's cost): the tail is most of a candidate's time.
+    let mut best: Option<(f64, ReadingHead, crate::draft::DraftReading)> = None;
     for r in readings.iter().filter(|r| other(r)) {
-        let (name, cost, refined) = refine_reading(objective, layout, &chosen, r, opts, plan, log)?;
-        let score = refined.terms.total * cost;
+        let h = reading_head(objective, layout, &chosen, r, opts, plan, log)?;
+        let score = h.head.terms.total * h.cost;
         if best.as_ref().is_none_or(|b| score < b.0) {
-            best = Some((score, refined, r.clone(), name));
+            best = Some((score, h, r.clone()));
         }
     }
+    let best = match best {
+        Some((_, h, reading)) => {
+            let t = Instant::now();
+            let refined = refine_tail(objective, layout, &h.start, h.head, opts, plan, log)?;
+            log.timings.refine_s += t.elapsed().as_secs_f64();
+            Some((refined.terms.total * h.cost, refined, reading, h.name))
+        }
+        None => None,
+    };
     let Some((score, refined, reading, name)) = best else {
         report.reason = match readings.iter().map(|r| r.agreement).reduce(f64::max) {
             None => format!(
@@ -1970,10 +2071,38 @@ fn with_free_densities(
     q
 }
 
-/// A reading refined from the chosen answer: as the built-in it equals (cost 1) or as a
-/// draft (cost 1 + [`DRAFT_SIZE_COST`] · size), at the reading's densities, Q searched at
-/// fixed parameters, then `start_iterations + polish_iterations` steps with the gain free.
-fn refine_reading(
+/// A read draft as the built-in it equals up to a shift (cost 1) or as itself (cost
+/// 1 + [`DRAFT_SIZE_COST`] · size).
+fn pattern_of_reading(draft: &[Vec<u8>]) -> (PatternSpec, f64) {
+    use fabric_model::pattern::same_up_to_shift;
+    match BuiltinPattern::ALL
+        .into_iter()
+        .find(|b| same_up_to_shift(draft, &b.draft()))
+    {
+        Some(b) => (PatternSpec::Builtin(b), 1.0),
+        None => {
+            let size = draft.len() * draft[0].len();
+            (
+                PatternSpec::Draft(draft.to_vec()),
+                1.0 + DRAFT_SIZE_COST * size as f64,
+            )
+        }
+    }
+}
+
+/// A reading as a candidate after its short runs (stage 6a), for [`refine_tail`] to finish.
+struct ReadingHead {
+    name: String,
+    /// 1 + [`DRAFT_SIZE_COST`] · size for a draft, 1 for a built-in.
+    cost: f64,
+    start: Start,
+    head: Refined,
+}
+
+/// A reading as a candidate of its own (stage 6a): as the built-in it equals or as a
+/// draft ([`pattern_of_reading`]), at the reading's densities, from the chosen answer's
+/// other parameters, the Q grid, the short runs and the exchange of warp and weft.
+fn reading_head(
     objective: &Objective,
     layout: &Layout,
     chosen: &Refined,
@@ -1981,60 +2110,48 @@ fn refine_reading(
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
-) -> Result<(String, f64, Refined)> {
-    use fabric_model::pattern::same_up_to_shift;
-    let (pattern, cost) = match BuiltinPattern::ALL
-        .into_iter()
-        .find(|b| same_up_to_shift(&reading.draft, &b.draft()))
-    {
-        Some(b) => (PatternSpec::Builtin(b), 1.0),
-        None => {
-            let size = reading.draft.len() * reading.draft[0].len();
-            (
-                PatternSpec::Draft(reading.draft.clone()),
-                1.0 + DRAFT_SIZE_COST * size as f64,
-            )
+) -> Result<ReadingHead> {
+    // The reading's warp and weft are the chosen answer's, whose colours may be each
+    // other's: the draft and its complement, each with its albedos solved, and the lower
+    // loss goes on.
+    let complement: Vec<Vec<u8>> = reading
+        .draft
+        .iter()
+        .map(|r| r.iter().map(|&v| 1 - v).collect())
+        .collect();
+    let oriented = [reading.draft.clone(), complement].map(|draft| {
+        let (pattern, cost) = pattern_of_reading(&draft);
+        let mut p = with_free_densities(&chosen.params, reading.photo_densities(), &opts.hold);
+        p.pattern = pattern;
+        for &(i, v) in &opts.hold {
+            CONTINUOUS[i].set(&mut p, v);
         }
+        let p = solved_albedos(objective, &p, 1.0, &opts.hold).unwrap_or(p);
+        (loss_at(objective, layout, &p) * cost, cost, p)
+    });
+    let [a, b] = oriented;
+    let (_, cost, start) = if b.0 < a.0 { b } else { a };
+    let name = start.pattern.name().to_string();
+    // As a candidate of its own (stage 6): the chosen answer's other parameters were
+    // fitted to another pattern, and from them a short refinement at the chosen answer's Q
+    // stayed far from the truth's basin on random drafts (docs/results.md).
+    let start = Start {
+        params: start,
+        probability: None,
+        spectrum: None,
     };
-    let name = pattern.name().to_string();
-    let mut start = chosen.params.clone();
-    start.pattern = pattern;
-    let [warp, weft] = reading.photo_densities();
-    start.warp.density = warp;
-    start.weft.density = weft;
-    for &(i, v) in &opts.hold {
-        CONTINUOUS[i].set(&mut start, v);
-    }
-    let refine_layout = without_gain(layout);
-    let start_loss = objective
-        .evaluate(&refine_layout, &start, chosen.gain, false)?
-        .terms
-        .total;
-    if opts.noise_level.is_none() {
-        start.noise_level = search_noise_level(
-            objective,
-            &refine_layout,
-            &start,
-            chosen.gain,
-            start_loss,
-            &plan.noise_levels,
-            "draft",
-            log,
-        )?;
-    }
-    let cb = refine_progress(log, "draft");
     let t = Instant::now();
-    let refined = refine(
-        objective,
-        layout,
-        &start,
-        chosen.gain,
-        opts.method,
-        plan.start_iterations + plan.polish_iterations,
-        Some(&cb),
-    )?;
+    let start_loss = loss_at(objective, layout, &start.params);
+    let mut tracks = refine_head(objective, layout, &start, start_loss, opts, plan, log)?;
+    let (_, head) = tracks.remove(0);
+    let (head, _) = swap_restarts(objective, layout, head, &opts.hold, opts.method, plan)?;
     log.timings.refine_s += t.elapsed().as_secs_f64();
-    Ok((name, cost, refined))
+    Ok(ReadingHead {
+        name,
+        cost,
+        start,
+        head,
+    })
 }
 
 /// Below this crop spectrum correlation between the chosen answer and the photo, the
@@ -2513,6 +2630,77 @@ mod tests {
         let (r, l) = adopt_read_lattice(&obj, &layout, chosen.clone(), &wrong, &[], gn).unwrap();
         assert!(!l.adopted, "{l:?}");
         assert_eq!(r.params, chosen.params);
+    }
+
+    #[test]
+    fn the_combs_lattices_read_a_draft_the_fit_took_for_a_built_in() {
+        use fabric_model::pattern::same_up_to_shift;
+        // A 6 × 3 draft whose columns differ (peaks at 1/6, 1/3 and 1/2 of the warps'
+        // frequency), fitted as a satin at 2/3 of its warp density.
+        let draft = vec![
+            vec![0, 0, 1, 1, 0, 0],
+            vec![0, 1, 0, 0, 1, 0],
+            vec![1, 0, 0, 0, 0, 1],
+        ];
+        let mut p = FabricParams::example_twill();
+        p.pattern = PatternSpec::Draft(draft.clone());
+        p.warp.density = 150.0;
+        p.weft.density = 110.0;
+        let side = 1536u32;
+        let ps = crate::photo::photo_scene(&Scene::default_cylinder(), side)
+            .prepare()
+            .unwrap();
+        // The centre the spectrum's patch and the reader look at.
+        let c = 768u32;
+        let window = crate::objective::crop_window(side, c);
+        let settings = RenderSettings {
+            window,
+            width: c,
+            height: c,
+            spp: 4,
+            seed: 3,
+            clamp: None,
+        };
+        let img = render(&p, &ps, &settings, None).unwrap();
+        let mut rgb = vec![[0.0f32; 3]; (side * side) as usize];
+        for y in 0..c {
+            for x in 0..c {
+                let (px, py) = (window.x0 as u32 + x, window.y0 as u32 + y);
+                rgb[(py * side + px) as usize] = img.rgb[(y * c + x) as usize].map(|v| v.min(1.0));
+            }
+        }
+        let photo = Photo::from_linear(side, rgb);
+        let mut fitted = p.clone();
+        fitted.pattern = PatternSpec::Builtin(BuiltinPattern::Satin);
+        fitted.warp.density *= 2.0 / 3.0;
+        let reader = crate::draft::DraftReader::new(&photo, &ps, &fitted, MAX_READ_DRAFT, 1)
+            .unwrap()
+            .unwrap();
+        let comb = patch_geometry(&ps, 0.0)
+            .and_then(|g| photo_marginals(&photo, &ps, &g))
+            .and_then(|m| crate::repeat_comb::repeat_comb(&m))
+            .expect("a comb");
+        let at = [fitted.warp.density, fitted.weft.density];
+        let readings = read_at_comb_lattices(&reader, &comb, at, &[]).unwrap();
+        let truth = [p.warp.density, p.weft.density];
+        let found = readings.iter().any(|r| {
+            let d = r.photo_densities();
+            same_up_to_shift(&r.draft, &draft)
+                && (0..2).all(|a| (d[a] / truth[a] - 1.0).abs() < 0.01)
+        });
+        assert!(
+            found,
+            "{:?}",
+            readings
+                .iter()
+                .map(|r| (r.draft.clone(), r.photo_densities()))
+                .collect::<Vec<_>>()
+        );
+        // A warp density given (`--hold`) stays: only the wefts' multiples are read.
+        let held = [(index_of(System::Warp, Quantity::Density), 150.0)];
+        for r in read_at_comb_lattices(&reader, &comb, at, &held).unwrap() {
+            assert!((r.densities[0] - 150.0).abs() < 1e-9, "{:?}", r.densities);
+        }
     }
 
     #[test]

@@ -30,6 +30,7 @@ pub mod photo;
 pub mod profile;
 pub mod register;
 pub mod reparam;
+pub mod repeat_comb;
 pub mod report;
 pub mod residual;
 pub mod spectrum;
