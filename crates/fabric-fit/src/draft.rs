@@ -316,7 +316,7 @@ pub fn read_draft(
 }
 
 /// The complement of a draft: every crossing turned over (valid whenever the draft is).
-fn complement(draft: &[Vec<u8>]) -> Vec<Vec<u8>> {
+pub fn complement(draft: &[Vec<u8>]) -> Vec<Vec<u8>> {
     draft
         .iter()
         .map(|r| r.iter().map(|&v| 1 - v).collect())
@@ -642,7 +642,7 @@ fn best_repeat(votes: &[Vote], max: usize) -> Option<(Vec<Vec<u8>>, f64)> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn votes_of(draft: &[Vec<u8>], n: i64, flip_every: usize) -> Vec<Vote> {
@@ -694,9 +694,18 @@ mod tests {
     /// A photo of `params` at `side`², only its centre rendered (the reader looks nowhere
     /// else), on the default cylinder.
     fn centre_photo(params: &FabricParams, side: u32) -> (Photo, PreparedScene) {
+        centre_photo_of(params, side, 256)
+    }
+
+    /// [`centre_photo`] with a centre of `centre`² pixels rendered.
+    pub(crate) fn centre_photo_of(
+        params: &FabricParams,
+        side: u32,
+        centre: u32,
+    ) -> (Photo, PreparedScene) {
         let scene = crate::photo::photo_scene(&fabric_model::Scene::default_cylinder(), side);
         let ps = scene.prepare().unwrap();
-        let c = 256.min(side);
+        let c = centre.min(side);
         let window = crate::objective::crop_window(side, c);
         let st = RenderSettings {
             window,

@@ -1894,9 +1894,11 @@ fn read_at_comb_lattices(
 }
 
 /// Stage 7b: the draft read from the photo at the chosen candidate's lattice
-/// ([`crate::draft`]). Where it is not the chosen pattern (up to a shift), it is refined from
-/// the chosen answer (a built-in it equals as itself, any other as a draft: Q searched,
-/// then the polish) and replaces the choice when its loss, times its size's cost, is lower.
+/// ([`crate::draft`]), and, where that does not confirm the chosen pattern and the chosen
+/// answer does not explain the photo, at the lattices of its repeat comb
+/// ([`read_at_comb_lattices`]). Each reading that is not the chosen pattern (up to a shift)
+/// becomes a candidate of its own ([`reading_head`]); the leader is refined to the end and
+/// replaces the choice when its loss, times its size's cost, is lower.
 #[allow(clippy::too_many_arguments)]
 fn draft_candidate(
     photo: &Photo,
@@ -2114,11 +2116,7 @@ fn reading_head(
     // The reading's warp and weft are the chosen answer's, whose colours may be each
     // other's: the draft and its complement, each with its albedos solved, and the lower
     // loss goes on.
-    let complement: Vec<Vec<u8>> = reading
-        .draft
-        .iter()
-        .map(|r| r.iter().map(|&v| 1 - v).collect())
-        .collect();
+    let complement = crate::draft::complement(&reading.draft);
     let oriented = [reading.draft.clone(), complement].map(|draft| {
         let (pattern, cost) = pattern_of_reading(&draft);
         let mut p = with_free_densities(&chosen.params, reading.photo_densities(), &opts.hold);
@@ -2646,30 +2644,8 @@ mod tests {
         p.pattern = PatternSpec::Draft(draft.clone());
         p.warp.density = 150.0;
         p.weft.density = 110.0;
-        let side = 1536u32;
-        let ps = crate::photo::photo_scene(&Scene::default_cylinder(), side)
-            .prepare()
-            .unwrap();
         // The centre the spectrum's patch and the reader look at.
-        let c = 768u32;
-        let window = crate::objective::crop_window(side, c);
-        let settings = RenderSettings {
-            window,
-            width: c,
-            height: c,
-            spp: 4,
-            seed: 3,
-            clamp: None,
-        };
-        let img = render(&p, &ps, &settings, None).unwrap();
-        let mut rgb = vec![[0.0f32; 3]; (side * side) as usize];
-        for y in 0..c {
-            for x in 0..c {
-                let (px, py) = (window.x0 as u32 + x, window.y0 as u32 + y);
-                rgb[(py * side + px) as usize] = img.rgb[(y * c + x) as usize].map(|v| v.min(1.0));
-            }
-        }
-        let photo = Photo::from_linear(side, rgb);
+        let (photo, ps) = crate::draft::tests::centre_photo_of(&p, 1536, 768);
         let mut fitted = p.clone();
         fitted.pattern = PatternSpec::Builtin(BuiltinPattern::Satin);
         fitted.warp.density *= 2.0 / 3.0;
