@@ -2631,6 +2631,50 @@ mod tests {
     }
 
     #[test]
+    fn a_turned_sample_is_turned_back_and_an_upright_one_kept() {
+        // A twill on the cylinder turned by 12° in its plane: the rotation search finds the
+        // turn and applies it; the same twill upright stays unturned.
+        let side = 1024u32;
+        let scene = crate::photo::photo_scene(&Scene::default_cylinder(), side);
+        let mut p = FabricParams::example_twill();
+        p.warp.density = 110.0;
+        p.weft.density = 90.0;
+        let photo_of = |deg: f64| {
+            let ps = with_rotation(&scene, deg).prepare().unwrap();
+            let c = 640u32;
+            let window = crate::objective::crop_window(side, c);
+            let settings = RenderSettings {
+                window,
+                width: c,
+                height: c,
+                spp: 4,
+                seed: 5,
+                clamp: None,
+            };
+            let img = render(&p, &ps, &settings, None).unwrap();
+            let mut rgb = vec![[0.0f32; 3]; (side * side) as usize];
+            for y in 0..c {
+                for x in 0..c {
+                    let (px, py) = (window.x0 as u32 + x, window.y0 as u32 + y);
+                    rgb[(py * side + px) as usize] =
+                        img.rgb[(y * c + x) as usize].map(|v| v.min(1.0));
+                }
+            }
+            Photo::from_linear(side, rgb)
+        };
+        let (turned, info, _) = sample_rotation(&photo_of(12.0), &scene, None, 45.0).unwrap();
+        let info = info.unwrap();
+        assert!(
+            info.applied && (info.estimated_deg - 12.0).abs() < 1.0,
+            "{info:?}"
+        );
+        let back = turned.surface.rotation_deg() - scene.surface.rotation_deg();
+        assert!((back - info.estimated_deg).abs() < 1e-9, "{back}");
+        let (_, info, _) = sample_rotation(&photo_of(0.0), &scene, None, 45.0).unwrap();
+        assert!(!info.unwrap().applied);
+    }
+
+    #[test]
     fn the_combs_lattices_read_a_draft_the_fit_took_for_a_built_in() {
         use fabric_model::pattern::same_up_to_shift;
         // A 6 × 3 draft whose columns differ (peaks at 1/6, 1/3 and 1/2 of the warps'
