@@ -705,6 +705,17 @@ pub(crate) mod tests {
     ) -> (Photo, PreparedScene) {
         let scene = crate::photo::photo_scene(&fabric_model::Scene::default_cylinder(), side);
         let ps = scene.prepare().unwrap();
+        (centre_photo_in(params, &ps, side, centre), ps)
+    }
+
+    /// A `side`² photo of `params` through `ps`, only its centre of `centre`² pixels
+    /// rendered.
+    pub(crate) fn centre_photo_in(
+        params: &FabricParams,
+        ps: &PreparedScene,
+        side: u32,
+        centre: u32,
+    ) -> Photo {
         let c = centre.min(side);
         let window = crate::objective::crop_window(side, c);
         let st = RenderSettings {
@@ -715,7 +726,7 @@ pub(crate) mod tests {
             seed: 99,
             clamp: None,
         };
-        let img = render(params, &ps, &st, None).unwrap();
+        let img = render(params, ps, &st, None).unwrap();
         let mut rgb = vec![[0.0f32; 3]; (side * side) as usize];
         for y in 0..c {
             for x in 0..c {
@@ -723,7 +734,7 @@ pub(crate) mod tests {
                 rgb[(py * side + px) as usize] = img.rgb[(y * c + x) as usize].map(|v| v.min(1.0));
             }
         }
-        (Photo::from_linear(side, rgb), ps)
+        Photo::from_linear(side, rgb)
     }
 
     #[test]

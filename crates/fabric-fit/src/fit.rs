@@ -1747,7 +1747,7 @@ const LATTICES_READ: usize = 2;
 /// at one differ only in the loss, so the [`LATTICES_READ`] best are read in full and the
 /// caller refines them. A density the user gave is not scanned.
 fn read_at_other_lattices(
-    photo: &Photo,
+    marginals: Option<&Marginals>,
     reader: &crate::draft::DraftReader,
     fitted: [f64; 2],
     hold: &[(usize, f64)],
@@ -1759,10 +1759,8 @@ fn read_at_other_lattices(
     let quality = |r: &Option<crate::draft::DraftReading>| r.as_ref().map_or(0.0, |r| r.quality());
     // A multiple of the fitted density carries its error times the multiple; the photo's
     // own spectral peak nearby (within 3 %) is the better guess.
-    let peaks = match patch_geometry(reader.scene(), 0.0)
-        .and_then(|g| photo_marginals(photo, reader.scene(), &g))
-    {
-        Some(m) => [0, 1].map(|a| crate::spectrum::peak_densities(&m, a)),
+    let peaks = match marginals {
+        Some(m) => [0, 1].map(|a| crate::spectrum::peak_densities(m, a)),
         None => [Vec::new(), Vec::new()],
     };
     let snap = |d: f64, peaks: &[f64]| {
@@ -1862,7 +1860,7 @@ fn read_at_comb_lattices(
             let mut d = comb.densities(ends, picks);
             let usable = (0..2).all(|a| {
                 let in_range = (spec.valid.min..=spec.valid.max.min(finest)).contains(&d[a]);
-                in_range && held[a].is_none_or(|h| (d[a] / h - 1.0).abs() < 0.02)
+                in_range && held[a].is_none_or(|h| (d[a] / h - 1.0).abs() < COMB_TOLERANCE)
             });
             let at_fitted = (0..2).all(|a| (d[a] / fitted[a] - 1.0).abs() < 0.01);
             if !usable || at_fitted {
@@ -1929,9 +1927,8 @@ fn draft_candidate(
     if let (false, Some(reader)) = (confirmed, &reader) {
         // The photo's repeat comb (`repeat_comb.rs`): the chosen pattern's repeat at the
         // fitted lattice is the photo's repeat, or the lattice is a multiple of some other.
-        let comb = patch_geometry(&ps, 0.0)
-            .and_then(|g| photo_marginals(photo, &ps, &g))
-            .and_then(|m| crate::repeat_comb::repeat_comb(&m));
+        let marginals = patch_geometry(&ps, 0.0).and_then(|g| photo_marginals(photo, &ps, &g));
+        let comb = marginals.as_ref().and_then(crate::repeat_comb::repeat_comb);
         let on_comb = comb.is_none_or(|c| {
             let d = c.densities(chosen_draft[0].len(), chosen_draft.len());
             (0..2).all(|a| (fitted[a] / d[a] - 1.0).abs() < COMB_TOLERANCE)
@@ -1944,7 +1941,12 @@ fn draft_candidate(
                 readings.extend(read_at_comb_lattices(reader, c, fitted, &opts.hold)?);
             }
             if plan.lattice_scan {
-                readings.extend(read_at_other_lattices(photo, reader, fitted, &opts.hold)?);
+                readings.extend(read_at_other_lattices(
+                    marginals.as_ref(),
+                    reader,
+                    fitted,
+                    &opts.hold,
+                )?);
             }
         }
     }
@@ -2119,11 +2121,9 @@ fn reading_head(
     let complement = crate::draft::complement(&reading.draft);
     let oriented = [reading.draft.clone(), complement].map(|draft| {
         let (pattern, cost) = pattern_of_reading(&draft);
+        // The chosen answer holds what the user held; its densities stay where held.
         let mut p = with_free_densities(&chosen.params, reading.photo_densities(), &opts.hold);
         p.pattern = pattern;
-        for &(i, v) in &opts.hold {
-            CONTINUOUS[i].set(&mut p, v);
-        }
         let p = solved_albedos(objective, &p, 1.0, &opts.hold).unwrap_or(p);
         (loss_at(objective, layout, &p) * cost, cost, p)
     });
@@ -2641,26 +2641,7 @@ mod tests {
         p.weft.density = 90.0;
         let photo_of = |deg: f64| {
             let ps = with_rotation(&scene, deg).prepare().unwrap();
-            let c = 640u32;
-            let window = crate::objective::crop_window(side, c);
-            let settings = RenderSettings {
-                window,
-                width: c,
-                height: c,
-                spp: 4,
-                seed: 5,
-                clamp: None,
-            };
-            let img = render(&p, &ps, &settings, None).unwrap();
-            let mut rgb = vec![[0.0f32; 3]; (side * side) as usize];
-            for y in 0..c {
-                for x in 0..c {
-                    let (px, py) = (window.x0 as u32 + x, window.y0 as u32 + y);
-                    rgb[(py * side + px) as usize] =
-                        img.rgb[(y * c + x) as usize].map(|v| v.min(1.0));
-                }
-            }
-            Photo::from_linear(side, rgb)
+            crate::draft::tests::centre_photo_in(&p, &ps, side, 640)
         };
         let (turned, info, _) = sample_rotation(&photo_of(12.0), &scene, None, 45.0).unwrap();
         let info = info.unwrap();
