@@ -2,15 +2,19 @@
 //!
 //! Every variable consumes exactly one uniform draw, in a fixed order, whatever its
 //! distribution: changing one distribution never shifts the others. The order is pattern,
-//! then for warp and then weft: density, roughness, k_d (3), m, β, u_max; then w, Q, Tρ.
+//! then for warp and then weft: density, roughness, k_d (3), m, β, u_max; then w, Q, Tρ;
+//! then, only where `colour_orders.share` is above 0 (it is 0 by default, as Table 2 has no
+//! stripes, so that every earlier dataset keeps its bytes), one draw for the colour order,
+//! whose details come from a stream of their own.
 
 use crate::drafts::random_draft;
 use crate::error::DataError;
 use crate::rng::Rng;
 use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS};
 use fabric_model::params::{
-    PatternSpec, Range, YarnParams, ALBEDO_RANGE, BLEND_RANGE, DENSITY_RANGE, HEIGHTFIELD_RANGE,
-    INCLINATION_RANGE, MAX_NOISE_LEVEL, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE, SCHEMA_VERSION,
+    ColourRun, PatternSpec, Range, YarnColour, YarnParams, ALBEDO_RANGE, BLEND_RANGE,
+    DENSITY_RANGE, HEIGHTFIELD_RANGE, INCLINATION_RANGE, MAX_COLOUR_REPEAT, MAX_NOISE_LEVEL,
+    MAX_YARN_COLOURS, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE, SCHEMA_VERSION,
 };
 use fabric_model::pattern::MAX_DRAFT_SIZE;
 use fabric_model::FieldError;
@@ -90,6 +94,125 @@ pub struct SamplerConfig {
     pub noise_levels: Vec<u32>,
     /// Optical thickness Tρ: not in Table 2; fixed at the model default.
     pub optical_thickness: Dist,
+    /// Stripes and checks: not in Table 2; none by default.
+    pub colour_orders: ColourOrders,
+}
+
+/// How often and how samples get a colour order (stripes or checks; docs/params.md).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ColourOrders {
+    /// Share of samples with a colour order, 0..=1. Of those, a third have warp stripes, a
+    /// third weft stripes and a third a check (warp and weft in the same order and colours,
+    /// the weft's own taking the warp's).
+    pub share: f64,
+    /// Most colours per yarn system, the system's own included (at least 2).
+    pub max_colours: usize,
+    /// Yarns per run, an integer drawn uniformly from `[min, max]`.
+    pub run_yarns: [u32; 2],
+    /// Most runs in one repeat of the order (at least `max_colours`).
+    pub max_runs: usize,
+}
+
+impl Default for ColourOrders {
+    fn default() -> Self {
+        Self {
+            share: 0.0,
+            max_colours: 3,
+            run_yarns: [2, 12],
+            max_runs: 4,
+        }
+    }
+}
+
+impl ColourOrders {
+    fn validate(&self) -> Result<(), DataError> {
+        let bad = |field: &str, message: String| {
+            Err(DataError::Sampler(FieldError::new(
+                format!("sampler.colour_orders.{field}"),
+                message,
+            )))
+        };
+        if !(0.0..=1.0).contains(&self.share) {
+            return bad("share", format!("{} is not a share in [0, 1]", self.share));
+        }
+        if !(2..=MAX_YARN_COLOURS).contains(&self.max_colours) {
+            return bad(
+                "max_colours",
+                format!(
+                    "{} must be between 2 and {MAX_YARN_COLOURS}",
+                    self.max_colours
+                ),
+            );
+        }
+        let [lo, hi] = self.run_yarns;
+        if lo == 0 || hi < lo || hi as u64 * self.max_runs as u64 > MAX_COLOUR_REPEAT as u64 {
+            return bad(
+                "run_yarns",
+                format!(
+                    "[{lo}, {hi}] must be 1 ≤ min ≤ max, with max × max_runs ≤ {MAX_COLOUR_REPEAT}"
+                ),
+            );
+        }
+        if self.max_runs < self.max_colours {
+            return bad(
+                "max_runs",
+                format!(
+                    "{} is below max_colours ({})",
+                    self.max_runs, self.max_colours
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    /// A colour order for `p` drawn from `rng`: the system(s) it applies to get 1 to
+    /// `max_colours − 1` further colours (k_d uniform per channel, k_s = k_d^m with m as the
+    /// system's specular exponent distribution draws it) and 2 to `max_runs` runs, each
+    /// colour in at least one, neighbouring runs of different colours.
+    fn apply(&self, config: &SamplerConfig, rng: &mut Rng, p: &mut FabricParams) {
+        let colours = 2 + rng.below(self.max_colours - 1);
+        let runs = colours.max(2 + rng.below(self.max_runs - 1));
+        let extra: Vec<YarnColour> = (1..colours)
+            .map(|_| {
+                let diffuse = [0; 3].map(|_| config.diffuse.map(rng.uniform()));
+                let m = config.specular_exponent.map(rng.uniform());
+                let specular = diffuse.map(|kd| if m == 0.0 { 1.0 } else { kd.powf(m) });
+                YarnColour { diffuse, specular }
+            })
+            .collect();
+        let [lo, hi] = self.run_yarns;
+        let mut order: Vec<ColourRun> = Vec::with_capacity(runs);
+        for r in 0..runs {
+            // Every colour once, in order, then any colour but the previous run's (and, for
+            // the last run, but the first's: the order repeats).
+            let colour = if r < colours {
+                r as u32
+            } else {
+                loop {
+                    let c = rng.below(colours) as u32;
+                    let last = r + 1 == runs;
+                    if c != order[r - 1].colour && !(last && c == order[0].colour) {
+                        break c;
+                    }
+                }
+            };
+            let yarns = lo + rng.below((hi - lo + 1) as usize) as u32;
+            order.push(ColourRun { colour, yarns });
+        }
+        let which = rng.below(3);
+        if which == 2 {
+            // A check (a gingham): both systems in the same colours, in the same order.
+            p.weft.diffuse = p.warp.diffuse;
+            p.weft.specular = p.warp.specular;
+        }
+        for (system, y) in [&mut p.warp, &mut p.weft].into_iter().enumerate() {
+            if which == 2 || which == system {
+                y.colours = extra.clone();
+                y.colour_order = order.clone();
+            }
+        }
+    }
 }
 
 /// Table 2's distribution of a parameter, from the parameter table; parameters Table 2 leaves
@@ -121,6 +244,7 @@ impl Default for SamplerConfig {
             diffuse_blend: table2(System::Fabric, Quantity::DiffuseBlend),
             noise_levels: (0..=MAX_NOISE_LEVEL).collect(),
             optical_thickness: table2(System::Fabric, Quantity::OpticalThickness),
+            colour_orders: ColourOrders::default(),
         }
     }
 }
@@ -208,6 +332,7 @@ impl SamplerConfig {
             HEIGHTFIELD_RANGE,
         )?;
         check_dist("max_inclination", &self.max_inclination, INCLINATION_RANGE)?;
+        self.colour_orders.validate()?;
         check_dist("diffuse_blend", &self.diffuse_blend, BLEND_RANGE)?;
         check_dist(
             "optical_thickness",
@@ -226,14 +351,14 @@ impl SamplerConfig {
         let max_inclination = self.max_inclination.map(rng.uniform());
         // k_s = k_d^m per channel (Table 2); 0^0 is taken as 1.
         let specular = diffuse.map(|kd| if m == 0.0 { 1.0 } else { kd.powf(m) });
-        YarnParams {
+        YarnParams::plain(
             density,
             roughness,
             diffuse,
             specular,
             heightfield_scale,
             max_inclination,
-        }
+        )
     }
 
     /// Draw one parameter set.
@@ -255,7 +380,7 @@ impl SamplerConfig {
         let diffuse_blend = self.diffuse_blend.map(rng.uniform());
         let noise_level = self.noise_levels[rng.below(self.noise_levels.len())] as i64;
         let optical_thickness = self.optical_thickness.map(rng.uniform());
-        FabricParams {
+        let mut p = FabricParams {
             schema_version: SCHEMA_VERSION,
             pattern,
             warp,
@@ -263,7 +388,15 @@ impl SamplerConfig {
             diffuse_blend,
             noise_level,
             optical_thickness,
+        };
+        if self.colour_orders.share > 0.0 {
+            let u = rng.uniform();
+            if u < self.colour_orders.share {
+                self.colour_orders
+                    .apply(self, &mut Rng::new(u.to_bits() ^ 0xc010_0e5), &mut p);
+            }
         }
+        p
     }
 }
 
@@ -328,6 +461,59 @@ pub(crate) mod tests {
             .map(|i| x.powf(1.0 / ((i as f64 + 0.5) / n as f64)))
             .sum::<f64>()
             / n as f64
+    }
+
+    /// Colour orders: none by default (the samples of a share of 0 are the samples of a
+    /// configuration without the field), and at share 1 every sample has a valid one, warp
+    /// stripes, weft stripes and checks about a third each, every colour used.
+    #[test]
+    fn colour_orders_are_drawn_only_when_asked() {
+        let plain = SamplerConfig::default();
+        let mut none = plain.clone();
+        none.colour_orders.max_colours = 4;
+        for i in 0..50 {
+            let p = sample_of(&none, 9, i);
+            assert_eq!(p, sample_of(&plain, 9, i));
+            assert!(!p.has_colour_orders());
+        }
+        let mut all = plain.clone();
+        all.colour_orders.share = 1.0;
+        all.validate().unwrap();
+        let mut kinds = [0usize; 3];
+        for i in 0..600 {
+            let p = sample_of(&all, 9, i);
+            p.validate().unwrap();
+            let (w, f) = (p.warp.has_colour_order(), p.weft.has_colour_order());
+            assert!(w || f);
+            kinds[if w && f {
+                2
+            } else if w {
+                0
+            } else {
+                1
+            }] += 1;
+            for y in [&p.warp, &p.weft]
+                .into_iter()
+                .filter(|y| y.has_colour_order())
+            {
+                let seq = y.colour_sequence();
+                assert!((2..=3).contains(&y.colour_count()));
+                assert!((0..y.colour_count() as u16).all(|c| seq.contains(&c)));
+                let runs = &y.colour_order;
+                assert!(
+                    (0..runs.len()).all(|r| runs[r].colour != runs[(r + 1) % runs.len()].colour)
+                );
+                assert!(runs.iter().all(|r| (2..=12).contains(&r.yarns)));
+            }
+        }
+        assert!(kinds.iter().all(|&k| k > 150), "{kinds:?}");
+        let mut bad = plain;
+        bad.colour_orders.share = 1.5;
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("colour_orders.share"));
     }
 
     #[test]

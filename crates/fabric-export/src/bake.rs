@@ -5,7 +5,7 @@
 //!   holding the unscaled bent-yarn frame of the top yarn (normal and tangent, in the fabric's
 //!   local frame: s, t, macro normal) and which yarn is on top;
 //! - the **cell maps**: one texel per yarn cell over the whole fabric, holding the top yarn's
-//!   diffuse colour, its specular colour times the float's specular noise U_s (Eq. 5), its
+//!   diffuse colour (its colour in the colour order), its specular colour times the float's specular noise U_s (Eq. 5), its
 //!   roughness and the float's heightfield factor k = β·U_n (Eqs. 6–7).
 //!
 //! A renderer looks both up with nearest filtering (filtering would blend warp and weft) at
@@ -174,11 +174,12 @@ impl CellMaps {
             for col in 0..w {
                 let cell = pattern.cell(range.j0 + col as i64, range.k0 + row as i64);
                 let y = params.yarn(cell.top);
+                let (kd, ks) = y.colour(y.colour_of(cell.yarn));
                 let noise = SegmentNoise::of(&cell, q);
                 let k = noise.heightfield_factor(y.heightfield_scale, q);
                 let i = row * w + col;
-                diffuse.texels[i] = to_f32(y.diffuse);
-                specular.texels[i] = to_f32(y.specular.map(|c| c * noise.specular_scale));
+                diffuse.texels[i] = to_f32(kd);
+                specular.texels[i] = to_f32(ks.map(|c| c * noise.specular_scale));
                 yarn.texels[i] = to_f32([y.roughness, k, cell.top.index() as f64]);
             }
         }
@@ -316,6 +317,29 @@ mod tests {
         p
     }
 
+    /// `p` as a check: warp and weft each 3 yarns of their own colour, then 2 of a light one.
+    fn checked(mut p: FabricParams) -> FabricParams {
+        use fabric_model::params::{ColourRun, YarnColour};
+        for y in [&mut p.warp, &mut p.weft] {
+            y.colours = vec![YarnColour {
+                diffuse: [0.9, 0.85, 0.8],
+                specular: [0.2, 0.25, 0.3],
+            }];
+            y.colour_order = vec![
+                ColourRun {
+                    colour: 0,
+                    yarns: 3,
+                },
+                ColourRun {
+                    colour: 1,
+                    yarns: 2,
+                },
+            ];
+        }
+        p.validate().unwrap();
+        p
+    }
+
     /// The model's radiance per unit irradiance at (s, t) mm.
     fn model(p: &FabricParams, s: f64, t: f64, wi: [f64; 3], wo: [f64; 3]) -> [f64; 3] {
         let sh = Shader::<f64>::new(p).unwrap();
@@ -338,7 +362,10 @@ mod tests {
     fn texel_centres_match_the_model() {
         for pattern in ["plain", "twill", "satin-90"] {
             for q in [0, 7] {
-                let p = example(pattern, q);
+                let p = match q {
+                    0 => example(pattern, q),
+                    _ => checked(example(pattern, q)),
+                };
                 let range = CellRange::covering([-40.0, 40.0], [-30.0, 30.0]).unwrap();
                 let n = 16;
                 let baked = BakedFabric::bake(&p, range, n).unwrap();

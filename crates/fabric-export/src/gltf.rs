@@ -2,7 +2,8 @@
 //! (docs/export.md, "glTF").
 //!
 //! glTF has no fabric BSDF; the material carries what its extensions can:
-//! - `baseColorTexture`: the top yarn's k_d per texel (sRGB);
+//! - `baseColorTexture`: the top yarn's k_d per texel (sRGB), its colour in the colour
+//!   order (the textures then span whole colour repeats too: [`texture_repeat`]);
 //! - `normalTexture`: the bent, heightfield-scaled yarn normal (Eqs. 6–8, the noise's mean
 //!   factor k = β − 0.025·Q), tangent space T = s (the glTF TANGENT), B = t;
 //! - `KHR_materials_anisotropy`: the highlight's stretch runs across each yarn (the flakes'
@@ -11,7 +12,7 @@
 //! - roughness per texel √α (glTF's α is roughness²), metallic 0;
 //! - `KHR_materials_specular`: F0 = k_s of the top yarn (colour texture, factor 1/0.04).
 //!
-//! Left out: the per-float noise of U_s and U_n (the textures are one weave repeat, wrapped),
+//! Left out: the per-float noise of U_s and U_n (the textures are one repeat, wrapped),
 //! the optical thickness and the diffuse blend w. Every texture uses nearest sampling:
 //! filtering would blend warp and weft.
 
@@ -111,16 +112,42 @@ fn srgb_encode(linear: f64) -> f64 {
     fabric_data::image_io::encode(linear as f32, Encoding::Srgb) as f64
 }
 
-/// The largest k_s of either yarn: the specular texture is relative to it.
+/// The largest k_s of any yarn colour: the specular texture is relative to it.
 fn max_specular(params: &FabricParams) -> f64 {
     [&params.warp, &params.weft]
         .iter()
-        .flat_map(|y| y.specular)
+        .flat_map(|y| (0..y.colour_count()).flat_map(|c| y.colour(c).1))
         .fold(1e-6f64, f64::max)
 }
 
-/// The material's five textures over one weave repeat, as PNG: base colour, metallic-
-/// roughness, normal, anisotropy, specular colour.
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+/// Largest texture side, in texels: what glTF viewers load everywhere.
+const MAX_TEXTURE_SIDE: usize = 8192;
+
+/// The textures' repeat in cells, warps × wefts: the weave's repeat, stretched to hold whole
+/// repeats of each colour order (a 4 × 4 twill with a warp order of 6 yarns repeats over
+/// 12 × 4 cells).
+pub fn texture_repeat(params: &FabricParams) -> Result<[usize; 2]> {
+    let pattern = params.pattern.compile()?;
+    let with_order = |cells: usize, order: usize| match order {
+        0 => cells,
+        n => cells / gcd(cells, n) * n,
+    };
+    Ok([
+        with_order(pattern.warps(), params.warp.colour_sequence().len()),
+        with_order(pattern.wefts(), params.weft.colour_sequence().len()),
+    ])
+}
+
+/// The material's five textures over one repeat ([`texture_repeat`]), as PNG: base colour,
+/// metallic-roughness, normal, anisotropy, specular colour.
 fn material_textures(params: &FabricParams, texels_per_cell: usize) -> Result<[Vec<u8>; 5]> {
     let fabric = BakedFabric::bake(
         params,
@@ -128,17 +155,34 @@ fn material_textures(params: &FabricParams, texels_per_cell: usize) -> Result<[V
         texels_per_cell,
     )?;
     let tile = &fabric.tile;
-    let (w, h) = (tile.normal.width, tile.normal.height);
-    let top = |x: usize, y: usize| tile.top[y * w + x];
+    let [cells_w, cells_h] = texture_repeat(params)?;
+    let (w, h) = (cells_w * texels_per_cell, cells_h * texels_per_cell);
+    if w.max(h) > MAX_TEXTURE_SIDE {
+        return Err(ExportError::Options(format!(
+            "the weave and colour repeat spans {cells_w} × {cells_h} cells: {w} × {h} texels \
+             at {texels_per_cell} per cell, above {MAX_TEXTURE_SIDE}; ask for fewer texels per cell"
+        )));
+    }
+    // The weave tile repeats inside the texture; each texel's colour is its yarn's.
+    let (tw, th) = (tile.normal.width, tile.normal.height);
+    let top = |x: usize, y: usize| tile.top[(y % th) * tw + x % tw];
     let yarn = |x: usize, y: usize| params.yarn(top(x, y));
+    let colour = |x: usize, y: usize| {
+        let index = match top(x, y) {
+            YarnKind::Warp => x / texels_per_cell,
+            YarnKind::Weft => y / texels_per_cell,
+        };
+        let y = yarn(x, y);
+        y.colour(y.colour_of(index as i64))
+    };
     let mean_k =
         |x: usize, y: usize| yarn(x, y).heightfield_scale - 0.025 * params.noise_level() as f64;
     let max_ks = max_specular(params);
     Ok([
-        png(w, h, |x, y| yarn(x, y).diffuse.map(srgb_encode))?,
+        png(w, h, |x, y| colour(x, y).0.map(srgb_encode))?,
         png(w, h, |x, y| [0.0, yarn(x, y).roughness.sqrt(), 0.0])?,
         png(w, h, |x, y| {
-            let n = tile.normal.at(x, y).map(|c| c as f64);
+            let n = tile.normal.at(x % tw, y % th).map(|c| c as f64);
             let k = mean_k(x, y);
             let v = [k * n[0], k * n[1], n[2]];
             let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
@@ -148,9 +192,7 @@ fn material_textures(params: &FabricParams, texels_per_cell: usize) -> Result<[V
             YarnKind::Warp => [1.0, 0.5, 1.0],
             YarnKind::Weft => [0.5, 1.0, 1.0],
         })?,
-        png(w, h, |x, y| {
-            yarn(x, y).specular.map(|c| srgb_encode(c / max_ks))
-        })?,
+        png(w, h, |x, y| colour(x, y).1.map(|c| srgb_encode(c / max_ks)))?,
     ])
 }
 
@@ -167,8 +209,7 @@ pub fn write_glb(
 
 /// The `.glb` bytes.
 pub fn glb(params: &FabricParams, mesh: &Mesh, texels_per_cell: usize) -> Result<Vec<u8>> {
-    let pattern = params.pattern.compile()?;
-    let (warps, wefts) = (pattern.warps() as f64, pattern.wefts() as f64);
+    let [warps, wefts] = texture_repeat(params)?.map(|n| n as f64);
     let f32x3 = |v: &[f64; 3]| v.map(|x| x as f32);
     let positions: Vec<[f32; 3]> = mesh.positions.iter().map(f32x3).collect();
     let normals: Vec<[f32; 3]> = mesh.normals.iter().map(f32x3).collect();
@@ -177,7 +218,7 @@ pub fn glb(params: &FabricParams, mesh: &Mesh, texels_per_cell: usize) -> Result
         .iter()
         .map(|s| [s[0] as f32, s[1] as f32, s[2] as f32, 1.0])
         .collect();
-    // Texture coordinates in weave repeats (the textures wrap); v runs down the image, as t
+    // Texture coordinates in texture repeats (the textures wrap); v runs down the image, as t
     // runs down the tile's rows.
     let uvs: Vec<[f32; 2]> = mesh
         .fabric_mm
@@ -333,5 +374,48 @@ mod tests {
                 .map(|c| (srgb_encode(c) * 255.0).round() as u8);
             assert_eq!(base.get_pixel(x, y).0, kd);
         }
+    }
+
+    /// A warp order of 6 yarns on a 4 × 4 twill: the textures span 12 × 4 cells, each
+    /// warp-top texel in its warp's colour, and a repeat too large is refused.
+    #[test]
+    fn a_colour_order_widens_the_textures_to_whole_repeats() {
+        use fabric_model::params::{ColourRun, YarnColour};
+        let mut p = FabricParams::example_twill();
+        p.warp.colours = vec![YarnColour {
+            diffuse: [0.9, 0.9, 0.9],
+            specular: [0.1, 0.1, 0.1],
+        }];
+        p.warp.colour_order = vec![
+            ColourRun {
+                colour: 0,
+                yarns: 4,
+            },
+            ColourRun {
+                colour: 1,
+                yarns: 2,
+            },
+        ];
+        assert_eq!(texture_repeat(&p).unwrap(), [12, 4]);
+        let [base, ..] = material_textures(&p, 4).unwrap();
+        let base = image::load_from_memory(&base).unwrap().to_rgb8();
+        assert_eq!((base.width(), base.height()), (48, 16));
+        let pattern = p.pattern.compile().unwrap();
+        let mut light = 0;
+        for j in 0..12i64 {
+            for k in 0..4i64 {
+                let cell = pattern.cell(j, k);
+                if cell.top != YarnKind::Warp {
+                    continue;
+                }
+                let (kd, _) = p.warp.colour(p.warp.colour_of(j));
+                let want = kd.map(|c| (srgb_encode(c) * 255.0).round() as u8);
+                assert_eq!(base.get_pixel(j as u32 * 4 + 2, k as u32 * 4 + 2).0, want);
+                light += usize::from(p.warp.colour_of(j) == 1);
+            }
+        }
+        assert!(light >= 4);
+        p.warp.colour_order[0].yarns = 4093;
+        assert!(material_textures(&p, 4).is_err());
     }
 }

@@ -257,13 +257,19 @@ impl Objective {
     /// yarn's diffuse and specular lobes in that yarn's two places. The crop lies on the
     /// fabric (a sample that misses adds nothing).
     fn basis(&self, p: &FabricParams) -> Result<Basis> {
+        // Four albedos per channel describe a fabric of one colour per yarn system: the fit
+        // reads colour orders after its last solve (`fit::colour_orders`).
+        debug_assert!(
+            !p.has_colour_orders(),
+            "the albedo basis has one colour per system"
+        );
         let lobes = |st: &RenderSettings| -> Result<Vec<[f32; 4]>> {
             Ok(self
                 .view_lobes(p, st)?
                 .into_iter()
                 .map(|s| match s {
-                    Some((YarnKind::Warp, spec, diff)) => [diff, spec, 0.0, 0.0],
-                    Some((YarnKind::Weft, spec, diff)) => [0.0, 0.0, diff, spec],
+                    Some(l) if l.kind == YarnKind::Warp => [l.diffuse, l.specular, 0.0, 0.0],
+                    Some(l) => [0.0, 0.0, l.diffuse, l.specular],
                     None => [0.0; 4],
                 })
                 .collect())

@@ -139,13 +139,28 @@ impl<'a> DraftReader<'a> {
         max: usize,
         seed: u64,
     ) -> Result<Option<Self>> {
+        Self::with_view(photo, ps, params, max, seed, 24, 768)
+    }
+
+    /// As [`DraftReader::new`], the view holding `cells` cells of the coarser system per
+    /// side, within 256 to `max_side` pixels (a colour order repeats over many more yarns
+    /// than a weave).
+    pub fn with_view(
+        photo: &Photo,
+        ps: &'a PreparedScene,
+        params: &FabricParams,
+        max: usize,
+        seed: u64,
+        cells: u32,
+        max_side: u32,
+    ) -> Result<Option<Self>> {
         let mm_per_px = centre_mm_per_px(ps).unwrap_or(f64::NAN);
         if !mm_per_px.is_finite() {
             return Ok(None);
         }
         let pitch_px = MM_PER_INCH / params.warp.density.min(params.weft.density) / mm_per_px;
-        let side = ((pitch_px * 24.0).ceil() as u32)
-            .clamp(256, 768)
+        let side = ((pitch_px * cells as f64).ceil() as u32)
+            .clamp(256, max_side.max(256))
             .min(photo.side);
         let window = crate::objective::crop_window(photo.side, side);
         let (x0, y0) = (window.x0 as u32, window.y0 as u32);
@@ -291,6 +306,53 @@ impl<'a> DraftReader<'a> {
             pixels: [0, 1].map(|m| pixels.iter().map(|&(p, i)| at(p, i, model(m, i))).collect()),
         };
         Ok((view, patch))
+    }
+}
+
+/// A yarn seen in the view: its number in the model's lattice, the mean colour of the
+/// view's pixels along it, and how many there are.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SeenYarn {
+    pub yarn: i64,
+    pub rgb: [f64; 3],
+    pub pixels: usize,
+}
+
+impl DraftReader<'_> {
+    /// Every yarn of the view in the lattice of `densities` (yarns/inch; the model's phase),
+    /// warps then wefts: a warp's colour is the mean over the view's pixels in its column of
+    /// cells, a weft's over its row, each pixel divided by the model's local brightness (about
+    /// a cell, so that stripes of two or more yarns stay). Which yarn is on top is not asked:
+    /// a warp's column shows it where it floats and the wefts' mean elsewhere, so the warps'
+    /// colours vary with the warp's order only (read from crossings, stripes of other
+    /// colours would mislead the model's one-colour prototypes).
+    pub fn seen_yarns(&self, densities: [f64; 2]) -> Result<[Vec<SeenYarn>; 2]> {
+        let mut params = self.params.clone();
+        params.warp.density = densities[0];
+        params.weft.density = densities[1];
+        let (view, _) = self.normalised(&params, Depth::Full)?;
+        let lattice = Lattice {
+            densities,
+            bins: [1, 1],
+        };
+        let mut sums: [std::collections::BTreeMap<i64, ([f64; 3], usize)>; 2] = Default::default();
+        for p in &view {
+            let (x, y) = lattice.cell(p, [1.0; 2], [0.0; 2]);
+            for (a, cell) in [floor_i64(x), floor_i64(y)].into_iter().enumerate() {
+                let e = sums[a].entry(cell).or_insert(([0.0; 3], 0));
+                (0..3).for_each(|c| e.0[c] += p.rgb[c]);
+                e.1 += 1;
+            }
+        }
+        Ok(sums.map(|m| {
+            m.into_iter()
+                .map(|(yarn, (rgb, n))| SeenYarn {
+                    yarn,
+                    rgb: rgb.map(|v| v / n as f64),
+                    pixels: n,
+                })
+                .collect()
+        }))
     }
 }
 

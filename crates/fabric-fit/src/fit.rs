@@ -19,6 +19,7 @@
 //! 9. [`check_truth`]: on a synthetic photo, the objective at the truth;
 //! 10. [`quality`]: how the answer compares with the photo.
 
+use crate::colour_order::fit_colour_orders;
 use crate::error::{FitError, Result};
 use crate::metrics::{best_shift_ssim, spectrum_correlation, ssim};
 use crate::novel::novel_view_error;
@@ -531,6 +532,36 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         log.warn(w.clone());
     }
 
+    let mut out_scene = fit_scene.clone();
+    out_scene.image.exposure *= chosen.gain;
+    let out_ps = out_scene.prepare()?;
+    let (quality_before, renders) = timed(
+        &mut log,
+        |t| &mut t.quality_s,
+        |_| quality(photo, &out_ps, &chosen.params, opts.seed),
+    )?;
+    let (chosen, colour_orders, (mut quality, renders)) =
+        if shows_stripes(&quality_before) && !opts.no_refine && plan.read_draft {
+            let (better, report) = timed(
+                &mut log,
+                |t| &mut t.colour_order_s,
+                |_| fit_colour_orders(photo, &out_ps, &objective, &layout, &chosen, opts.seed),
+            )?;
+            match better {
+                Some(b) => {
+                    let q = timed(
+                        &mut log,
+                        |t| &mut t.quality_s,
+                        |_| quality(photo, &out_ps, &b.params, opts.seed),
+                    )?;
+                    (b, Some(report), q)
+                }
+                None => (chosen, Some(report), (quality_before, renders)),
+            }
+        } else {
+            (chosen, None, (quality_before, renders))
+        };
+
     let truth = match opts.truth {
         Some(t) => Some(timed(
             &mut log,
@@ -540,13 +571,6 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         None => None,
     };
 
-    let mut out_scene = fit_scene.clone();
-    out_scene.image.exposure *= chosen.gain;
-    let (mut quality, renders) = timed(
-        &mut log,
-        |t| &mut t.quality_s,
-        |_| quality(photo, &out_scene.prepare()?, &chosen.params, opts.seed),
-    )?;
     if let Some(w) = &quality.warning {
         log.warn(w.clone());
     }
@@ -586,6 +610,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             start: start_info,
             candidates,
             draft,
+            colour_orders,
             pattern: params.pattern.name().to_string(),
             gain: chosen.gain,
             loss: chosen.terms,
@@ -2382,6 +2407,12 @@ pub fn render_preview(
         ..RenderSettings::full(ps, (per_pixel.ceil() as u32).max(4), seed)
     };
     Ok(render(params, ps, &st, None)?)
+}
+
+/// Whether the residual shows stripes or checks (`residual.rs`): where stage 9a reads the
+/// yarns' colour orders (`colour_order.rs`).
+fn shows_stripes(q: &Quality) -> bool {
+    q.unexplained.iter().any(|u| u.what == "stripes")
 }
 
 /// Stage 10: photo and render compared: SSIM of the whole view and of the crop,

@@ -15,6 +15,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod albedo;
+pub mod colour_order;
 pub mod colours;
 pub mod draft;
 pub mod error;

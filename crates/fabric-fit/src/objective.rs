@@ -18,9 +18,10 @@ use crate::reparam::Layout;
 use crate::texture::Bands;
 use fabric_model::param_table::{Quantity, CONTINUOUS};
 use fabric_model::render::{render_jacobian_f64, RenderSettings, Window};
+use fabric_model::shading::Lobes;
 use fabric_model::{
     render, render_cached, render_jacobian, render_jacobian_cached, render_lobes_cached,
-    FabricParams, PreparedScene, SampleGeometry, SensorClamp, YarnKind, CONTINUOUS_COUNT,
+    FabricParams, PreparedScene, SampleGeometry, SensorClamp, CONTINUOUS_COUNT,
 };
 use serde::Serialize;
 use std::sync::Mutex;
@@ -447,7 +448,7 @@ impl Objective {
         &self,
         p: &FabricParams,
         st: &RenderSettings,
-    ) -> Result<Vec<Option<(YarnKind, f32, f32)>>> {
+    ) -> Result<Vec<Option<Lobes<f32>>>> {
         let g = self
             .geometry_of(st)
             .expect("the objective's views have their geometry made with it");

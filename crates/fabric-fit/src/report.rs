@@ -124,6 +124,8 @@ pub struct Timings {
     pub uncertainty_s: f64,
     /// Reading the draft from the photo and, where it differs, refining it (§5c).
     pub draft_s: f64,
+    /// Reading the yarns' colour orders where the residual shows stripes (§5d).
+    pub colour_order_s: f64,
     pub truth_s: f64,
     pub quality_s: f64,
     pub total_s: f64,
@@ -153,6 +155,25 @@ pub struct DraftReport {
     /// place of the fitted ones.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lattice: Option<ReadLattice>,
+}
+
+/// The yarns' colour orders read where the residual showed stripes (docs/fit.md §5d).
+#[derive(Clone, Debug, Serialize)]
+pub struct ColourOrderReport {
+    /// Per system (warp, weft), the order read, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warp: Option<crate::colour_order::OrderReading>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weft: Option<crate::colour_order::OrderReading>,
+    /// The loss with one colour per system, and with the orders (albedos solved).
+    pub loss_without: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loss_with: Option<f64>,
+    /// The fall of the loss each further colour had to buy (relative).
+    pub cost_per_colour: f64,
+    /// Whether the orders entered the answer.
+    pub entered: bool,
+    pub reason: String,
 }
 
 /// The densities of a confirmed reading's lattice, tried at the chosen answer
@@ -221,6 +242,9 @@ pub struct Report {
     /// The draft read from the photo and whether it entered the fit (docs/fit.md §5c).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub draft: Option<DraftReport>,
+    /// The yarns' colour orders, where the residual showed stripes (docs/fit.md §5d).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub colour_orders: Option<ColourOrderReport>,
     pub pattern: String,
     pub gain: f64,
     pub loss: Terms,

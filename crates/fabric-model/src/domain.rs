@@ -49,14 +49,14 @@ impl DomainSampler {
         p.pattern = PatternSpec::Builtin(BuiltinPattern::ALL[trial % BuiltinPattern::ALL.len()]);
         let density = self.density;
         for system in 0..2 {
-            let y = YarnParams {
-                density: self.pick(density),
-                roughness: self.pick(ROUGHNESS_RANGE),
-                diffuse: [0; 3].map(|_| self.pick(ALBEDO_RANGE)),
-                specular: [0; 3].map(|_| self.pick(ALBEDO_RANGE)),
-                heightfield_scale: self.pick(HEIGHTFIELD_RANGE),
-                max_inclination: self.pick(INCLINATION_RANGE),
-            };
+            let y = YarnParams::plain(
+                self.pick(density),
+                self.pick(ROUGHNESS_RANGE),
+                [0; 3].map(|_| self.pick(ALBEDO_RANGE)),
+                [0; 3].map(|_| self.pick(ALBEDO_RANGE)),
+                self.pick(HEIGHTFIELD_RANGE),
+                self.pick(INCLINATION_RANGE),
+            );
             if system == 0 {
                 p.warp = y;
             } else {

@@ -8,7 +8,11 @@ use crate::pattern::{BuiltinPattern, WeavePattern, YarnKind};
 use serde::de::Error as _;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-pub const SCHEMA_VERSION: u32 = 1;
+/// The version this build writes: 2 added yarn colour orders (stripes and checks).
+pub const SCHEMA_VERSION: u32 = 2;
+/// The oldest version this build reads: a version 1 file is a version 2 file without colour
+/// orders.
+pub const OLDEST_SCHEMA_VERSION: u32 = 1;
 
 /// An inclusive range of accepted values, shared by validation, docs and the sampler.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,6 +46,10 @@ pub const BLEND_RANGE: Range = Range::new(0.0, 1.0);
 pub const OPTICAL_THICKNESS_RANGE: Range = Range::new(0.0, 1000.0);
 /// Noise level Q.
 pub const MAX_NOISE_LEVEL: u32 = 10;
+/// Most yarns in one repeat of a colour order (a tartan's sett rarely passes 500).
+pub const MAX_COLOUR_REPEAT: u32 = 4096;
+/// Most colours one yarn system may have.
+pub const MAX_YARN_COLOURS: usize = 16;
 
 pub const DEFAULT_DIFFUSE_BLEND: f64 = 0.5;
 pub const DEFAULT_NOISE_LEVEL: u32 = 0;
@@ -119,6 +127,26 @@ impl<'de> Deserialize<'de> for PatternSpec {
     }
 }
 
+/// One further colour of a yarn system (a stripe's or a check's yarns): the albedos its yarns
+/// have instead of the system's own `diffuse` and `specular`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct YarnColour {
+    /// Diffuse albedo k_d (linear RGB).
+    pub diffuse: [f64; 3],
+    /// Microflake reflectance k_s (linear RGB).
+    pub specular: [f64; 3],
+}
+
+/// A run of a colour order: `yarns` neighbouring yarns of colour `colour` (0: the system's
+/// own albedos, k ≥ 1: `colours[k − 1]`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ColourRun {
+    pub colour: u32,
+    pub yarns: u32,
+}
+
 /// Parameters of one yarn system (warp or weft).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -136,6 +164,165 @@ pub struct YarnParams {
     /// Largest inclination u_max at a float's ends, degrees.
     #[serde(default = "default_inclination")]
     pub max_inclination: f64,
+    /// Further colours of this system's yarns (stripes, checks), numbered from 1; colour 0
+    /// is `diffuse` and `specular` above. Schema version 2.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub colours: Vec<YarnColour>,
+    /// The colour order: runs of yarns of one colour, repeated over the fabric from yarn 0
+    /// both ways; empty, every yarn is colour 0. Schema version 2.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub colour_order: Vec<ColourRun>,
+}
+
+impl YarnParams {
+    /// A yarn system of one colour with these parameters.
+    pub fn plain(
+        density: f64,
+        roughness: f64,
+        diffuse: [f64; 3],
+        specular: [f64; 3],
+        heightfield_scale: f64,
+        max_inclination: f64,
+    ) -> Self {
+        Self {
+            density,
+            roughness,
+            diffuse,
+            specular,
+            heightfield_scale,
+            max_inclination,
+            colours: Vec::new(),
+            colour_order: Vec::new(),
+        }
+    }
+
+    /// Whether some yarn of this system has another colour than its own albedos.
+    pub fn has_colour_order(&self) -> bool {
+        self.colour_order.iter().any(|r| r.colour != 0)
+    }
+
+    /// How many colours the system has (1 without a colour order).
+    pub fn colour_count(&self) -> usize {
+        1 + self.colours.len()
+    }
+
+    /// Colour `c`'s albedos (diffuse, specular): 0 is the system's own.
+    pub fn colour(&self, c: usize) -> ([f64; 3], [f64; 3]) {
+        match c {
+            0 => (self.diffuse, self.specular),
+            _ => (self.colours[c - 1].diffuse, self.colours[c - 1].specular),
+        }
+    }
+
+    /// The colour of every yarn of one repeat of the colour order, yarn 0 first; empty
+    /// without an order (every yarn colour 0).
+    pub fn colour_sequence(&self) -> Vec<u16> {
+        if !self.has_colour_order() {
+            return Vec::new();
+        }
+        self.colour_order
+            .iter()
+            .flat_map(|r| std::iter::repeat_n(r.colour as u16, r.yarns as usize))
+            .collect()
+    }
+
+    /// The colour of yarn `index` (any integer: the order repeats both ways).
+    pub fn colour_of(&self, index: i64) -> usize {
+        let seq = self.colour_sequence();
+        colour_in(&seq, index) as usize
+    }
+
+    /// The same yarns with one colour, this system's own.
+    pub fn without_colour_order(&self) -> Self {
+        Self {
+            colours: Vec::new(),
+            colour_order: Vec::new(),
+            ..self.clone()
+        }
+    }
+
+    fn check_colours(&self, name: &str, version: u32, errors: &mut Vec<FieldError>) {
+        if self.colours.is_empty() && self.colour_order.is_empty() {
+            return;
+        }
+        if version < SCHEMA_VERSION {
+            errors.push(FieldError::new(
+                format!("{name}.colour_order"),
+                format!("colours and colour orders need schema_version {SCHEMA_VERSION}"),
+            ));
+        }
+        if self.colours.len() >= MAX_YARN_COLOURS {
+            errors.push(FieldError::new(
+                format!("{name}.colours"),
+                format!(
+                    "{} colours; at most {} besides the yarn's own",
+                    self.colours.len(),
+                    MAX_YARN_COLOURS - 1
+                ),
+            ));
+        }
+        for (i, c) in self.colours.iter().enumerate() {
+            for ch in 0..3 {
+                check(
+                    errors,
+                    format!("{name}.colours[{i}].diffuse[{ch}]"),
+                    c.diffuse[ch],
+                    ALBEDO_RANGE,
+                );
+                check(
+                    errors,
+                    format!("{name}.colours[{i}].specular[{ch}]"),
+                    c.specular[ch],
+                    ALBEDO_RANGE,
+                );
+            }
+        }
+        let mut used = vec![false; self.colour_count()];
+        let mut total = 0u64;
+        for (i, r) in self.colour_order.iter().enumerate() {
+            if r.colour as usize >= self.colour_count() {
+                errors.push(FieldError::new(
+                    format!("{name}.colour_order[{i}].colour"),
+                    format!(
+                        "{} names no colour (0 is the yarn's own, 1..={} its `colours`)",
+                        r.colour,
+                        self.colours.len()
+                    ),
+                ));
+            } else {
+                used[r.colour as usize] = true;
+            }
+            if r.yarns == 0 {
+                errors.push(FieldError::new(
+                    format!("{name}.colour_order[{i}].yarns"),
+                    "0 yarns; a run holds at least one".to_string(),
+                ));
+            }
+            total += r.yarns as u64;
+        }
+        if total > MAX_COLOUR_REPEAT as u64 {
+            errors.push(FieldError::new(
+                format!("{name}.colour_order"),
+                format!("{total} yarns in one repeat; at most {MAX_COLOUR_REPEAT}"),
+            ));
+        }
+        if let Some(k) = (1..used.len()).find(|&k| !used[k]) {
+            errors.push(FieldError::new(
+                format!("{name}.colours[{}]", k - 1),
+                format!("colour {k} is in no run of the colour order"),
+            ));
+        }
+    }
+}
+
+/// Entry `index` of a colour sequence repeated both ways (0 for an empty one).
+#[inline]
+pub fn colour_in(sequence: &[u16], index: i64) -> u16 {
+    if sequence.is_empty() {
+        0
+    } else {
+        sequence[index.rem_euclid(sequence.len() as i64) as usize]
+    }
 }
 
 fn default_inclination() -> f64 {
@@ -180,7 +367,8 @@ use crate::param_table::CONTINUOUS;
 pub use crate::param_table::{CONTINUOUS_COUNT, CONTINUOUS_NAMES, YARN_PARAM_COUNT};
 
 impl FabricParams {
-    /// Parse and validate a `params.json` document.
+    /// Parse and validate a `params.json` document of any version this build reads; the
+    /// result is of the current version.
     pub fn from_json_str(text: &str) -> Result<Self, ModelError> {
         let p: FabricParams = crate::json::parse(
             text,
@@ -192,6 +380,10 @@ impl FabricParams {
         )
         .map_err(|e| ModelError::Params(vec![e]))?;
         p.validate().map_err(ModelError::Params)?;
+        // An older version reads as this one (version 1 is version 2 without colour orders),
+        // and is written as this one.
+        let mut p = p;
+        p.schema_version = SCHEMA_VERSION;
         Ok(p)
     }
 
@@ -202,11 +394,12 @@ impl FabricParams {
     /// Every problem with the values, each naming its field, value and allowed range.
     pub fn validate(&self) -> Result<(), Vec<FieldError>> {
         let mut errors = Vec::new();
-        if self.schema_version != SCHEMA_VERSION {
+        if !(OLDEST_SCHEMA_VERSION..=SCHEMA_VERSION).contains(&self.schema_version) {
             errors.push(FieldError {
                 field: "schema_version".into(),
                 message: format!(
-                    "{} is not supported (this build reads version {SCHEMA_VERSION})",
+                    "{} is not supported (this build reads versions \
+                     {OLDEST_SCHEMA_VERSION} to {SCHEMA_VERSION})",
                     self.schema_version
                 ),
             });
@@ -217,6 +410,10 @@ impl FabricParams {
         for spec in &CONTINUOUS {
             check(&mut errors, spec.name.into(), spec.get(self), spec.valid);
         }
+        self.warp
+            .check_colours("warp", self.schema_version, &mut errors);
+        self.weft
+            .check_colours("weft", self.schema_version, &mut errors);
         if !(0..=MAX_NOISE_LEVEL as i64).contains(&self.noise_level) {
             errors.push(FieldError {
                 field: "noise_level".into(),
@@ -240,6 +437,20 @@ impl FabricParams {
         }
     }
 
+    /// Whether either yarn system has a colour order (stripes or checks).
+    pub fn has_colour_orders(&self) -> bool {
+        self.warp.has_colour_order() || self.weft.has_colour_order()
+    }
+
+    /// The same fabric with one colour per yarn system, each system's own.
+    pub fn without_colour_orders(&self) -> Self {
+        Self {
+            warp: self.warp.without_colour_order(),
+            weft: self.weft.without_colour_order(),
+            ..self.clone()
+        }
+    }
+
     pub fn noise_level(&self) -> u32 {
         self.noise_level.clamp(0, MAX_NOISE_LEVEL as i64) as u32
     }
@@ -259,14 +470,7 @@ impl FabricParams {
     /// A parameter set with every continuous parameter at its documented default
     /// (`param_table::CONTINUOUS`), no noise, and the given pattern.
     pub fn defaults(pattern: PatternSpec) -> Self {
-        let yarn = YarnParams {
-            density: 0.0,
-            roughness: 0.0,
-            diffuse: [0.0; 3],
-            specular: [0.0; 3],
-            heightfield_scale: 0.0,
-            max_inclination: 0.0,
-        };
+        let yarn = YarnParams::plain(0.0, 0.0, [0.0; 3], [0.0; 3], 0.0, 0.0);
         let mut p = Self {
             schema_version: SCHEMA_VERSION,
             pattern,
@@ -355,7 +559,7 @@ mod tests {
         assert!(e.contains("noise_level"), "{e}");
         let e = err(&BASE.replace("120.0", "1e999"));
         assert!(e.contains("warp.density"), "{e}");
-        let e = err(&with("schema_version", "2"));
+        let e = err(&with("schema_version", "3"));
         assert!(e.contains("schema_version"), "{e}");
         let e = err(&with("optical_thickness", "-1"));
         assert!(e.contains("optical_thickness"), "{e}");
@@ -396,6 +600,65 @@ mod tests {
         assert!(e.contains("never interlaces"), "{e}");
         assert!(err("{\"schema_version\": 1,").contains("EOF"));
         assert!(err("NaN").len() > 3);
+    }
+
+    /// A gingham's colour order: version 2 reads it, repeats it both ways, round-trips it;
+    /// version 1 and every malformed order are refused with the field named.
+    #[test]
+    fn colour_orders_repeat_and_are_checked() {
+        let order = r#"{"colours": [{"diffuse": [0.9, 0.9, 0.9], "specular": [0.2, 0.2, 0.2]}],
+                        "colour_order": [{"colour": 0, "yarns": 3}, {"colour": 1, "yarns": 2}]}"#;
+        let v2 = with("schema_version", "2");
+        let mut v: serde_json::Value = serde_json::from_str(&v2).unwrap();
+        let extra: serde_json::Value = serde_json::from_str(order).unwrap();
+        for (k, x) in extra.as_object().unwrap() {
+            v["warp"][k] = x.clone();
+        }
+        let p = FabricParams::from_json_str(&v.to_string()).unwrap();
+        assert!(p.has_colour_orders() && !p.weft.has_colour_order());
+        assert_eq!(p.warp.colour_sequence(), vec![0, 0, 0, 1, 1]);
+        let colours: Vec<usize> = (-5..6).map(|j| p.warp.colour_of(j)).collect();
+        assert_eq!(colours, vec![0, 0, 0, 1, 1, 0, 0, 0, 1, 1, 0]);
+        assert_eq!(p.warp.colour(1).0, [0.9; 3]);
+        assert_eq!(FabricParams::from_json_str(&p.to_json_pretty()).unwrap(), p);
+        assert!(!p.without_colour_orders().has_colour_orders());
+        // A file without orders is written without the new fields.
+        assert!(!FabricParams::example_twill()
+            .to_json_pretty()
+            .contains("colour"));
+
+        v["schema_version"] = 1.into();
+        let e = err(&v.to_string());
+        assert!(
+            e.contains("warp.colour_order") && e.contains("schema_version 2"),
+            "{e}"
+        );
+        let bad = |path: &str, value: &str| {
+            let mut w = v.clone();
+            w["schema_version"] = 2.into();
+            let mut cur = &mut w;
+            for part in path.split('.') {
+                cur = match part.parse::<usize>() {
+                    Ok(i) => &mut cur[i],
+                    Err(_) => &mut cur[part],
+                };
+            }
+            *cur = serde_json::from_str(value).unwrap();
+            err(&w.to_string())
+        };
+        let e = bad("warp.colour_order.1.colour", "2");
+        assert!(
+            e.contains("warp.colour_order[1].colour") && e.contains("names no colour"),
+            "{e}"
+        );
+        let e = bad("warp.colour_order.0.yarns", "0");
+        assert!(e.contains("warp.colour_order[0].yarns"), "{e}");
+        let e = bad("warp.colours.0.diffuse", "[0.1, 1.5, 0.1]");
+        assert!(e.contains("warp.colours[0].diffuse[1]"), "{e}");
+        let e = bad("warp.colour_order.1.colour", "0");
+        assert!(e.contains("warp.colours[0]") && e.contains("no run"), "{e}");
+        let e = bad("warp.colour_order.0.yarns", "5000");
+        assert!(e.contains("at most 4096"), "{e}");
     }
 
     #[test]

@@ -9,12 +9,11 @@
 use crate::error::ModelError;
 use crate::limits::{MAX_IMAGE_SIDE, MAX_SPP};
 use crate::params::{FabricParams, CONTINUOUS_COUNT};
-use crate::pattern::YarnKind;
 use crate::real::{Dual32, Dual64, Partials};
 use crate::sampler::PixelSampler;
 use crate::scene::PreparedScene;
 use crate::shading::{
-    lobes, local_to_global, shade, NoiseCache, Shader, ShadingPoint, LOCAL_COUNT,
+    lobes, local_to_global, shade, Lobes, NoiseCache, Shader, ShadingPoint, LOCAL_COUNT,
 };
 use rayon::prelude::*;
 
@@ -399,15 +398,15 @@ pub fn render_jacobian_cached(
 }
 
 /// Every sample of `geometry`'s view, in the view's order (pixels row-major, `spp` each):
-/// the top yarn's kind and its specular and diffuse lobes before the albedos
+/// the top yarn's kind, its colour and its specular and diffuse lobes before the albedos
 /// ([`crate::shading::lobes`]), or `None` where it misses the fabric. A sample's value in a
-/// channel is k_s·specular + k_d·diffuse of that yarn, so one pass gives a fit the value of
+/// channel is k_s·specular + k_d·diffuse of that yarn's colour, so one pass gives a fit the value of
 /// any albedos at this geometry, a per-sample clamp included (the render is linear in the
 /// albedos, the clamp is not).
 pub fn render_lobes_cached(
     params: &FabricParams,
     geometry: &SampleGeometry,
-) -> Result<Vec<Option<(YarnKind, f32, f32)>>, ModelError> {
+) -> Result<Vec<Option<Lobes<f32>>>, ModelError> {
     let sh = prepare::<f32>(params, &geometry.settings)?;
     let n = (geometry.settings.spp * geometry.settings.width) as usize;
     Ok(geometry
@@ -517,6 +516,7 @@ pub fn render_jacobian_f64(
 mod tests {
     use super::*;
     use crate::params::CONTINUOUS_NAMES;
+    use crate::pattern::YarnKind;
     use crate::scene::Scene;
 
     fn small(scene: &PreparedScene, w: u32, spp: u32) -> RenderSettings {
@@ -603,13 +603,13 @@ mod tests {
         let mut cut = 0;
         for (i, px) in samples.chunks(7).enumerate() {
             for c in 0..3 {
-                let value = |s: &(YarnKind, f32, f32)| {
-                    let y = if s.0 == YarnKind::Warp {
+                let value = |s: &Lobes<f32>| {
+                    let y = if s.kind == YarnKind::Warp {
                         &p.warp
                     } else {
                         &p.weft
                     };
-                    (y.specular[c] as f32 * s.1 + y.diffuse[c] as f32 * s.2) as f64
+                    (y.specular[c] as f32 * s.specular + y.diffuse[c] as f32 * s.diffuse) as f64
                 };
                 let mean = |f: &dyn Fn(f64) -> f64| {
                     px.iter()
@@ -629,6 +629,70 @@ mod tests {
             }
         }
         assert!(cut > 0, "the clamp cut nothing");
+    }
+
+    /// A warp colour order: every pixel (one sample each) is the render of the fabric in
+    /// one of its colours, both colours show, a colour equal to the yarn's own changes no
+    /// pixel, and the derivative by the warp's own k_d vanishes on the other colour's yarns.
+    #[test]
+    fn a_colour_order_colours_each_yarn() {
+        use crate::params::{ColourRun, YarnColour};
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        let st = small(&sc, 40, 1);
+        let base = FabricParams::example_twill();
+        let striped = |diffuse: [f64; 3], specular: [f64; 3]| {
+            let mut p = base.clone();
+            p.warp.colours = vec![YarnColour { diffuse, specular }];
+            p.warp.colour_order = vec![
+                ColourRun {
+                    colour: 0,
+                    yarns: 2,
+                },
+                ColourRun {
+                    colour: 1,
+                    yarns: 3,
+                },
+            ];
+            p.validate().unwrap();
+            p
+        };
+        let same = striped(base.warp.diffuse, base.warp.specular);
+        assert_eq!(
+            render(&same, &sc, &st, None).unwrap(),
+            render(&base, &sc, &st, None).unwrap()
+        );
+        let (kd, ks) = ([0.9, 0.85, 0.8], [0.1, 0.1, 0.1]);
+        let p = striped(kd, ks);
+        let mut other = base.clone();
+        other.warp.diffuse = kd;
+        other.warp.specular = ks;
+        let a = render_jacobian(&p, &sc, &st, None).unwrap();
+        let b = render_jacobian(&base, &sc, &st, None).unwrap();
+        let c = render(&other, &sc, &st, None).unwrap();
+        let column = crate::param_table::index_of(
+            crate::param_table::System::Warp,
+            crate::param_table::Quantity::Diffuse(0),
+        );
+        let (mut own, mut second) = (0, 0);
+        let near = |u: [f32; 3], v: [f32; 3]| {
+            (0..3).all(|k| (u[k] - v[k]).abs() <= 1e-6 * v[k].abs().max(1e-3))
+        };
+        for i in 0..a.image.rgb.len() {
+            let (x, y, z) = (a.image.rgb[i], b.image.rgb[i], c.rgb[i]);
+            if near(x, y) && !near(x, z) {
+                own += 1;
+                assert_eq!(a.jacobian[i][0][column], b.jacobian[i][0][column]);
+            } else if near(x, z) && !near(x, y) {
+                second += 1;
+                assert_eq!(a.jacobian[i][0][column], 0.0);
+            } else {
+                assert!(
+                    near(x, y) && near(x, z),
+                    "pixel {i}: {x:?} is neither colour's {y:?} {z:?}"
+                );
+            }
+        }
+        assert!(own > 100 && second > 100, "{own} {second}");
     }
 
     #[test]

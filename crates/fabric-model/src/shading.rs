@@ -115,12 +115,43 @@ impl<R: Partials> ShadingMaterial<R> {
     }
 }
 
+/// A yarn system's colours as the shader reads them: the albedos of colour c ≥ 1 (colour 0
+/// is the system's material), constants of the derivatives (the parameter vector holds
+/// colour 0 only), and the colour of each yarn of one repeat of the colour order.
+#[derive(Clone, Debug, Default)]
+pub struct ShadingColours {
+    pub extra: Vec<([f32; 3], [f32; 3])>,
+    pub sequence: Vec<u16>,
+}
+
+impl ShadingColours {
+    fn of(y: &crate::params::YarnParams) -> Self {
+        let f = |v: [f64; 3]| v.map(|x| x as f32);
+        Self {
+            extra: y
+                .colours
+                .iter()
+                .map(|c| (f(c.diffuse), f(c.specular)))
+                .collect(),
+            sequence: y.colour_sequence(),
+        }
+    }
+
+    /// The colour of yarn number `yarn` (0: the system's own).
+    #[inline]
+    pub fn colour_of(&self, yarn: i64) -> u16 {
+        crate::params::colour_in(&self.sequence, yarn)
+    }
+}
+
 /// Everything shading needs that does not change per sample.
 pub struct Shader<R> {
     pub pattern: WeavePattern,
     pub noise_level: u32,
     /// Indexed by [`YarnKind::index`].
     pub materials: [ShadingMaterial<R>; 2],
+    /// Indexed by [`YarnKind::index`].
+    pub colours: [ShadingColours; 2],
 }
 
 impl<R: Partials> Shader<R> {
@@ -132,8 +163,34 @@ impl<R: Partials> Shader<R> {
                 ShadingMaterial::lift(p, YarnKind::Warp),
                 ShadingMaterial::lift(p, YarnKind::Weft),
             ],
+            colours: [ShadingColours::of(&p.warp), ShadingColours::of(&p.weft)],
         })
     }
+
+    /// The albedos (k_d, k_s) of colour `colour` of the `kind` yarns.
+    #[inline]
+    fn albedos(&self, kind: YarnKind, colour: u16) -> ([R; 3], [R; 3]) {
+        match colour {
+            0 => {
+                let m = &self.materials[kind.index()];
+                (m.diffuse, m.specular)
+            }
+            c => {
+                let (d, s) = self.colours[kind.index()].extra[c as usize - 1];
+                (d.map(|v| R::cst(v as f64)), s.map(|v| R::cst(v as f64)))
+            }
+        }
+    }
+}
+
+/// One sample's top yarn and its two lobes before the albedos: each channel of the sample is
+/// k_s·specular + k_d·diffuse of colour `colour` of the `kind` yarns.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lobes<R> {
+    pub kind: YarnKind,
+    pub colour: u16,
+    pub specular: R,
+    pub diffuse: R,
 }
 
 /// Geometry of one shading point, in the fabric's local frame (s, t, macro normal = z).
@@ -179,21 +236,17 @@ pub fn shade<R: Partials>(
     pt: &ShadingPoint,
     cache: &mut NoiseCache,
 ) -> (YarnKind, [R; 3]) {
-    let (kind, spec, diff) = lobes(sh, pt, cache);
-    let m = &sh.materials[kind.index()];
+    let l = lobes(sh, pt, cache);
+    let (kd, ks) = sh.albedos(l.kind, l.colour);
     (
-        kind,
-        [0, 1, 2].map(|c| m.specular[c] * spec + m.diffuse[c] * diff),
+        l.kind,
+        [0, 1, 2].map(|c| ks[c] * l.specular + kd[c] * l.diffuse),
     )
 }
 
-/// The top yarn's kind and its two lobes at one point, before the albedos: each channel of
-/// [`shade`] is k_s·specular + k_d·diffuse of that yarn.
-pub fn lobes<R: Partials>(
-    sh: &Shader<R>,
-    pt: &ShadingPoint,
-    cache: &mut NoiseCache,
-) -> (YarnKind, R, R) {
+/// The top yarn, its colour and its two lobes at one point, before the albedos: each channel
+/// of [`shade`] is k_s·specular + k_d·diffuse of that yarn's colour.
+pub fn lobes<R: Partials>(sh: &Shader<R>, pt: &ShadingPoint, cache: &mut NoiseCache) -> Lobes<R> {
     let m0 = &sh.materials[0];
     let yp = locate(
         &sh.pattern,
@@ -228,5 +281,10 @@ pub fn lobes<R: Partials>(
     )
     .scale(noise.specular_scale * ci * pt.irradiance);
     let diff = diffuse_cosine(wi, z, frame.normal, m.diffuse_blend).scale(pt.irradiance);
-    (kind, spec, diff)
+    Lobes {
+        kind,
+        colour: sh.colours[kind.index()].colour_of(yp.cell.yarn),
+        specular: spec,
+        diffuse: diff,
+    }
 }

@@ -1,0 +1,667 @@
+//! Yarn colour orders read from the photo: stripes and checks (docs/fit.md §5d).
+//!
+//! The model's two yarn systems have one colour each unless a colour order gives each yarn
+//! one of several (params.md, schema version 2). The fit reads an order only where the
+//! residual shows stripes (`residual.rs`), in four steps:
+//!
+//! 1. **Yarns** (`draft::DraftReader::seen_yarns`): at the fitted lattice, each warp's mean
+//!    colour over its column of cells and each weft's over its row, divided by the
+//!    one-colour model's local brightness (the cylinder's shading leaves it; stripes stay).
+//! 2. **Colours** ([`read_order`]): per system, the yarns' log colours clustered by k-means
+//!    for K = 1 to [`MAX_COLOURS`]; a larger K is kept where its clusters lower the
+//!    within-cluster scatter to under [`SCATTER_KEPT`] of the last K kept, every pair of
+//!    cluster centres lies [`MIN_SEPARATION`] apart (log units: about 15 % in some channel)
+//!    and [`SPREADS_APART`] times the yarns' RMS spread around their centres, and each
+//!    cluster holds two yarns.
+//! 3. **Order**: the smallest period P, from 2 to half the yarns seen, at which
+//!    [`MIN_AGREEMENT`] of the yarn pairs P apart share their colour; each position of the
+//!    period takes its yarns' majority colour. No period: no order (a stripe wider than half
+//!    the view cannot be told from a gradient).
+//! 4. **Albedos** ([`solve_order_albedos`]): with the order in place every pixel is still
+//!    linear in the albedos, now k_d and k_s of every colour of both systems; per channel the
+//!    low-frequency view and the crop's mean are least squares in them, solved in the
+//!    accepted range by coordinate descent. The order then enters the fit only where the
+//!    whole loss falls by more than [`COLOUR_COST`] of itself per further colour
+//!    (`fit::colour_orders`).
+
+use crate::draft::{DraftReader, SeenYarn};
+use crate::error::Result;
+use crate::objective::Objective;
+use crate::optimise::Refined;
+use crate::photo::Photo;
+use crate::reparam::Layout;
+use crate::report::ColourOrderReport;
+use fabric_model::params::{ColourRun, YarnColour, YarnParams, ALBEDO_RANGE, MAX_YARN_COLOURS};
+use fabric_model::{FabricParams, PreparedScene, YarnKind};
+use serde::Serialize;
+
+/// Most colours read per yarn system.
+pub const MAX_COLOURS: usize = 4;
+/// A further colour is kept where the within-cluster scatter falls below this share of the
+/// scatter with one colour fewer.
+pub const SCATTER_KEPT: f64 = 0.35;
+/// Least distance between two colours' centres, in log colour (largest channel).
+pub const MIN_SEPARATION: f64 = 0.14;
+/// ... and by this many times the yarns' RMS distance from their colour's centre.
+pub const SPREADS_APART: f64 = 4.0;
+/// Share of yarn pairs one period apart that must share their colour.
+pub const MIN_AGREEMENT: f64 = 0.85;
+/// Fewest yarns a system must show for its order to be read.
+pub const MIN_YARNS: usize = 8;
+/// The relative fall of the loss each further colour must buy to enter the fit.
+pub const COLOUR_COST: f64 = 0.02;
+
+/// One system's colour order as read from its yarns.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct OrderReading {
+    /// The colour of each yarn of one period, the yarn numbered 0 first (colour 0 is the
+    /// most common).
+    pub sequence: Vec<u16>,
+    /// The colours' mean colours relative to the system's mean (1: the mean), per channel.
+    pub relative: Vec<[f64; 3]>,
+    /// Yarns seen, and the share of pairs one period apart that share their colour.
+    pub yarns: usize,
+    pub agreement: f64,
+    /// The least log distance between two colours' centres.
+    pub separation: f64,
+}
+
+impl OrderReading {
+    /// The order as runs of the params schema.
+    pub fn runs(&self) -> Vec<ColourRun> {
+        let mut runs: Vec<ColourRun> = Vec::new();
+        for &c in &self.sequence {
+            match runs.last_mut() {
+                Some(r) if r.colour == c as u32 => r.yarns += 1,
+                _ => runs.push(ColourRun {
+                    colour: c as u32,
+                    yarns: 1,
+                }),
+            }
+        }
+        runs
+    }
+
+    pub fn colours(&self) -> usize {
+        self.relative.len()
+    }
+}
+
+fn log_colour(rgb: [f64; 3]) -> [f64; 3] {
+    rgb.map(|v| v.max(1e-4).ln())
+}
+
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    (0..3).map(|c| (a[c] - b[c]).abs()).fold(0.0, f64::max)
+}
+
+fn sq_distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    (0..3).map(|c| (a[c] - b[c]) * (a[c] - b[c])).sum()
+}
+
+/// K-means of `points` (weighted) into `k` clusters, seeded by farthest points from the
+/// weighted mean (deterministic): the labels, centres and within-cluster scatter.
+fn kmeans(points: &[[f64; 3]], weights: &[f64], k: usize) -> (Vec<usize>, Vec<[f64; 3]>, f64) {
+    let total: f64 = weights.iter().sum();
+    let mean: [f64; 3] = std::array::from_fn(|c| {
+        points
+            .iter()
+            .zip(weights)
+            .map(|(p, w)| p[c] * w)
+            .sum::<f64>()
+            / total
+    });
+    let mut centres = vec![mean];
+    while centres.len() < k {
+        let far = (0..points.len())
+            .max_by(|&a, &b| {
+                let d = |i: usize| {
+                    centres
+                        .iter()
+                        .map(|c| sq_distance(&points[i], c))
+                        .fold(f64::INFINITY, f64::min)
+                };
+                d(a).total_cmp(&d(b))
+            })
+            .expect("points");
+        centres.push(points[far]);
+    }
+    if k == 1 {
+        centres = vec![mean];
+    }
+    let mut labels = vec![0; points.len()];
+    for _ in 0..50 {
+        let mut changed = false;
+        for (i, p) in points.iter().enumerate() {
+            let best = (0..k)
+                .min_by(|&a, &b| {
+                    sq_distance(p, &centres[a]).total_cmp(&sq_distance(p, &centres[b]))
+                })
+                .expect("k ≥ 1");
+            changed |= best != labels[i];
+            labels[i] = best;
+        }
+        for (c, centre) in centres.iter_mut().enumerate() {
+            let (mut s, mut n) = ([0.0; 3], 0.0);
+            for (i, p) in points.iter().enumerate().filter(|(i, _)| labels[*i] == c) {
+                (0..3).for_each(|a| s[a] += p[a] * weights[i]);
+                n += weights[i];
+            }
+            if n > 0.0 {
+                *centre = s.map(|v| v / n);
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    let scatter = points
+        .iter()
+        .zip(&labels)
+        .zip(weights)
+        .map(|((p, &l), w)| w * sq_distance(p, &centres[l]))
+        .sum::<f64>()
+        / total;
+    (labels, centres, scatter)
+}
+
+/// The colours of `yarns`: as many as the criteria of the module's step 2 keep, their
+/// labels per yarn and centres (log), and the least centre distance.
+fn colours_of(yarns: &[SeenYarn]) -> (Vec<usize>, Vec<[f64; 3]>, f64) {
+    let points: Vec<[f64; 3]> = yarns.iter().map(|y| log_colour(y.rgb)).collect();
+    let weights: Vec<f64> = yarns.iter().map(|y| (y.pixels as f64).sqrt()).collect();
+    let mut best = kmeans(&points, &weights, 1);
+    let mut separation = f64::INFINITY;
+    for k in 2..=MAX_COLOURS.min(yarns.len() / 2) {
+        let next = kmeans(&points, &weights, k);
+        let sizes: Vec<usize> = (0..k)
+            .map(|c| next.0.iter().filter(|&&l| l == c).count())
+            .collect();
+        let least = (0..k)
+            .flat_map(|a| (a + 1..k).map(move |b| (a, b)))
+            .map(|(a, b)| distance(&next.1[a], &next.1[b]))
+            .fold(f64::INFINITY, f64::min);
+        // Apart by more than the yarns' own spread: noise split in two stays one colour.
+        let apart = least >= MIN_SEPARATION.max(SPREADS_APART * next.2.sqrt());
+        // Three colours merged into two are neither tight nor apart: larger K is still tried.
+        if next.2 < SCATTER_KEPT * best.2 && apart && sizes.iter().all(|&n| n >= 2) {
+            best = next;
+            separation = least;
+        }
+    }
+    (best.0, best.1, separation)
+}
+
+/// The colour order of one system's `yarns` (module steps 2 and 3): `None` with one colour,
+/// too few yarns, or no period.
+pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
+    // Yarns barely seen (the view's edge) carry noise, not colour.
+    let most = yarns.iter().map(|y| y.pixels).max()?;
+    let yarns: Vec<SeenYarn> = yarns
+        .iter()
+        .copied()
+        .filter(|y| y.pixels * 4 >= most)
+        .collect();
+    if yarns.len() < MIN_YARNS {
+        return None;
+    }
+    let (labels, centres, separation) = colours_of(&yarns);
+    let k = centres.len();
+    if k < 2 {
+        return None;
+    }
+    // Colour 0 is the most common.
+    let mut by_count: Vec<usize> = (0..k).collect();
+    by_count.sort_by_key(|&c| std::cmp::Reverse(labels.iter().filter(|&&l| l == c).count()));
+    let rank: Vec<usize> = (0..k)
+        .map(|c| by_count.iter().position(|&x| x == c).unwrap())
+        .collect();
+    let label_of: std::collections::BTreeMap<i64, usize> = yarns
+        .iter()
+        .zip(&labels)
+        .map(|(y, &l)| (y.yarn, rank[l]))
+        .collect();
+    let (first, last) = (yarns[0].yarn, yarns[yarns.len() - 1].yarn);
+    let span = (last - first + 1) as usize;
+    let (period, agreement) = (2..=span / 2).find_map(|p| {
+        let (mut same, mut pairs) = (0usize, 0usize);
+        for (&j, &l) in &label_of {
+            if let Some(&m) = label_of.get(&(j + p as i64)) {
+                pairs += 1;
+                same += usize::from(l == m);
+            }
+        }
+        let agreement = same as f64 / pairs.max(1) as f64;
+        (pairs >= MIN_YARNS && agreement >= MIN_AGREEMENT).then_some((p, agreement))
+    })?;
+    let sequence: Vec<u16> = (0..period as i64)
+        .map(|r| {
+            let mut votes = vec![0usize; k];
+            for (&j, &l) in &label_of {
+                if j.rem_euclid(period as i64) == r {
+                    votes[l] += 1;
+                }
+            }
+            (0..k).max_by_key(|&c| votes[c]).unwrap() as u16
+        })
+        .collect();
+    if (0..k as u16).any(|c| !sequence.contains(&c)) {
+        return None;
+    }
+    // Relative colours: the centres over the yarns' mean.
+    let mean: [f64; 3] =
+        std::array::from_fn(|c| yarns.iter().map(|y| y.rgb[c]).sum::<f64>() / yarns.len() as f64);
+    let relative = by_count
+        .iter()
+        .map(|&c| std::array::from_fn(|a| centres[c][a].exp() / mean[a].max(1e-6)))
+        .collect();
+    Some(OrderReading {
+        sequence,
+        relative,
+        yarns: yarns.len(),
+        agreement,
+        separation,
+    })
+}
+
+/// `p` with `orders` (warp, weft) in place, each further colour started at the system's own
+/// albedos times its relative colour over colour 0's.
+pub fn with_orders(p: &FabricParams, orders: [Option<&OrderReading>; 2]) -> FabricParams {
+    let mut q = p.without_colour_orders();
+    for (y, order) in [&mut q.warp, &mut q.weft].into_iter().zip(orders) {
+        let Some(o) = order else { continue };
+        let base = o.relative[0];
+        y.colours = o.relative[1..]
+            .iter()
+            .take(MAX_YARN_COLOURS - 1)
+            .map(|r| {
+                let f = |v: [f64; 3]| {
+                    std::array::from_fn(|c| {
+                        (v[c] * r[c] / base[c].max(1e-6)).clamp(ALBEDO_RANGE.min, ALBEDO_RANGE.max)
+                    })
+                };
+                YarnColour {
+                    diffuse: f(y.diffuse),
+                    specular: f(y.specular),
+                }
+            })
+            .collect();
+        y.colour_order = o.runs();
+    }
+    q
+}
+
+/// The albedo columns of a fabric with colour orders: (system, colour) pairs, warp's first,
+/// each with k_d and k_s.
+fn slots(p: &FabricParams) -> Vec<(YarnKind, usize)> {
+    [YarnKind::Warp, YarnKind::Weft]
+        .into_iter()
+        .flat_map(|k| (0..p.yarn(k).colour_count()).map(move |c| (k, c)))
+        .collect()
+}
+
+/// `p`'s albedos, every colour of both systems, solved on the low-frequency view and the
+/// crop's mean at `p`'s geometry and `gain` (module step 4).
+pub fn solve_order_albedos(
+    objective: &Objective,
+    p: &FabricParams,
+    gain: f64,
+) -> Result<FabricParams> {
+    let slots = slots(p);
+    let n = 2 * slots.len();
+    let column = |kind: YarnKind, colour: u16| {
+        2 * slots
+            .iter()
+            .position(|&s| s == (kind, colour as usize))
+            .expect("every colour has its slot")
+    };
+    // Basis rows: the low-frequency view's fabric pixels (mean of their samples), then the
+    // crop's mean.
+    let basis_of = |st: &fabric_model::RenderSettings| -> Result<Vec<Vec<f64>>> {
+        let lobes = objective.view_lobes(p, st)?;
+        let spp = st.spp as usize;
+        Ok(lobes
+            .chunks(spp)
+            .map(|px| {
+                let mut row = vec![0.0; n];
+                for l in px.iter().flatten() {
+                    let c = column(l.kind, l.colour);
+                    row[c] += l.diffuse as f64 / spp as f64;
+                    row[c + 1] += l.specular as f64 / spp as f64;
+                }
+                row
+            })
+            .collect())
+    };
+    let lf = basis_of(&objective.lf)?;
+    let crop = basis_of(&objective.crop)?;
+    let crop_mean: Vec<f64> = (0..n)
+        .map(|j| crop.iter().map(|r| r[j]).sum::<f64>() / crop.len().max(1) as f64)
+        .collect();
+    let s2 = objective.lf_scale * objective.lf_scale;
+    let mut q = p.clone();
+    for c in 0..3 {
+        // ½aᵀHa − bᵀa of the gain-scaled rows.
+        let mut h = vec![vec![0.0; n]; n];
+        let mut b = vec![0.0; n];
+        let mut add = |row: &[f64], target: f64, w2: f64| {
+            for j in 0..n {
+                b[j] += w2 * gain * row[j] * target;
+                for l in 0..n {
+                    h[j][l] += w2 * gain * gain * row[j] * row[l];
+                }
+            }
+        };
+        for &i in &objective.lf_mask {
+            add(&lf[i], objective.lf_target[i][c], 1.0 / s2);
+        }
+        let (_, w) = objective.colour_weight(c);
+        add(&crop_mean, objective.colour_target[c], w * w);
+        let mut a: Vec<f64> = slots
+            .iter()
+            .flat_map(|&(kind, colour)| {
+                let (kd, ks) = p.yarn(kind).colour(colour);
+                [kd[c], ks[c]]
+            })
+            .collect();
+        box_quadratic_descent(&h, &b, &mut a, ALBEDO_RANGE.min, ALBEDO_RANGE.max);
+        for (s, &(kind, colour)) in slots.iter().enumerate() {
+            let y = match kind {
+                YarnKind::Warp => &mut q.warp,
+                YarnKind::Weft => &mut q.weft,
+            };
+            let (kd, ks) = (a[2 * s], a[2 * s + 1]);
+            match colour {
+                0 => {
+                    y.diffuse[c] = kd;
+                    y.specular[c] = ks;
+                }
+                k => {
+                    y.colours[k - 1].diffuse[c] = kd;
+                    y.colours[k - 1].specular[c] = ks;
+                }
+            }
+        }
+    }
+    Ok(q)
+}
+
+/// The view for reading orders holds this many cells of the coarser system per side (an
+/// order seen twice over: runs of up to a dozen yarns, a few runs)...
+const ORDER_VIEW_CELLS: u32 = 160;
+/// ... within this many pixels.
+const ORDER_VIEW_MAX_SIDE: u32 = 2048;
+
+/// Module steps 1–4 on the fit's answer `chosen`, seen through `ps` (the fit's scene with
+/// the answer's gain): the answer with the orders that pay for their colours, or `None`,
+/// and what was read and why.
+pub fn fit_colour_orders(
+    photo: &Photo,
+    ps: &PreparedScene,
+    objective: &Objective,
+    layout: &Layout,
+    chosen: &Refined,
+    seed: u64,
+) -> Result<(Option<Refined>, ColourOrderReport)> {
+    let p = &chosen.params;
+    let mut report = ColourOrderReport {
+        warp: None,
+        weft: None,
+        loss_without: chosen.terms.total,
+        loss_with: None,
+        cost_per_colour: COLOUR_COST,
+        entered: false,
+        reason: String::new(),
+    };
+    let densities = [p.warp.density, p.weft.density];
+    let reader = DraftReader::with_view(
+        photo,
+        ps,
+        p,
+        crate::fit::MAX_READ_DRAFT,
+        seed,
+        ORDER_VIEW_CELLS,
+        ORDER_VIEW_MAX_SIDE,
+    )?;
+    let Some(reader) = reader else {
+        report.reason =
+            "the scene shows too little fabric at the photo's centre to see its yarns".into();
+        return Ok((None, report));
+    };
+    let seen = reader.seen_yarns(densities)?;
+    report.warp = read_order(&seen[0]);
+    report.weft = read_order(&seen[1]);
+    // Each system's order alone and both: the lowest loss after its colours' cost.
+    let mut tries: Vec<[Option<&OrderReading>; 2]> = Vec::new();
+    match (&report.warp, &report.weft) {
+        (None, None) => {
+            report.reason = format!(
+                "no colour order in the yarns ({} warps, {} wefts seen): one colour each, or stripes wider than half the view",
+                seen[0].len(),
+                seen[1].len()
+            );
+            return Ok((None, report));
+        }
+        (Some(w), None) => tries.push([Some(w), None]),
+        (None, Some(f)) => tries.push([None, Some(f)]),
+        (Some(w), Some(f)) => {
+            tries.push([Some(w), Some(f)]);
+            tries.push([Some(w), None]);
+            tries.push([None, Some(f)]);
+        }
+    }
+    let base = chosen.terms.total;
+    let mut best: Option<(f64, Refined)> = None;
+    for orders in tries {
+        let start = with_orders(p, orders);
+        let solved = solve_order_albedos(objective, &start, chosen.gain)?;
+        let extra = [&solved.warp, &solved.weft]
+            .iter()
+            .map(|y| y.colour_count() - 1)
+            .sum::<usize>();
+        let terms = objective
+            .evaluate(layout, &solved, chosen.gain, false)?
+            .terms;
+        let score = terms.total + COLOUR_COST * base * extra as f64;
+        if best.as_ref().is_none_or(|b| score < b.0) {
+            best = Some((
+                score,
+                Refined {
+                    params: solved,
+                    terms,
+                    ..chosen.clone()
+                },
+            ));
+        }
+    }
+    let (score, refined) = best.expect("one order at least");
+    report.loss_with = Some(refined.terms.total);
+    report.entered = score < base;
+    report.reason = if report.entered {
+        format!(
+            "the orders lower the loss from {base:.4e} to {:.4e}, more than their colours cost ({:.0} % of the loss each)",
+            refined.terms.total,
+            COLOUR_COST * 100.0
+        )
+    } else {
+        format!(
+            "the orders' loss {:.4e} against {base:.4e} does not pay for their colours ({:.0} % of the loss each)",
+            refined.terms.total,
+            COLOUR_COST * 100.0
+        )
+    };
+    Ok((report.entered.then_some(refined), report))
+}
+
+/// Whether two yarn systems have the same colour order up to a shift of the yarns'
+/// numbering (one colour each counts as the same order), their colours aside.
+pub fn same_order_up_to_shift(a: &YarnParams, b: &YarnParams) -> bool {
+    let (x, y) = (a.colour_sequence(), b.colour_sequence());
+    let reduce = |s: Vec<u16>| -> Vec<u16> {
+        let n = s.len();
+        let p = (1..=n)
+            .find(|&p| n % p == 0 && (0..n).all(|i| s[i] == s[i % p]))
+            .unwrap_or(n);
+        s[..p].to_vec()
+    };
+    let (x, y) = (reduce(x), reduce(y));
+    if x.len() <= 1 || y.len() <= 1 {
+        return x.iter().collect::<std::collections::BTreeSet<_>>().len() <= 1
+            && y.iter().collect::<std::collections::BTreeSet<_>>().len() <= 1;
+    }
+    if x.len() != y.len() {
+        return false;
+    }
+    let n = x.len();
+    // Colours may be numbered differently: the same partition of the yarns, shifted.
+    (0..n).any(|d| {
+        let mut map = std::collections::BTreeMap::new();
+        let mut back = std::collections::BTreeMap::new();
+        (0..n).all(|i| {
+            let (u, v) = (x[i], y[(i + d) % n]);
+            *map.entry(u).or_insert(v) == v && *back.entry(v).or_insert(u) == u
+        })
+    })
+}
+
+/// Minimise ½aᵀHa − bᵀa over lo ≤ a ≤ hi by coordinate descent from `a` (H symmetric,
+/// positive semi-definite: each step is exact along its coordinate, so the value never
+/// rises; a coordinate no pixel sees keeps its value).
+fn box_quadratic_descent(h: &[Vec<f64>], b: &[f64], a: &mut [f64], lo: f64, hi: f64) {
+    let n = a.len();
+    for _ in 0..500 {
+        let mut moved = 0.0f64;
+        for j in 0..n {
+            if h[j][j] <= 1e-300 {
+                continue;
+            }
+            let g: f64 = (0..n).map(|l| h[j][l] * a[l]).sum::<f64>() - b[j];
+            let next = (a[j] - g / h[j][j]).clamp(lo, hi);
+            moved = moved.max((next - a[j]).abs());
+            a[j] = next;
+        }
+        if moved < 1e-9 {
+            break;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn yarns_of(colour: impl Fn(i64) -> [f64; 3], n: i64, noise: f64) -> Vec<SeenYarn> {
+        (-n / 2..n / 2)
+            .map(|j| {
+                // A fixed, yarn-dependent wobble stands in for the photo's noise.
+                let wobble = 1.0 + noise * (((j * 7919) % 13) as f64 / 6.0 - 1.0);
+                SeenYarn {
+                    yarn: j,
+                    rgb: colour(j).map(|v| v * wobble),
+                    pixels: 40,
+                }
+            })
+            .collect()
+    }
+
+    /// A gingham's order (5 dark, 3 light) comes back as its sequence from yarn 0, a
+    /// three-colour order too; one colour with noise and a gradient is no order.
+    #[test]
+    fn orders_are_read_from_yarn_colours() {
+        let dark = [0.1, 0.12, 0.4];
+        let light = [0.8, 0.8, 0.75];
+        let gingham = |j: i64| if j.rem_euclid(8) < 5 { dark } else { light };
+        let r = read_order(&yarns_of(gingham, 60, 0.04)).unwrap();
+        assert_eq!(r.sequence, vec![0, 0, 0, 0, 0, 1, 1, 1]);
+        assert_eq!(r.runs().len(), 2);
+        assert!(r.relative[1][0] > 3.0 * r.relative[0][0]);
+        let three = |j: i64| match j.rem_euclid(10) {
+            0..=3 => dark,
+            4..=5 => light,
+            _ => [0.5, 0.1, 0.1],
+        };
+        let r = read_order(&yarns_of(three, 80, 0.03)).unwrap();
+        assert_eq!(r.colours(), 3);
+        assert_eq!(r.sequence.len(), 10);
+        assert_eq!(r.sequence[0], 0);
+        assert_eq!(r.sequence[4], r.sequence[5]);
+        assert!(read_order(&yarns_of(|_| dark, 60, 0.08)).is_none());
+        let gradient = |j: i64| dark.map(|v| v * (1.0 + 0.01 * j as f64));
+        assert!(read_order(&yarns_of(gradient, 60, 0.0)).is_none());
+        // Too few yarns: no reading.
+        assert!(read_order(&yarns_of(gingham, 6, 0.0)).is_none());
+    }
+
+    /// A gingham render read at the one-colour fabric's lattice (its colours the yarns'
+    /// mean): both systems' orders come back, the same up to a shift; a plain-coloured
+    /// render gives none.
+    #[test]
+    fn a_ginghams_order_is_read_from_its_render() {
+        use crate::draft::tests::centre_photo_of;
+        let mut p = FabricParams::example_twill();
+        p.warp.density = 70.0;
+        p.weft.density = 64.0;
+        p.weft.diffuse = p.warp.diffuse;
+        p.weft.specular = p.warp.specular;
+        let one_colour = p.clone();
+        for y in [&mut p.warp, &mut p.weft] {
+            y.colours = vec![YarnColour {
+                diffuse: [0.85, 0.85, 0.8],
+                specular: [0.3, 0.3, 0.3],
+            }];
+            y.colour_order = vec![
+                ColourRun {
+                    colour: 0,
+                    yarns: 4,
+                },
+                ColourRun {
+                    colour: 1,
+                    yarns: 3,
+                },
+            ];
+        }
+        p.validate().unwrap();
+        let (photo, ps) = centre_photo_of(&p, 1536, 1024);
+        let reader = DraftReader::with_view(&photo, &ps, &one_colour, 8, 1, 60, 1024)
+            .unwrap()
+            .unwrap();
+        let densities = [70.0, 64.0];
+        let seen = reader.seen_yarns(densities).unwrap();
+        for (a, y) in [&p.warp, &p.weft].into_iter().enumerate() {
+            let r = read_order(&seen[a]).unwrap_or_else(|| panic!("system {a}: no order"));
+            let mut read = y.clone();
+            read.colour_order = r.runs();
+            read.colours = vec![y.colours[0].clone(); r.colours() - 1];
+            assert!(
+                same_order_up_to_shift(&read, y),
+                "system {a}: {:?}",
+                r.sequence
+            );
+        }
+        let (photo, ps) = centre_photo_of(&one_colour, 1536, 1024);
+        let reader = DraftReader::with_view(&photo, &ps, &one_colour, 8, 1, 60, 1024)
+            .unwrap()
+            .unwrap();
+        let seen = reader.seen_yarns(densities).unwrap();
+        assert!(read_order(&seen[0]).is_none() && read_order(&seen[1]).is_none());
+    }
+
+    /// The box-constrained quadratic: the unconstrained minimum where it lies inside, the
+    /// bound where it does not.
+    #[test]
+    fn the_box_descent_finds_the_constrained_minimum() {
+        let h = vec![vec![2.0, 0.5], vec![0.5, 1.0]];
+        let b = vec![1.0, 0.5];
+        let mut a = vec![0.0, 0.0];
+        box_quadratic_descent(&h, &b, &mut a, 0.0, 1.0);
+        // H a = b: a = (3/7, 2/7).
+        assert!(
+            (a[0] - 3.0 / 7.0).abs() < 1e-6 && (a[1] - 2.0 / 7.0).abs() < 1e-6,
+            "{a:?}"
+        );
+        let b = vec![5.0, -1.0];
+        let mut a = vec![0.5, 0.5];
+        box_quadratic_descent(&h, &b, &mut a, 0.0, 1.0);
+        assert!((a[0] - 1.0).abs() < 1e-9 && a[1] == 0.0, "{a:?}");
+    }
+}
