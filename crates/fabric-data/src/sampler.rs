@@ -172,7 +172,12 @@ impl ColourOrders {
     /// colour in at least one, neighbouring runs of different colours.
     fn apply(&self, config: &SamplerConfig, rng: &mut Rng, p: &mut FabricParams) {
         let colours = 2 + rng.below(self.max_colours - 1);
-        let runs = colours.max(2 + rng.below(self.max_runs - 1));
+        let mut runs = colours.max(2 + rng.below(self.max_runs - 1));
+        if colours == 2 && runs % 2 == 1 {
+            // Two colours alternate: an odd count would put one colour beside itself where
+            // the order repeats.
+            runs -= 1;
+        }
         let extra: Vec<YarnColour> = (1..colours)
             .map(|_| {
                 let diffuse = [0; 3].map(|_| config.diffuse.map(rng.uniform()));

@@ -18,9 +18,9 @@
 //!    period takes its yarns' majority colour. No period: no order (a stripe wider than half
 //!    the view cannot be told from a gradient).
 //! 4. **Albedos** ([`solve_order_albedos`]): with the order in place every pixel is still
-//!    linear in the albedos, now k_d and k_s of every colour of both systems; per channel the
-//!    low-frequency view and the crop's mean are least squares in them, solved in the
-//!    accepted range by coordinate descent. The order then enters the fit only where the
+//!    linear in the albedos of every colour of both systems; per channel, one scale per
+//!    colour (of its k_d and k_s alike) is least squares on the low-frequency view and the
+//!    crop's mean, solved in the accepted range by coordinate descent. The order then enters the fit only where the
 //!    whole loss falls by more than [`COLOUR_COST`] of itself per further colour
 //!    (`fit::colour_orders`).
 
@@ -291,8 +291,7 @@ pub fn with_orders(p: &FabricParams, orders: [Option<&OrderReading>; 2]) -> Fabr
     q
 }
 
-/// The albedo columns of a fabric with colour orders: (system, colour) pairs, warp's first,
-/// each with k_d and k_s.
+/// The colours of a fabric with colour orders, (system, colour) pairs, warp's first.
 fn slots(p: &FabricParams) -> Vec<(YarnKind, usize)> {
     [YarnKind::Warp, YarnKind::Weft]
         .into_iter()
@@ -300,47 +299,63 @@ fn slots(p: &FabricParams) -> Vec<(YarnKind, usize)> {
         .collect()
 }
 
-/// `p`'s albedos, every colour of both systems, solved on the low-frequency view and the
-/// crop's mean at `p`'s geometry and `gain` (module step 4).
-pub fn solve_order_albedos(
-    objective: &Objective,
-    p: &FabricParams,
-    gain: f64,
-) -> Result<FabricParams> {
+fn colour_mut(p: &mut FabricParams, kind: YarnKind, colour: usize) -> (&mut [f64; 3], &mut [f64; 3]) {
+    let y = match kind {
+        YarnKind::Warp => &mut p.warp,
+        YarnKind::Weft => &mut p.weft,
+    };
+    match colour {
+        0 => (&mut y.diffuse, &mut y.specular),
+        k => {
+            let c = &mut y.colours[k - 1];
+            (&mut c.diffuse, &mut c.specular)
+        }
+    }
+}
+
+/// `p`'s colours, each channel of each colour of both systems scaled (k_d and k_s alike),
+/// solved on the low-frequency view and the crop's mean at `p`'s geometry and `gain`
+/// (module step 4). One scale per colour and channel, not k_d and k_s apart: their two
+/// lobes look alike at the low frequencies, and solving them apart there trades one for the
+/// other until the texture term, which that least squares does not see, is thirty times
+/// worse (measured on a striped render).
+pub fn solve_order_albedos(objective: &Objective, p: &FabricParams, gain: f64) -> Result<FabricParams> {
     let slots = slots(p);
-    let n = 2 * slots.len();
-    let column = |kind: YarnKind, colour: u16| {
-        2 * slots
+    let n = slots.len();
+    let slot_of = |kind: YarnKind, colour: u16| {
+        slots
             .iter()
             .position(|&s| s == (kind, colour as usize))
             .expect("every colour has its slot")
     };
-    // Basis rows: the low-frequency view's fabric pixels (mean of their samples), then the
-    // crop's mean.
-    let basis_of = |st: &fabric_model::RenderSettings| -> Result<Vec<Vec<f64>>> {
+    // Per channel, a row per pixel: each colour's contribution at its current albedos (mean
+    // of the pixel's samples); the low-frequency view's fabric pixels, then the crop's mean.
+    let rows_of = |st: &fabric_model::RenderSettings| -> Result<Vec<[Vec<f64>; 3]>> {
         let lobes = objective.view_lobes(p, st)?;
         let spp = st.spp as usize;
         Ok(lobes
             .chunks(spp)
             .map(|px| {
-                let mut row = vec![0.0; n];
+                let mut row: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
                 for l in px.iter().flatten() {
-                    let c = column(l.kind, l.colour);
-                    row[c] += l.diffuse as f64 / spp as f64;
-                    row[c + 1] += l.specular as f64 / spp as f64;
+                    let s = slot_of(l.kind, l.colour);
+                    let (kd, ks) = p.yarn(l.kind).colour(l.colour as usize);
+                    for c in 0..3 {
+                        row[c][s] += (kd[c] * l.diffuse as f64 + ks[c] * l.specular as f64) / spp as f64;
+                    }
                 }
                 row
             })
             .collect())
     };
-    let lf = basis_of(&objective.lf)?;
-    let crop = basis_of(&objective.crop)?;
-    let crop_mean: Vec<f64> = (0..n)
-        .map(|j| crop.iter().map(|r| r[j]).sum::<f64>() / crop.len().max(1) as f64)
-        .collect();
+    let lf = rows_of(&objective.lf)?;
+    let crop = rows_of(&objective.crop)?;
     let s2 = objective.lf_scale * objective.lf_scale;
     let mut q = p.clone();
     for c in 0..3 {
+        let crop_mean: Vec<f64> = (0..n)
+            .map(|j| crop.iter().map(|r| r[c][j]).sum::<f64>() / crop.len().max(1) as f64)
+            .collect();
         // ½aᵀHa − bᵀa of the gain-scaled rows.
         let mut h = vec![vec![0.0; n]; n];
         let mut b = vec![0.0; n];
@@ -353,34 +368,24 @@ pub fn solve_order_albedos(
             }
         };
         for &i in &objective.lf_mask {
-            add(&lf[i], objective.lf_target[i][c], 1.0 / s2);
+            add(&lf[i][c], objective.lf_target[i][c], 1.0 / s2);
         }
         let (_, w) = objective.colour_weight(c);
         add(&crop_mean, objective.colour_target[c], w * w);
-        let mut a: Vec<f64> = slots
+        // Scales that keep every albedo in [0, 1]: up to 1 over the larger of k_d and k_s.
+        let most: Vec<f64> = slots
             .iter()
-            .flat_map(|&(kind, colour)| {
+            .map(|&(kind, colour)| {
                 let (kd, ks) = p.yarn(kind).colour(colour);
-                [kd[c], ks[c]]
+                1.0 / kd[c].max(ks[c]).max(1e-6)
             })
             .collect();
-        box_quadratic_descent(&h, &b, &mut a, ALBEDO_RANGE.min, ALBEDO_RANGE.max);
+        let mut a = vec![1.0; n];
+        box_quadratic_descent(&h, &b, &mut a, 0.0, &most);
         for (s, &(kind, colour)) in slots.iter().enumerate() {
-            let y = match kind {
-                YarnKind::Warp => &mut q.warp,
-                YarnKind::Weft => &mut q.weft,
-            };
-            let (kd, ks) = (a[2 * s], a[2 * s + 1]);
-            match colour {
-                0 => {
-                    y.diffuse[c] = kd;
-                    y.specular[c] = ks;
-                }
-                k => {
-                    y.colours[k - 1].diffuse[c] = kd;
-                    y.colours[k - 1].specular[c] = ks;
-                }
-            }
+            let (kd, ks) = colour_mut(&mut q, kind, colour);
+            kd[c] = (kd[c] * a[s]).clamp(ALBEDO_RANGE.min, ALBEDO_RANGE.max);
+            ks[c] = (ks[c] * a[s]).clamp(ALBEDO_RANGE.min, ALBEDO_RANGE.max);
         }
     }
     Ok(q)
@@ -453,25 +458,14 @@ pub fn fit_colour_orders(
     let base = chosen.terms.total;
     let mut best: Option<(f64, Refined)> = None;
     for orders in tries {
-        let start = with_orders(p, orders);
-        let solved = solve_order_albedos(objective, &start, chosen.gain)?;
-        let extra = [&solved.warp, &solved.weft]
+        let refined = refine_with_orders(objective, layout, with_orders(p, orders), chosen)?;
+        let extra = [&refined.params.warp, &refined.params.weft]
             .iter()
             .map(|y| y.colour_count() - 1)
             .sum::<usize>();
-        let terms = objective
-            .evaluate(layout, &solved, chosen.gain, false)?
-            .terms;
-        let score = terms.total + COLOUR_COST * base * extra as f64;
+        let score = refined.terms.total + COLOUR_COST * base * extra as f64;
         if best.as_ref().is_none_or(|b| score < b.0) {
-            best = Some((
-                score,
-                Refined {
-                    params: solved,
-                    terms,
-                    ..chosen.clone()
-                },
-            ));
+            best = Some((score, refined));
         }
     }
     let (score, refined) = best.expect("one order at least");
@@ -491,6 +485,76 @@ pub fn fit_colour_orders(
         )
     };
     Ok((report.entered.then_some(refined), report))
+}
+
+/// Gauss–Newton iterations of the answer with the orders in place: the geometry the
+/// one-colour fit chose explained the stripes' texture with its yarns, and must give it back.
+pub const ORDER_ITERATIONS: u64 = 10;
+
+/// `start` (the answer with orders) with its colours solved, refined, and solved again, each
+/// step kept where the whole loss falls. The refinement moves colour 0 and the geometry (the
+/// further colours are constants of the Jacobian, docs/model.md), the solves every colour.
+fn refine_with_orders(
+    objective: &Objective,
+    layout: &Layout,
+    start: FabricParams,
+    chosen: &Refined,
+) -> Result<Refined> {
+    let at = |params: FabricParams, gain: f64| -> Result<Refined> {
+        let terms = objective.evaluate(layout, &params, gain, false)?.terms;
+        Ok(Refined {
+            params,
+            gain,
+            terms,
+            ..chosen.clone()
+        })
+    };
+    let solved = solve_colours(objective, layout, at(start, chosen.gain)?)?;
+    let refined = crate::optimise::refine(
+        objective,
+        layout,
+        &solved.params,
+        solved.gain,
+        crate::optimise::Method::GaussNewton,
+        ORDER_ITERATIONS,
+        None,
+    )?;
+    let refined = if refined.terms.total < solved.terms.total {
+        refined
+    } else {
+        solved
+    };
+    solve_colours(objective, layout, refined)
+}
+
+/// `r` with its colours moved toward their least-squares solve ([`solve_order_albedos`]) by
+/// the share of the way (all, half, a quarter) that lowers the whole loss most, or as it
+/// was: the solve sees the low frequencies and the mean, not the texture bands.
+fn solve_colours(objective: &Objective, layout: &Layout, r: Refined) -> Result<Refined> {
+    let target = solve_order_albedos(objective, &r.params, r.gain)?;
+    let mut best = r;
+    let from = best.params.clone();
+    for t in [1.0, 0.5, 0.25] {
+        let mut q = from.clone();
+        for (kind, colour) in slots(&from) {
+            let (a_kd, a_ks) = from.yarn(kind).colour(colour);
+            let (b_kd, b_ks) = target.yarn(kind).colour(colour);
+            let (kd, ks) = colour_mut(&mut q, kind, colour);
+            for c in 0..3 {
+                kd[c] = a_kd[c] + t * (b_kd[c] - a_kd[c]);
+                ks[c] = a_ks[c] + t * (b_ks[c] - a_ks[c]);
+            }
+        }
+        let terms = objective.evaluate(layout, &q, best.gain, false)?.terms;
+        if terms.total < best.terms.total {
+            best = Refined {
+                params: q,
+                terms,
+                ..best
+            };
+        }
+    }
+    Ok(best)
 }
 
 /// Whether two yarn systems have the same colour order up to a shift of the yarns'
@@ -527,7 +591,7 @@ pub fn same_order_up_to_shift(a: &YarnParams, b: &YarnParams) -> bool {
 /// Minimise ½aᵀHa − bᵀa over lo ≤ a ≤ hi by coordinate descent from `a` (H symmetric,
 /// positive semi-definite: each step is exact along its coordinate, so the value never
 /// rises; a coordinate no pixel sees keeps its value).
-fn box_quadratic_descent(h: &[Vec<f64>], b: &[f64], a: &mut [f64], lo: f64, hi: f64) {
+fn box_quadratic_descent(h: &[Vec<f64>], b: &[f64], a: &mut [f64], lo: f64, hi: &[f64]) {
     let n = a.len();
     for _ in 0..500 {
         let mut moved = 0.0f64;
@@ -536,7 +600,7 @@ fn box_quadratic_descent(h: &[Vec<f64>], b: &[f64], a: &mut [f64], lo: f64, hi: 
                 continue;
             }
             let g: f64 = (0..n).map(|l| h[j][l] * a[l]).sum::<f64>() - b[j];
-            let next = (a[j] - g / h[j][j]).clamp(lo, hi);
+            let next = (a[j] - g / h[j][j]).clamp(lo, hi[j]);
             moved = moved.max((next - a[j]).abs());
             a[j] = next;
         }
@@ -653,7 +717,7 @@ mod tests {
         let h = vec![vec![2.0, 0.5], vec![0.5, 1.0]];
         let b = vec![1.0, 0.5];
         let mut a = vec![0.0, 0.0];
-        box_quadratic_descent(&h, &b, &mut a, 0.0, 1.0);
+        box_quadratic_descent(&h, &b, &mut a, 0.0, &[1.0, 1.0]);
         // H a = b: a = (3/7, 2/7).
         assert!(
             (a[0] - 3.0 / 7.0).abs() < 1e-6 && (a[1] - 2.0 / 7.0).abs() < 1e-6,
@@ -661,7 +725,7 @@ mod tests {
         );
         let b = vec![5.0, -1.0];
         let mut a = vec![0.5, 0.5];
-        box_quadratic_descent(&h, &b, &mut a, 0.0, 1.0);
+        box_quadratic_descent(&h, &b, &mut a, 0.0, &[1.0, 1.0]);
         assert!((a[0] - 1.0).abs() < 1e-9 && a[1] == 0.0, "{a:?}");
     }
 }
