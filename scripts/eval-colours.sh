@@ -73,7 +73,8 @@ for line in open(os.path.join(work, "fits.jsonl")):
         "i": i,
         "pattern": f"{fit['pattern'] if isinstance(fit['pattern'], str) else 'draft'} / {truth['pattern']}",
         "truth": f"{runs(truth['warp'])} · {runs(truth['weft'])}",
-        "stripes": any(u["what"] == "stripes" for u in r["quality"]["unexplained"]),
+        # The colour stage runs where the one-colour answer left stripes.
+        "stripes": bool(co),
         "read": f"{runs(fit['warp'])} · {runs(fit['weft'])}",
         "entered": co.get("entered", False),
         "right": all(same(sequence(fit[s]), sequence(truth[s])) for s in ("warp", "weft")),

@@ -450,6 +450,23 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
     if let Some(d) = r.draft.as_ref().filter(|d| d.candidate.is_some()) {
         s += &format!("\n  weave read from the photo: {}", d.reason);
     }
+    if let Some(c) = &r.colour_orders {
+        s += &format!("\n  yarn colour orders: {}", c.reason);
+        for (name, y) in [("warp", &res.params.warp), ("weft", &res.params.weft)] {
+            if y.has_colour_order() {
+                let runs: Vec<String> = y
+                    .colour_order
+                    .iter()
+                    .map(|r| format!("{} of colour {}", r.yarns, r.colour))
+                    .collect();
+                s += &format!(
+                    "\n    {name}: {} colours, repeating {}",
+                    y.colour_count(),
+                    runs.join(", ")
+                );
+            }
+        }
+    }
     let reg = &r.registration;
     if reg.found {
         s += &format!(

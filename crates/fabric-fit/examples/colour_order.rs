@@ -24,7 +24,10 @@ fn main() {
     let ps = scene.prepare().unwrap();
     let objective = Objective::new(&photo, &ps, LossSettings::default(), &params, 0).unwrap();
     let layout = default_layout(true);
-    let terms = objective.evaluate(&layout, &params, 1.0, false).unwrap().terms;
+    let terms = objective
+        .evaluate(&layout, &params, 1.0, false)
+        .unwrap()
+        .terms;
     println!("answer: {terms:?}");
     let chosen = Refined {
         params: params.clone(),
@@ -48,17 +51,37 @@ fn main() {
         at.weft.colour_order = truth.weft.colour_order.clone();
         let before = objective.evaluate(&layout, &at, 1.0, false).unwrap().terms;
         let solved = solve_order_albedos(&objective, &at, 1.0).unwrap();
-        let after = objective.evaluate(&layout, &solved, 1.0, false).unwrap().terms;
-        println!("the truth's order at the answer: as given {before:?}\n  albedos solved {after:?}");
+        let after = objective
+            .evaluate(&layout, &solved, 1.0, false)
+            .unwrap()
+            .terms;
+        println!(
+            "the truth's order at the answer: as given {before:?}\n  albedos solved {after:?}"
+        );
         let mut cur = solved;
         for round in 0..3 {
-            let r = fabric_fit::optimise::refine(&objective, &layout, &cur, 1.0, fabric_fit::optimise::Method::GaussNewton, 10, None).unwrap();
+            let r = fabric_fit::optimise::refine(
+                &objective,
+                &layout,
+                &cur,
+                1.0,
+                fabric_fit::optimise::Method::GaussNewton,
+                10,
+                None,
+            )
+            .unwrap();
             println!("  round {round}: refined {:?} gain {}", r.terms, r.gain);
             cur = solve_order_albedos(&objective, &r.params, r.gain).unwrap();
-            let t = objective.evaluate(&layout, &cur, r.gain, false).unwrap().terms;
+            let t = objective
+                .evaluate(&layout, &cur, r.gain, false)
+                .unwrap()
+                .terms;
             println!("  round {round}: solved again {t:?}");
         }
-        let tt = objective.evaluate(&layout, &truth, 1.0, false).unwrap().terms;
+        let tt = objective
+            .evaluate(&layout, &truth, 1.0, false)
+            .unwrap()
+            .terms;
         println!("the truth itself (gain 1): {tt:?}");
     }
 }

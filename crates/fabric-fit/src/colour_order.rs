@@ -19,8 +19,10 @@
 //!    the view cannot be told from a gradient).
 //! 4. **Albedos** ([`solve_order_albedos`]): with the order in place every pixel is still
 //!    linear in the albedos of every colour of both systems; per channel, one scale per
-//!    colour (of its k_d and k_s alike) is least squares on the low-frequency view and the
-//!    crop's mean, solved in the accepted range by coordinate descent. The order then enters the fit only where the
+//!    further colour (of its k_d and k_s alike, colour 0 held) is least squares on the
+//!    low-frequency view and the crop's mean, solved in the accepted range by coordinate
+//!    descent; Gauss–Newton then refines colour 0 and the geometry, and the solve runs
+//!    again. The order then enters the fit only where the
 //!    whole loss falls by more than [`COLOUR_COST`] of itself per further colour
 //!    (`fit::colour_orders`).
 
@@ -264,28 +266,28 @@ pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
     })
 }
 
-/// `p` with `orders` (warp, weft) in place, each further colour started at the system's own
-/// albedos times its relative colour over colour 0's.
+/// `p` with `orders` (warp, weft) in place, each colour started at the system's albedos
+/// times its relative colour.
 pub fn with_orders(p: &FabricParams, orders: [Option<&OrderReading>; 2]) -> FabricParams {
     let mut q = p.without_colour_orders();
     for (y, order) in [&mut q.warp, &mut q.weft].into_iter().zip(orders) {
         let Some(o) = order else { continue };
-        let base = o.relative[0];
+        // The one-colour answer's albedos are the colours' mix: each colour starts at them
+        // times its colour over the yarns' mean.
+        let scaled = |v: [f64; 3], r: &[f64; 3]| -> [f64; 3] {
+            std::array::from_fn(|c| (v[c] * r[c]).clamp(ALBEDO_RANGE.min, ALBEDO_RANGE.max))
+        };
+        let (kd, ks) = (y.diffuse, y.specular);
         y.colours = o.relative[1..]
             .iter()
             .take(MAX_YARN_COLOURS - 1)
-            .map(|r| {
-                let f = |v: [f64; 3]| {
-                    std::array::from_fn(|c| {
-                        (v[c] * r[c] / base[c].max(1e-6)).clamp(ALBEDO_RANGE.min, ALBEDO_RANGE.max)
-                    })
-                };
-                YarnColour {
-                    diffuse: f(y.diffuse),
-                    specular: f(y.specular),
-                }
+            .map(|r| YarnColour {
+                diffuse: scaled(kd, r),
+                specular: scaled(ks, r),
             })
             .collect();
+        y.diffuse = scaled(kd, &o.relative[0]);
+        y.specular = scaled(ks, &o.relative[0]);
         y.colour_order = o.runs();
     }
     q
@@ -299,7 +301,11 @@ fn slots(p: &FabricParams) -> Vec<(YarnKind, usize)> {
         .collect()
 }
 
-fn colour_mut(p: &mut FabricParams, kind: YarnKind, colour: usize) -> (&mut [f64; 3], &mut [f64; 3]) {
+fn colour_mut(
+    p: &mut FabricParams,
+    kind: YarnKind,
+    colour: usize,
+) -> (&mut [f64; 3], &mut [f64; 3]) {
     let y = match kind {
         YarnKind::Warp => &mut p.warp,
         YarnKind::Weft => &mut p.weft,
@@ -313,35 +319,43 @@ fn colour_mut(p: &mut FabricParams, kind: YarnKind, colour: usize) -> (&mut [f64
     }
 }
 
-/// `p`'s colours, each channel of each colour of both systems scaled (k_d and k_s alike),
+/// `p`'s further colours (c ≥ 1 of each system), each channel scaled (k_d and k_s alike),
 /// solved on the low-frequency view and the crop's mean at `p`'s geometry and `gain`
-/// (module step 4). One scale per colour and channel, not k_d and k_s apart: their two
-/// lobes look alike at the low frequencies, and solving them apart there trades one for the
-/// other until the texture term, which that least squares does not see, is thirty times
-/// worse (measured on a striped render).
-pub fn solve_order_albedos(objective: &Objective, p: &FabricParams, gain: f64) -> Result<FabricParams> {
-    let slots = slots(p);
+/// (module step 4), colour 0 of each system held: colour 0 and the other system share every
+/// low-frequency pixel (a twill's pixel is ¾ warp, ¼ weft), so solved with them the
+/// further colours trade against them; the Gauss–Newton refinement moves colour 0 with the
+/// texture in view. One scale per colour and channel, not k_d and k_s apart: their lobes
+/// look alike at the low frequencies, and solving them apart traded one for the other until
+/// the texture term was thirty times worse (measured on a striped render).
+pub fn solve_order_albedos(
+    objective: &Objective,
+    p: &FabricParams,
+    gain: f64,
+) -> Result<FabricParams> {
+    let slots: Vec<(YarnKind, usize)> = slots(p).into_iter().filter(|s| s.1 > 0).collect();
     let n = slots.len();
-    let slot_of = |kind: YarnKind, colour: u16| {
-        slots
-            .iter()
-            .position(|&s| s == (kind, colour as usize))
-            .expect("every colour has its slot")
-    };
-    // Per channel, a row per pixel: each colour's contribution at its current albedos (mean
-    // of the pixel's samples); the low-frequency view's fabric pixels, then the crop's mean.
-    let rows_of = |st: &fabric_model::RenderSettings| -> Result<Vec<[Vec<f64>; 3]>> {
+    if n == 0 {
+        return Ok(p.clone());
+    }
+    // Per channel, a row per pixel: each further colour's contribution at its current
+    // albedos, and the held colours' together (mean over the pixel's samples); the
+    // low-frequency view's fabric pixels, then the crop's mean.
+    let rows_of = |st: &fabric_model::RenderSettings| -> Result<Vec<[(Vec<f64>, f64); 3]>> {
         let lobes = objective.view_lobes(p, st)?;
-        let spp = st.spp as usize;
+        let spp = st.spp as f64;
         Ok(lobes
-            .chunks(spp)
+            .chunks(st.spp as usize)
             .map(|px| {
-                let mut row: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
+                let mut row: [(Vec<f64>, f64); 3] = std::array::from_fn(|_| (vec![0.0; n], 0.0));
                 for l in px.iter().flatten() {
-                    let s = slot_of(l.kind, l.colour);
                     let (kd, ks) = p.yarn(l.kind).colour(l.colour as usize);
+                    let slot = slots.iter().position(|&s| s == (l.kind, l.colour as usize));
                     for c in 0..3 {
-                        row[c][s] += (kd[c] * l.diffuse as f64 + ks[c] * l.specular as f64) / spp as f64;
+                        let v = (kd[c] * l.diffuse as f64 + ks[c] * l.specular as f64) / spp;
+                        match slot {
+                            Some(s) => row[c].0[s] += v,
+                            None => row[c].1 += v,
+                        }
                     }
                 }
                 row
@@ -353,25 +367,28 @@ pub fn solve_order_albedos(objective: &Objective, p: &FabricParams, gain: f64) -
     let s2 = objective.lf_scale * objective.lf_scale;
     let mut q = p.clone();
     for c in 0..3 {
+        let m = crop.len().max(1) as f64;
         let crop_mean: Vec<f64> = (0..n)
-            .map(|j| crop.iter().map(|r| r[c][j]).sum::<f64>() / crop.len().max(1) as f64)
+            .map(|j| crop.iter().map(|r| r[c].0[j]).sum::<f64>() / m)
             .collect();
-        // ½aᵀHa − bᵀa of the gain-scaled rows.
+        let crop_held = crop.iter().map(|r| r[c].1).sum::<f64>() / m;
+        // ½aᵀHa − bᵀa of the gain-scaled rows, the held colours' part on the target's side.
         let mut h = vec![vec![0.0; n]; n];
         let mut b = vec![0.0; n];
-        let mut add = |row: &[f64], target: f64, w2: f64| {
+        let mut add = |row: &[f64], held: f64, target: f64, w2: f64| {
+            let rest = target - gain * held;
             for j in 0..n {
-                b[j] += w2 * gain * row[j] * target;
+                b[j] += w2 * gain * row[j] * rest;
                 for l in 0..n {
                     h[j][l] += w2 * gain * gain * row[j] * row[l];
                 }
             }
         };
         for &i in &objective.lf_mask {
-            add(&lf[i][c], objective.lf_target[i][c], 1.0 / s2);
+            add(&lf[i][c].0, lf[i][c].1, objective.lf_target[i][c], 1.0 / s2);
         }
         let (_, w) = objective.colour_weight(c);
-        add(&crop_mean, objective.colour_target[c], w * w);
+        add(&crop_mean, crop_held, objective.colour_target[c], w * w);
         // Scales that keep every albedo in [0, 1]: up to 1 over the larger of k_d and k_s.
         let most: Vec<f64> = slots
             .iter()
@@ -708,6 +725,70 @@ mod tests {
             .unwrap();
         let seen = reader.seen_yarns(densities).unwrap();
         assert!(read_order(&seen[0]).is_none() && read_order(&seen[1]).is_none());
+    }
+
+    /// From the stripes' colour halved, the solve gives it back, channel by channel, at the
+    /// truth's geometry and ground colour.
+    #[test]
+    fn the_solve_gives_each_colour_its_albedos() {
+        use crate::objective::LossSettings;
+        use fabric_model::render::{render, RenderSettings, Window};
+        let mut scene = fabric_model::Scene::default_cylinder();
+        scene.camera.width = 256;
+        scene.camera.height = 256;
+        scene.image.exposure = 0.3;
+        let ps = scene.prepare().unwrap();
+        let mut t = FabricParams::example_twill();
+        t.warp.density = 40.0;
+        t.weft.density = 36.0;
+        t.warp.colours = vec![YarnColour {
+            diffuse: [0.85, 0.8, 0.2],
+            specular: [0.6, 0.6, 0.3],
+        }];
+        t.warp.colour_order = vec![
+            ColourRun {
+                colour: 0,
+                yarns: 6,
+            },
+            ColourRun {
+                colour: 1,
+                yarns: 6,
+            },
+        ];
+        t.validate().unwrap();
+        let st = RenderSettings {
+            window: Window::full(&ps),
+            width: 256,
+            height: 256,
+            spp: 16,
+            seed: 3,
+            clamp: None,
+        };
+        let photo = Photo::from_linear(256, render(&t, &ps, &st, None).unwrap().rgb);
+        let settings = LossSettings {
+            lf_size: 64,
+            lf_spp: 16,
+            crop_size: 64,
+            crop_spp: 16,
+            ..LossSettings::default()
+        };
+        let obj = Objective::new(&photo, &ps, settings, &t, 1).unwrap();
+        let mut start = t.clone();
+        start.warp.colours[0].diffuse = t.warp.colours[0].diffuse.map(|v| v * 0.5);
+        start.warp.colours[0].specular = t.warp.colours[0].specular.map(|v| v * 0.5);
+        let solved = solve_order_albedos(&obj, &start, 1.0).unwrap();
+        assert_eq!(solved.warp.colour(0), t.warp.colour(0));
+        for colour in 1..2 {
+            let (a, b) = (solved.warp.colour(colour), t.warp.colour(colour));
+            for c in 0..3 {
+                assert!(
+                    (a.0[c] / b.0[c] - 1.0).abs() < 0.05,
+                    "colour {colour} channel {c}: {:?} against {:?}",
+                    a.0,
+                    b.0
+                );
+            }
+        }
     }
 
     /// The box-constrained quadratic: the unconstrained minimum where it lies inside, the
