@@ -11,10 +11,11 @@
 //!    for K = 1 to [`MAX_COLOURS`]; a larger K is kept where its clusters lower the
 //!    within-cluster scatter to under [`SCATTER_KEPT`] of the last K kept, every pair of
 //!    cluster centres lies [`MIN_SEPARATION`] apart (log units: about 15 % in some channel)
-//!    and [`SPREADS_APART`] times the yarns' RMS spread around their centres, and each
-//!    cluster holds two yarns.
+//!    and [`SPREADS_APART`] times the yarns' RMS spread around their centres, none is a mix of
+//!    two others (a yarn at a stripe's edge), and each cluster holds two yarns.
 //! 3. **Order**: the smallest period P, from 2 to half the yarns seen, at which
-//!    [`MIN_AGREEMENT`] of the yarn pairs P apart share their colour; each position of the
+//!    [`MIN_AGREEMENT`] of the yarn pairs P apart share their colour and no other period
+//!    agrees more by [`PERIOD_TIE`]; each position of the
 //!    period takes its yarns' majority colour. No period: no order (a stripe wider than half
 //!    the view cannot be told from a gradient).
 //! 4. **Albedos** ([`solve_order_albedos`]): with the order in place every pixel is still
@@ -48,6 +49,9 @@ pub const MIN_SEPARATION: f64 = 0.14;
 pub const SPREADS_APART: f64 = 4.0;
 /// Share of yarn pairs one period apart that must share their colour.
 pub const MIN_AGREEMENT: f64 = 0.85;
+/// Periods whose agreement is within this of the best count as equally good (the smallest
+/// wins).
+pub const PERIOD_TIE: f64 = 0.02;
 /// Fewest yarns a system must show for its order to be read.
 pub const MIN_YARNS: usize = 8;
 /// The relative fall of the loss each further colour must buy to enter the fit.
@@ -167,6 +171,30 @@ fn kmeans(points: &[[f64; 3]], weights: &[f64], k: usize) -> (Vec<usize>, Vec<[f
     (labels, centres, scatter)
 }
 
+/// Whether one of `centres` (log colours) is a mix of two others: within [`MIN_SEPARATION`]
+/// of the segment between them in linear colour. A yarn at a run's end, half in each
+/// colour's stripe (the lattice is a fraction of a yarn off), is such a mix, and where it
+/// repeats with the order it makes a colour of its own.
+fn has_mixture(centres: &[[f64; 3]]) -> bool {
+    let lin: Vec<[f64; 3]> = centres.iter().map(|c| c.map(f64::exp)).collect();
+    let k = lin.len();
+    (0..k).any(|c| {
+        (0..k).any(|a| {
+            (a + 1..k).any(|b| {
+                if c == a || c == b {
+                    return false;
+                }
+                let d: [f64; 3] = std::array::from_fn(|i| lin[b][i] - lin[a][i]);
+                let dd: f64 = d.iter().map(|v| v * v).sum();
+                let t = ((0..3).map(|i| (lin[c][i] - lin[a][i]) * d[i]).sum::<f64>() / dd.max(1e-12))
+                    .clamp(0.15, 0.85);
+                let on: [f64; 3] = std::array::from_fn(|i| (lin[a][i] + t * d[i]).max(1e-4).ln());
+                distance(&centres[c], &on) < MIN_SEPARATION
+            })
+        })
+    })
+}
+
 /// The colours of `yarns`: as many as the criteria of the module's step 2 keep, their
 /// labels per yarn and centres (log), and the least centre distance.
 fn colours_of(yarns: &[SeenYarn]) -> (Vec<usize>, Vec<[f64; 3]>, f64) {
@@ -186,7 +214,11 @@ fn colours_of(yarns: &[SeenYarn]) -> (Vec<usize>, Vec<[f64; 3]>, f64) {
         // Apart by more than the yarns' own spread: noise split in two stays one colour.
         let apart = least >= MIN_SEPARATION.max(SPREADS_APART * next.2.sqrt());
         // Three colours merged into two are neither tight nor apart: larger K is still tried.
-        if next.2 < SCATTER_KEPT * best.2 && apart && sizes.iter().all(|&n| n >= 2) {
+        if next.2 < SCATTER_KEPT * best.2
+            && apart
+            && sizes.iter().all(|&n| n >= 2)
+            && !has_mixture(&next.1)
+        {
             best = next;
             separation = least;
         }
@@ -225,17 +257,25 @@ pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
         .collect();
     let (first, last) = (yarns[0].yarn, yarns[yarns.len() - 1].yarn);
     let span = (last - first + 1) as usize;
-    let (period, agreement) = (2..=span / 2).find_map(|p| {
-        let (mut same, mut pairs) = (0usize, 0usize);
-        for (&j, &l) in &label_of {
-            if let Some(&m) = label_of.get(&(j + p as i64)) {
-                pairs += 1;
-                same += usize::from(l == m);
+    let agreements: Vec<(usize, f64)> = (2..=span / 2)
+        .filter_map(|p| {
+            let (mut same, mut pairs) = (0usize, 0usize);
+            for (&j, &l) in &label_of {
+                if let Some(&m) = label_of.get(&(j + p as i64)) {
+                    pairs += 1;
+                    same += usize::from(l == m);
+                }
             }
-        }
-        let agreement = same as f64 / pairs.max(1) as f64;
-        (pairs >= MIN_YARNS && agreement >= MIN_AGREEMENT).then_some((p, agreement))
-    })?;
+            (pairs >= MIN_YARNS).then(|| (p, same as f64 / pairs as f64))
+        })
+        .collect();
+    // A period one yarn off still agrees everywhere but at the runs' ends (a 21-yarn order
+    // read at 20 agrees on 90 %): the smallest period within a whisker of the best
+    // agreement, which its multiples share.
+    let top = agreements.iter().map(|a| a.1).fold(0.0, f64::max);
+    let (period, agreement) = agreements
+        .into_iter()
+        .find(|&(_, a)| a >= MIN_AGREEMENT && a >= top - PERIOD_TIE)?;
     let sequence: Vec<u16> = (0..period as i64)
         .map(|r| {
             let mut votes = vec![0usize; k];
@@ -667,6 +707,15 @@ mod tests {
         assert_eq!(r.sequence[0], 0);
         assert_eq!(r.sequence[4], r.sequence[5]);
         assert!(read_order(&yarns_of(|_| dark, 60, 0.08)).is_none());
+        // A 21-yarn order, not the 20 that agrees on all but its runs' ends; a yarn at each
+        // run's end half in each colour is no colour of its own.
+        let long = |j: i64| match j.rem_euclid(21) {
+            0 | 12 => [0.45, 0.46, 0.575],
+            1..=11 => dark,
+            _ => light,
+        };
+        let r = read_order(&yarns_of(long, 120, 0.02)).unwrap();
+        assert_eq!((r.sequence.len(), r.colours()), (21, 2), "{:?}", r.sequence);
         let gradient = |j: i64| dark.map(|v| v * (1.0 + 0.01 * j as f64));
         assert!(read_order(&yarns_of(gradient, 60, 0.0)).is_none());
         // Too few yarns: no reading.
