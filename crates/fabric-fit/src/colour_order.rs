@@ -186,8 +186,9 @@ fn has_mixture(centres: &[[f64; 3]]) -> bool {
                 }
                 let d: [f64; 3] = std::array::from_fn(|i| lin[b][i] - lin[a][i]);
                 let dd: f64 = d.iter().map(|v| v * v).sum();
-                let t = ((0..3).map(|i| (lin[c][i] - lin[a][i]) * d[i]).sum::<f64>() / dd.max(1e-12))
-                    .clamp(0.15, 0.85);
+                let t = ((0..3).map(|i| (lin[c][i] - lin[a][i]) * d[i]).sum::<f64>()
+                    / dd.max(1e-12))
+                .clamp(0.15, 0.85);
                 let on: [f64; 3] = std::array::from_fn(|i| (lin[a][i] + t * d[i]).max(1e-4).ln());
                 distance(&centres[c], &on) < MIN_SEPARATION
             })
