@@ -367,7 +367,7 @@ fn colour_mut(
 /// further colours trade against them; the Gauss–Newton refinement moves colour 0 with the
 /// texture in view. One scale per colour and channel, not k_d and k_s apart: their lobes
 /// look alike at the low frequencies, and solving them apart traded one for the other until
-/// the texture term was thirty times worse (measured on a striped render).
+/// the texture term was 37 times worse (docs/results.md, "Yarn colour orders").
 pub fn solve_order_albedos(
     objective: &Objective,
     p: &FabricParams,
