@@ -398,7 +398,7 @@ impl SamplerConfig {
             let u = rng.uniform();
             if u < self.colour_orders.share {
                 self.colour_orders
-                    .apply(self, &mut Rng::new(u.to_bits() ^ 0xc010_0e5), &mut p);
+                    .apply(self, &mut Rng::new(u.to_bits() ^ 0x0c01_00e5), &mut p);
             }
         }
         p

@@ -319,22 +319,15 @@ mod tests {
 
     /// `p` as a check: warp and weft each 3 yarns of their own colour, then 2 of a light one.
     fn checked(mut p: FabricParams) -> FabricParams {
-        use fabric_model::params::{ColourRun, YarnColour};
+        use fabric_model::params::YarnColour;
         for y in [&mut p.warp, &mut p.weft] {
-            y.colours = vec![YarnColour {
-                diffuse: [0.9, 0.85, 0.8],
-                specular: [0.2, 0.25, 0.3],
-            }];
-            y.colour_order = vec![
-                ColourRun {
-                    colour: 0,
-                    yarns: 3,
-                },
-                ColourRun {
-                    colour: 1,
-                    yarns: 2,
-                },
-            ];
+            y.set_colour_order(
+                vec![YarnColour {
+                    diffuse: [0.9, 0.85, 0.8],
+                    specular: [0.2, 0.25, 0.3],
+                }],
+                &[(0, 3), (1, 2)],
+            );
         }
         p.validate().unwrap();
         p

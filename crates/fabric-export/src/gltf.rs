@@ -380,22 +380,15 @@ mod tests {
     /// warp-top texel in its warp's colour, and a repeat too large is refused.
     #[test]
     fn a_colour_order_widens_the_textures_to_whole_repeats() {
-        use fabric_model::params::{ColourRun, YarnColour};
+        use fabric_model::params::YarnColour;
         let mut p = FabricParams::example_twill();
-        p.warp.colours = vec![YarnColour {
-            diffuse: [0.9, 0.9, 0.9],
-            specular: [0.1, 0.1, 0.1],
-        }];
-        p.warp.colour_order = vec![
-            ColourRun {
-                colour: 0,
-                yarns: 4,
-            },
-            ColourRun {
-                colour: 1,
-                yarns: 2,
-            },
-        ];
+        p.warp.set_colour_order(
+            vec![YarnColour {
+                diffuse: [0.9, 0.9, 0.9],
+                specular: [0.1, 0.1, 0.1],
+            }],
+            &[(0, 4), (1, 2)],
+        );
         assert_eq!(texture_repeat(&p).unwrap(), [12, 4]);
         let [base, ..] = material_textures(&p, 4).unwrap();
         let base = image::load_from_memory(&base).unwrap().to_rgb8();

@@ -381,7 +381,9 @@ pub fn solve_order_albedos(
     // Per channel, a row per pixel: each further colour's contribution at its current
     // albedos, and the held colours' together (mean over the pixel's samples); the
     // low-frequency view's fabric pixels, then the crop's mean.
-    let rows_of = |st: &fabric_model::RenderSettings| -> Result<Vec<[(Vec<f64>, f64); 3]>> {
+    // Per channel: the further colours' contributions, and the held colours' sum.
+    type PixelRow = [(Vec<f64>, f64); 3];
+    let rows_of = |st: &fabric_model::RenderSettings| -> Result<Vec<PixelRow>> {
         let lobes = objective.view_lobes(p, st)?;
         let spp = st.spp as f64;
         Ok(lobes
@@ -622,7 +624,7 @@ pub fn same_order_up_to_shift(a: &YarnParams, b: &YarnParams) -> bool {
     let reduce = |s: Vec<u16>| -> Vec<u16> {
         let n = s.len();
         let p = (1..=n)
-            .find(|&p| n % p == 0 && (0..n).all(|i| s[i] == s[i % p]))
+            .find(|&p| n.is_multiple_of(p) && (0..n).all(|i| s[i] == s[i % p]))
             .unwrap_or(n);
         s[..p].to_vec()
     };
@@ -736,20 +738,13 @@ mod tests {
         p.weft.specular = p.warp.specular;
         let one_colour = p.clone();
         for y in [&mut p.warp, &mut p.weft] {
-            y.colours = vec![YarnColour {
-                diffuse: [0.85, 0.85, 0.8],
-                specular: [0.3, 0.3, 0.3],
-            }];
-            y.colour_order = vec![
-                ColourRun {
-                    colour: 0,
-                    yarns: 4,
-                },
-                ColourRun {
-                    colour: 1,
-                    yarns: 3,
-                },
-            ];
+            y.set_colour_order(
+                vec![YarnColour {
+                    diffuse: [0.85, 0.85, 0.8],
+                    specular: [0.3, 0.3, 0.3],
+                }],
+                &[(0, 4), (1, 3)],
+            );
         }
         p.validate().unwrap();
         let (photo, ps) = centre_photo_of(&p, 1536, 1024);
@@ -791,20 +786,13 @@ mod tests {
         let mut t = FabricParams::example_twill();
         t.warp.density = 40.0;
         t.weft.density = 36.0;
-        t.warp.colours = vec![YarnColour {
-            diffuse: [0.85, 0.8, 0.2],
-            specular: [0.6, 0.6, 0.3],
-        }];
-        t.warp.colour_order = vec![
-            ColourRun {
-                colour: 0,
-                yarns: 6,
-            },
-            ColourRun {
-                colour: 1,
-                yarns: 6,
-            },
-        ];
+        t.warp.set_colour_order(
+            vec![YarnColour {
+                diffuse: [0.85, 0.8, 0.2],
+                specular: [0.6, 0.6, 0.3],
+            }],
+            &[(0, 6), (1, 6)],
+        );
         t.validate().unwrap();
         let st = RenderSettings {
             window: Window::full(&ps),

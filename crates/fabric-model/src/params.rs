@@ -196,6 +196,15 @@ impl YarnParams {
         }
     }
 
+    /// Give the system further `colours` and the colour order `runs` ((colour, yarns) each).
+    pub fn set_colour_order(&mut self, colours: Vec<YarnColour>, runs: &[(u32, u32)]) {
+        self.colours = colours;
+        self.colour_order = runs
+            .iter()
+            .map(|&(colour, yarns)| ColourRun { colour, yarns })
+            .collect();
+    }
+
     /// Whether some yarn of this system has another colour than its own albedos.
     pub fn has_colour_order(&self) -> bool {
         self.colour_order.iter().any(|r| r.colour != 0)

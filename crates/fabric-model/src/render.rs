@@ -636,23 +636,14 @@ mod tests {
     /// pixel, and the derivative by the warp's own k_d vanishes on the other colour's yarns.
     #[test]
     fn a_colour_order_colours_each_yarn() {
-        use crate::params::{ColourRun, YarnColour};
+        use crate::params::YarnColour;
         let sc = Scene::default_cylinder().prepare().unwrap();
         let st = small(&sc, 40, 1);
         let base = FabricParams::example_twill();
         let striped = |diffuse: [f64; 3], specular: [f64; 3]| {
             let mut p = base.clone();
-            p.warp.colours = vec![YarnColour { diffuse, specular }];
-            p.warp.colour_order = vec![
-                ColourRun {
-                    colour: 0,
-                    yarns: 2,
-                },
-                ColourRun {
-                    colour: 1,
-                    yarns: 3,
-                },
-            ];
+            p.warp
+                .set_colour_order(vec![YarnColour { diffuse, specular }], &[(0, 2), (1, 3)]);
             p.validate().unwrap();
             p
         };
