@@ -829,6 +829,37 @@ mod tests {
         }
     }
 
+    /// Orders compare up to a shift and a renumbering of the colours; one colour is one
+    /// colour however it is written.
+    #[test]
+    fn orders_compare_up_to_a_shift() {
+        let c = || YarnColour {
+            diffuse: [0.5; 3],
+            specular: [0.5; 3],
+        };
+        let with = |runs: &[(u32, u32)], colours: usize| {
+            let mut y = FabricParams::example_twill().warp;
+            y.set_colour_order(vec![c(); colours], runs);
+            y
+        };
+        let a = with(&[(0, 3), (1, 2)], 1);
+        assert!(same_order_up_to_shift(
+            &a,
+            &with(&[(1, 1), (0, 3), (1, 1)], 1)
+        ));
+        assert!(same_order_up_to_shift(&a, &with(&[(1, 3), (0, 2)], 1)));
+        assert!(!same_order_up_to_shift(&a, &with(&[(0, 6), (1, 4)], 1)));
+        assert!(!same_order_up_to_shift(
+            &a,
+            &with(&[(0, 2), (1, 3), (0, 1)], 1)
+        ));
+        let plain = FabricParams::example_twill().warp;
+        assert!(same_order_up_to_shift(&plain, &with(&[(0, 4)], 0)));
+        assert!(!same_order_up_to_shift(&plain, &a));
+        let three = with(&[(0, 2), (1, 2), (2, 1)], 2);
+        assert!(!same_order_up_to_shift(&three, &with(&[(0, 2), (1, 3)], 1)));
+    }
+
     /// The box-constrained quadratic: the unconstrained minimum where it lies inside, the
     /// bound where it does not.
     #[test]

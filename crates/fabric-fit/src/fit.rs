@@ -2332,6 +2332,13 @@ pub fn check_truth(
         gain: at_truth.gain,
         fit_loss: answer.terms.total,
         pattern_right: answer.params.pattern == truth.pattern,
+        colour_orders_right: crate::colour_order::same_order_up_to_shift(
+            &answer.params.warp,
+            &truth.warp,
+        ) && crate::colour_order::same_order_up_to_shift(
+            &answer.params.weft,
+            &truth.weft,
+        ),
         noise_level_error: q_error,
         errors,
         normalised_error: normalised.iter().sum::<f64>() / normalised.len().max(1) as f64,

@@ -212,6 +212,9 @@ pub struct TruthCheck {
     /// The fit's own loss, for comparison.
     pub fit_loss: f64,
     pub pattern_right: bool,
+    /// Whether each system's colour order is the truth's up to a shift of the yarns (one
+    /// colour each counting as the same order; the colours themselves aside).
+    pub colour_orders_right: bool,
     pub noise_level_error: i64,
     /// Fitted − true per continuous parameter; densities as a relative error.
     pub errors: BTreeMap<String, f64>,
