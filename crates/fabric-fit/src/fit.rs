@@ -540,27 +540,30 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         |t| &mut t.quality_s,
         |_| quality(photo, &out_ps, &chosen.params, opts.seed),
     )?;
-    let (chosen, colour_orders, (mut quality, renders)) =
-        if shows_stripes(&quality_before) && !opts.no_refine && plan.read_draft {
-            let (better, report) = timed(
-                &mut log,
-                |t| &mut t.colour_order_s,
-                |_| fit_colour_orders(photo, &out_ps, &objective, &layout, &chosen, opts.seed),
-            )?;
-            match better {
-                Some(b) => {
-                    let q = timed(
-                        &mut log,
-                        |t| &mut t.quality_s,
-                        |_| quality(photo, &out_ps, &b.params, opts.seed),
-                    )?;
-                    (b, Some(report), q)
-                }
-                None => (chosen, Some(report), (quality_before, renders)),
+    let (chosen, colour_orders, (mut quality, renders)) = if shows_stripes(&quality_before)
+        && !opts.no_refine
+        && plan.read_draft
+        && !holds_an_albedo(&opts.hold)
+    {
+        let (better, report) = timed(
+            &mut log,
+            |t| &mut t.colour_order_s,
+            |_| fit_colour_orders(photo, &out_ps, &objective, &layout, &chosen, opts.seed),
+        )?;
+        match better {
+            Some(b) => {
+                let q = timed(
+                    &mut log,
+                    |t| &mut t.quality_s,
+                    |_| quality(photo, &out_ps, &b.params, opts.seed),
+                )?;
+                (b, Some(report), q)
             }
-        } else {
-            (chosen, None, (quality_before, renders))
-        };
+            None => (chosen, Some(report), (quality_before, renders)),
+        }
+    } else {
+        (chosen, None, (quality_before, renders))
+    };
 
     let truth = match opts.truth {
         Some(t) => Some(timed(
@@ -2420,6 +2423,17 @@ pub fn render_preview(
 /// yarns' colour orders (`colour_order.rs`).
 fn shows_stripes(q: &Quality) -> bool {
     q.unexplained.iter().any(|u| u.what == "stripes")
+}
+
+/// Whether `hold` fixes a k_d or k_s: the colour orders' stage rescales each system's
+/// colour 0 and does not run then.
+fn holds_an_albedo(hold: &[(usize, f64)]) -> bool {
+    hold.iter().any(|&(i, _)| {
+        matches!(
+            CONTINUOUS[i].quantity,
+            Quantity::Diffuse(_) | Quantity::Specular(_)
+        )
+    })
 }
 
 /// Stage 10: photo and render compared: SSIM of the whole view and of the crop,
