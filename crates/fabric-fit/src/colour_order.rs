@@ -454,8 +454,8 @@ pub fn solve_order_albedos(
 /// The view for reading orders holds this many cells of the coarser system per side (an
 /// order seen twice over: runs of up to a dozen yarns, a few runs)...
 const ORDER_VIEW_CELLS: u32 = 160;
-/// ... within this many pixels.
-const ORDER_VIEW_MAX_SIDE: u32 = 2048;
+/// ... within this many pixels (the view's pixels and one render of it: about 100 MB).
+const ORDER_VIEW_MAX_SIDE: u32 = 1024;
 
 /// Module steps 1–4 on the fit's answer `chosen`, seen through `ps` (the fit's scene with
 /// the answer's gain): the answer with the orders that pay for their colours, or `None`,

@@ -330,17 +330,33 @@ impl DraftReader<'_> {
         let mut params = self.params.clone();
         params.warp.density = densities[0];
         params.weft.density = densities[1];
-        let (view, _) = self.normalised(&params, Depth::Full)?;
-        let lattice = Lattice {
-            densities,
-            bins: [1, 1],
+        // One render of the fitted pattern gives the local brightness (what `normalised`
+        // makes from two, with every pixel's copy: a third of the memory at 2048²).
+        let n = self.side as usize;
+        let settings = RenderSettings {
+            window: self.window,
+            width: self.side,
+            height: self.side,
+            spp: 1,
+            seed: self.seed ^ 0xd7af,
+            clamp: None,
         };
+        let model = render(&params, self.ps, &settings, None)?;
+        let clamp = self.ps.scene.image.clamp.unwrap_or(f64::INFINITY);
+        let lum: Vec<f64> = model
+            .rgb
+            .iter()
+            .map(|v| luminance(v.map(|x| (x as f64).min(clamp))))
+            .collect();
+        let local = box_mean(&lum, n, self.radius);
         let mut sums: [std::collections::BTreeMap<i64, ([f64; 3], usize)>; 2] = Default::default();
-        for p in &view {
-            let (x, y) = lattice.cell(p, [1.0; 2], [0.0; 2]);
+        for p in self.view.iter().filter(|p| model.coverage[p.index] >= 1.0) {
+            let l = local[p.index].max(1e-6);
+            let x = p.s_mm * densities[0] / MM_PER_INCH;
+            let y = p.t_mm * densities[1] / MM_PER_INCH;
             for (a, cell) in [floor_i64(x), floor_i64(y)].into_iter().enumerate() {
                 let e = sums[a].entry(cell).or_insert(([0.0; 3], 0));
-                (0..3).for_each(|c| e.0[c] += p.rgb[c]);
+                (0..3).for_each(|c| e.0[c] += p.rgb[c] / l);
                 e.1 += 1;
             }
         }
