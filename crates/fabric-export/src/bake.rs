@@ -16,6 +16,7 @@
 use crate::error::{ExportError, Result};
 use fabric_model::brdf::{diffuse_cosine, specular_lobe, Microflake, MIN_COSINE};
 use fabric_model::noise::SegmentNoise;
+use fabric_model::params::colour_in;
 use fabric_model::real::V3;
 use fabric_model::yarn::{bent_yarn_frame, locate, scale_heightfield, YarnFrame, MM_PER_INCH};
 use fabric_model::{FabricParams, WeavePattern, YarnKind};
@@ -170,11 +171,12 @@ impl CellMaps {
         let mut diffuse = Map::new(w, h);
         let mut specular = Map::new(w, h);
         let mut yarn = Map::new(w, h);
+        let orders = [params.warp.colour_sequence(), params.weft.colour_sequence()];
         for row in 0..h {
             for col in 0..w {
                 let cell = pattern.cell(range.j0 + col as i64, range.k0 + row as i64);
                 let y = params.yarn(cell.top);
-                let (kd, ks) = y.colour(y.colour_of(cell.yarn));
+                let (kd, ks) = y.colour(colour_in(&orders[cell.top.index()], cell.yarn) as usize);
                 let noise = SegmentNoise::of(&cell, q);
                 let k = noise.heightfield_factor(y.heightfield_scale, q);
                 let i = row * w + col;

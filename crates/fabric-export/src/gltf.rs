@@ -19,6 +19,7 @@
 use crate::bake::{BakedFabric, CellRange};
 use crate::error::{ExportError, Result};
 use crate::mesh::Mesh;
+use fabric_model::params::colour_in;
 use fabric_model::scene::Encoding;
 use fabric_model::{FabricParams, YarnKind};
 use serde_json::{json, Value};
@@ -167,13 +168,16 @@ fn material_textures(params: &FabricParams, texels_per_cell: usize) -> Result<[V
     let (tw, th) = (tile.normal.width, tile.normal.height);
     let top = |x: usize, y: usize| tile.top[(y % th) * tw + x % tw];
     let yarn = |x: usize, y: usize| params.yarn(top(x, y));
+    let orders = [params.warp.colour_sequence(), params.weft.colour_sequence()];
     let colour = |x: usize, y: usize| {
-        let index = match top(x, y) {
+        let kind = top(x, y);
+        let index = match kind {
             YarnKind::Warp => x / texels_per_cell,
             YarnKind::Weft => y / texels_per_cell,
         };
-        let y = yarn(x, y);
-        y.colour(y.colour_of(index as i64))
+        params
+            .yarn(kind)
+            .colour(colour_in(&orders[kind.index()], index as i64) as usize)
     };
     let mean_k =
         |x: usize, y: usize| yarn(x, y).heightfield_scale - 0.025 * params.noise_level() as f64;

@@ -258,7 +258,7 @@ impl Objective {
     /// fabric (a sample that misses adds nothing).
     fn basis(&self, p: &FabricParams) -> Result<Basis> {
         // Four albedos per channel describe a fabric of one colour per yarn system: the fit
-        // reads colour orders after its last solve (`fit::colour_orders`).
+        // reads colour orders after its last solve (`colour_order::fit_colour_orders`).
         debug_assert!(
             !p.has_colour_orders(),
             "the albedo basis has one colour per system"

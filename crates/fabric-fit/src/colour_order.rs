@@ -2,7 +2,7 @@
 //!
 //! The model's two yarn systems have one colour each unless a colour order gives each yarn
 //! one of several (params.md, schema version 2). The fit reads an order only where the
-//! residual shows stripes (`residual.rs`), in four steps:
+//! residual shows stripes (`residual.rs`), in these steps ([`fit_colour_orders`]):
 //!
 //! 1. **Yarns** (`draft::DraftReader::seen_yarns`): at the fitted lattice, each warp's mean
 //!    colour over its column of cells and each weft's over its row, divided by the
@@ -23,9 +23,8 @@
 //!    further colour (of its k_d and k_s alike, colour 0 held) is least squares on the
 //!    low-frequency view and the crop's mean, solved in the accepted range by coordinate
 //!    descent; Gauss–Newton then refines colour 0 and the geometry, and the solve runs
-//!    again. The order then enters the fit only where the
-//!    whole loss falls by more than [`COLOUR_COST`] of itself per further colour
-//!    (`fit::colour_orders`).
+//!    again. The order then enters the fit only where the whole loss falls by more than
+//!    [`COLOUR_COST`] of itself per further colour.
 
 use crate::draft::{DraftReader, SeenYarn};
 use crate::error::Result;
@@ -35,6 +34,7 @@ use crate::photo::Photo;
 use crate::reparam::Layout;
 use crate::report::ColourOrderReport;
 use fabric_model::params::{ColourRun, YarnColour, YarnParams, ALBEDO_RANGE, MAX_YARN_COLOURS};
+use fabric_model::pattern::smallest_repeat;
 use fabric_model::{FabricParams, PreparedScene, YarnKind};
 use serde::Serialize;
 
@@ -131,9 +131,6 @@ fn kmeans(points: &[[f64; 3]], weights: &[f64], k: usize) -> (Vec<usize>, Vec<[f
             })
             .expect("points");
         centres.push(points[far]);
-    }
-    if k == 1 {
-        centres = vec![mean];
     }
     let mut labels = vec![0; points.len()];
     for _ in 0..50 {
@@ -379,9 +376,7 @@ pub fn solve_order_albedos(
         return Ok(p.clone());
     }
     // Per channel, a row per pixel: each further colour's contribution at its current
-    // albedos, and the held colours' together (mean over the pixel's samples); the
-    // low-frequency view's fabric pixels, then the crop's mean.
-    // Per channel: the further colours' contributions, and the held colours' sum.
+    // albedos, and the held colours' together (mean over the pixel's samples).
     type PixelRow = [(Vec<f64>, f64); 3];
     let rows_of = |st: &fabric_model::RenderSettings| -> Result<Vec<PixelRow>> {
         let lobes = objective.view_lobes(p, st)?;
@@ -389,7 +384,7 @@ pub fn solve_order_albedos(
         Ok(lobes
             .chunks(st.spp as usize)
             .map(|px| {
-                let mut row: [(Vec<f64>, f64); 3] = std::array::from_fn(|_| (vec![0.0; n], 0.0));
+                let mut row: PixelRow = std::array::from_fn(|_| (vec![0.0; n], 0.0));
                 for l in px.iter().flatten() {
                     let (kd, ks) = p.yarn(l.kind).colour(l.colour as usize);
                     let slot = slots.iter().position(|&s| s == (l.kind, l.colour as usize));
@@ -457,7 +452,7 @@ const ORDER_VIEW_CELLS: u32 = 160;
 /// ... within this many pixels (the view's pixels and one render of it: about 100 MB).
 const ORDER_VIEW_MAX_SIDE: u32 = 1024;
 
-/// Module steps 1–4 on the fit's answer `chosen`, seen through `ps` (the fit's scene with
+/// The module's steps on the fit's answer `chosen`, seen through `ps` (the fit's scene with
 /// the answer's gain): the answer with the orders that pay for their colours, or `None`,
 /// and what was read and why.
 pub fn fit_colour_orders(
@@ -553,7 +548,8 @@ pub const ORDER_ITERATIONS: u64 = 10;
 
 /// `start` (the answer with orders) with its colours solved, refined, and solved again, each
 /// step kept where the whole loss falls. The refinement moves colour 0 and the geometry (the
-/// further colours are constants of the Jacobian, docs/model.md), the solves every colour.
+/// further colours are constants of the Jacobian, docs/model.md), the solves the further
+/// colours.
 fn refine_with_orders(
     objective: &Objective,
     layout: &Layout,
@@ -620,18 +616,15 @@ fn solve_colours(objective: &Objective, layout: &Layout, r: Refined) -> Result<R
 /// Whether two yarn systems have the same colour order up to a shift of the yarns'
 /// numbering (one colour each counts as the same order), their colours aside.
 pub fn same_order_up_to_shift(a: &YarnParams, b: &YarnParams) -> bool {
-    let (x, y) = (a.colour_sequence(), b.colour_sequence());
-    let reduce = |s: Vec<u16>| -> Vec<u16> {
-        let n = s.len();
-        let p = (1..=n)
-            .find(|&p| n.is_multiple_of(p) && (0..n).all(|i| s[i] == s[i % p]))
-            .unwrap_or(n);
-        s[..p].to_vec()
+    // The smallest repeat of each sequence, as the one-row draft it also is (colours < 16).
+    let reduce = |y: &YarnParams| -> Vec<u8> {
+        let row: Vec<u8> = y.colour_sequence().iter().map(|&c| c as u8).collect();
+        smallest_repeat(&[row]).pop().unwrap_or_default()
     };
-    let (x, y) = (reduce(x), reduce(y));
+    let (x, y) = (reduce(a), reduce(b));
+    // One colour reduces to a single yarn (or nothing, without an order).
     if x.len() <= 1 || y.len() <= 1 {
-        return x.iter().collect::<std::collections::BTreeSet<_>>().len() <= 1
-            && y.iter().collect::<std::collections::BTreeSet<_>>().len() <= 1;
+        return x.len() <= 1 && y.len() <= 1;
     }
     if x.len() != y.len() {
         return false;

@@ -362,10 +362,10 @@ impl DraftReader<'_> {
         }
         Ok(sums.map(|m| {
             m.into_iter()
-                .map(|(yarn, (rgb, n))| SeenYarn {
+                .map(|(yarn, (rgb, count))| SeenYarn {
                     yarn,
-                    rgb: rgb.map(|v| v / n as f64),
-                    pixels: n,
+                    rgb: rgb.map(|v| v / count as f64),
+                    pixels: count,
                 })
                 .collect()
         }))

@@ -16,8 +16,11 @@
 //!    the draft read from the photo, where it is another weave and fits better for its size,
 //!    else its lattice's densities ([`adopt_read_lattice`]);
 //! 8. [`hold_unconstrained`]: hold what the photo cannot tell, if that costs no fit;
-//! 9. [`check_truth`]: on a synthetic photo, the objective at the truth;
-//! 10. [`quality`]: how the answer compares with the photo.
+//! 10. [`quality`]: how the answer compares with the photo; where its residual shows
+//!     stripes, 9a. [`colour_orders_stage`]: the yarns' colour orders (`colour_order.rs`),
+//!     and the quality again for an answer with them;
+//! 9. [`check_truth`]: on a synthetic photo, the objective at the truth (of the final
+//!    answer, so after the quality stage).
 
 use crate::colour_order::fit_colour_orders;
 use crate::error::{FitError, Result};
@@ -29,8 +32,8 @@ use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, register_with, Registration};
 use crate::reparam::Layout;
 pub use crate::report::{
-    Budget, CandidateReport, DraftReport, Plan, Quality, ReadLattice, Report, RotationInfo,
-    StartInfo, Timings, TruthCheck, Verdict,
+    Budget, CandidateReport, ColourOrderReport, DraftReport, Plan, Quality, ReadLattice, Report,
+    RotationInfo, StartInfo, Timings, TruthCheck, Verdict,
 };
 use crate::spectrum::{
     estimate_rotation_within, fit_densities, measure, patch_geometry, ModelPatch,
@@ -540,30 +543,17 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         |t| &mut t.quality_s,
         |_| quality(photo, &out_ps, &chosen.params, opts.seed),
     )?;
-    let (chosen, colour_orders, (mut quality, renders)) = if shows_stripes(&quality_before)
-        && !opts.no_refine
-        && plan.read_draft
-        && !holds_an_albedo(&opts.hold)
-    {
-        let (better, report) = timed(
-            &mut log,
-            |t| &mut t.colour_order_s,
-            |_| fit_colour_orders(photo, &out_ps, &objective, &layout, &chosen, opts.seed),
-        )?;
-        match better {
-            Some(b) => {
-                let q = timed(
-                    &mut log,
-                    |t| &mut t.quality_s,
-                    |_| quality(photo, &out_ps, &b.params, opts.seed),
-                )?;
-                (b, Some(report), q)
-            }
-            None => (chosen, Some(report), (quality_before, renders)),
-        }
-    } else {
-        (chosen, None, (quality_before, renders))
-    };
+    let (chosen, colour_orders, (mut quality, renders)) = colour_orders_stage(
+        photo,
+        &out_ps,
+        &objective,
+        &layout,
+        chosen,
+        (quality_before, renders),
+        opts,
+        &plan,
+        &mut log,
+    )?;
 
     let truth = match opts.truth {
         Some(t) => Some(timed(
@@ -2419,10 +2409,42 @@ pub fn render_preview(
     Ok(render(params, ps, &st, None)?)
 }
 
-/// Whether the residual shows stripes or checks (`residual.rs`): where stage 9a reads the
-/// yarns' colour orders (`colour_order.rs`).
-fn shows_stripes(q: &Quality) -> bool {
-    q.unexplained.iter().any(|u| u.what == "stripes")
+/// Stage 9a, where the one-colour answer's residual shows stripes or checks
+/// (`residual.rs`) and no albedo is held: the yarns' colour orders read and fitted
+/// (`colour_order.rs`, docs/fit.md §5d), and the quality measured again on an answer with
+/// them. Elsewhere the answer and its quality stand.
+#[allow(clippy::too_many_arguments)]
+fn colour_orders_stage(
+    photo: &Photo,
+    ps: &PreparedScene,
+    objective: &Objective,
+    layout: &Layout,
+    chosen: Refined,
+    measured: (Quality, Renders),
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<(Refined, Option<ColourOrderReport>, (Quality, Renders))> {
+    let shows_stripes = measured.0.unexplained.iter().any(|u| u.what == "stripes");
+    if !shows_stripes || opts.no_refine || !plan.read_draft || holds_an_albedo(&opts.hold) {
+        return Ok((chosen, None, measured));
+    }
+    let (better, report) = timed(
+        log,
+        |t| &mut t.colour_order_s,
+        |_| fit_colour_orders(photo, ps, objective, layout, &chosen, opts.seed),
+    )?;
+    Ok(match better {
+        Some(b) => {
+            let q = timed(
+                log,
+                |t| &mut t.quality_s,
+                |_| quality(photo, ps, &b.params, opts.seed),
+            )?;
+            (b, Some(report), q)
+        }
+        None => (chosen, Some(report), measured),
+    })
 }
 
 /// Whether `hold` fixes a k_d or k_s: the colour orders' stage rescales each system's

@@ -235,7 +235,8 @@ impl YarnParams {
             .collect()
     }
 
-    /// The colour of yarn `index` (any integer: the order repeats both ways).
+    /// The colour of yarn `index` (any integer: the order repeats both ways). It expands the
+    /// order each call: in a loop, take [`Self::colour_sequence`] once and [`colour_in`].
     pub fn colour_of(&self, index: i64) -> usize {
         let seq = self.colour_sequence();
         colour_in(&seq, index) as usize
