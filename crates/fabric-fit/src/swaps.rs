@@ -70,6 +70,7 @@ impl Swap {
                 let keep = |y: &YarnParams, from: &YarnParams| YarnParams {
                     density: y.density,
                     max_inclination: y.max_inclination,
+                    width: y.width,
                     ..from.clone()
                 };
                 let (na, nb) = (keep(a, b), keep(b, a));

@@ -49,7 +49,7 @@ impl DomainSampler {
         p.pattern = PatternSpec::Builtin(BuiltinPattern::ALL[trial % BuiltinPattern::ALL.len()]);
         let density = self.density;
         for system in 0..2 {
-            let y = YarnParams::plain(
+            let mut y = YarnParams::plain(
                 self.pick(density),
                 self.pick(ROUGHNESS_RANGE),
                 [0; 3].map(|_| self.pick(ALBEDO_RANGE)),
@@ -57,6 +57,7 @@ impl DomainSampler {
                 self.pick(HEIGHTFIELD_RANGE),
                 self.pick(INCLINATION_RANGE),
             );
+            y.width = self.pick(WIDTH_RANGE);
             if system == 0 {
                 p.warp = y;
             } else {

@@ -6,7 +6,7 @@
 use crate::params::{
     FabricParams, Range, ALBEDO_RANGE, BLEND_RANGE, DEFAULT_DIFFUSE_BLEND,
     DEFAULT_MAX_INCLINATION_DEG, DEFAULT_OPTICAL_THICKNESS, DENSITY_RANGE, HEIGHTFIELD_RANGE,
-    INCLINATION_RANGE, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE,
+    INCLINATION_RANGE, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE, WIDTH_RANGE,
 };
 use crate::pattern::YarnKind;
 
@@ -39,6 +39,8 @@ pub enum Quantity {
     Specular(usize),
     HeightfieldScale,
     MaxInclination,
+    /// Yarn width, a fraction of the cell.
+    Width,
     DiffuseBlend,
     OpticalThickness,
 }
@@ -164,6 +166,17 @@ macro_rules! yarn_block {
                 table2: None,
                 target: None,
             },
+            // Not in the paper (its yarns fill their cells): a departure, docs/model.md.
+            ParamSpec {
+                name: concat!($p, ".width"),
+                system: $sys,
+                quantity: Quantity::Width,
+                unit: "of the cell",
+                valid: WIDTH_RANGE,
+                default: 1.0,
+                table2: None,
+                target: None,
+            },
         ]
     };
     (@albedo $sys:expr, $name:expr, $q:ident($c:literal), $default:expr, $t2:expr) => {
@@ -206,7 +219,7 @@ const FABRIC: [ParamSpec; 2] = [
 ];
 
 /// Continuous parameters per yarn system.
-pub const YARN_PARAM_COUNT: usize = 10;
+pub const YARN_PARAM_COUNT: usize = 11;
 /// Number of continuous parameters (columns of the Jacobian).
 pub const CONTINUOUS_COUNT: usize = 2 * YARN_PARAM_COUNT + FABRIC.len();
 
@@ -247,6 +260,7 @@ const fn same_quantity(a: Quantity, b: Quantity) -> bool {
         | (Quantity::Roughness, Quantity::Roughness)
         | (Quantity::HeightfieldScale, Quantity::HeightfieldScale)
         | (Quantity::MaxInclination, Quantity::MaxInclination)
+        | (Quantity::Width, Quantity::Width)
         | (Quantity::DiffuseBlend, Quantity::DiffuseBlend)
         | (Quantity::OpticalThickness, Quantity::OpticalThickness) => true,
         _ => false,
@@ -297,6 +311,7 @@ impl ParamSpec {
             Quantity::Specular(c) => y.specular[c],
             Quantity::HeightfieldScale => y.heightfield_scale,
             Quantity::MaxInclination => y.max_inclination,
+            Quantity::Width => y.width,
             q => unreachable!("{q:?} is not per yarn"),
         }
     }
@@ -322,6 +337,7 @@ impl ParamSpec {
             Quantity::Specular(c) => y.specular[c] = v,
             Quantity::HeightfieldScale => y.heightfield_scale = v,
             Quantity::MaxInclination => y.max_inclination = v,
+            Quantity::Width => y.width = v,
             q => unreachable!("{q:?} is not per yarn"),
         }
     }
@@ -352,6 +368,6 @@ mod tests {
             s.set(&mut p, before[i]);
         }
         assert_eq!(CONTINUOUS_NAMES[0], "warp.density");
-        assert_eq!(CONTINUOUS_NAMES[21], "optical_thickness");
+        assert_eq!(CONTINUOUS_NAMES[CONTINUOUS_COUNT - 1], "optical_thickness");
     }
 }

@@ -8,11 +8,16 @@ use crate::pattern::{BuiltinPattern, WeavePattern, YarnKind};
 use serde::de::Error as _;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-/// The version this build writes: 2 added yarn colour orders (stripes and checks).
-pub const SCHEMA_VERSION: u32 = 2;
+/// The version this build writes: 2 added yarn colour orders (stripes and checks), 3 yarn
+/// widths below their cell (gaps between yarns).
+pub const SCHEMA_VERSION: u32 = 3;
 /// The oldest version this build reads: a version 1 file is a version 2 file without colour
-/// orders.
+/// orders, a version 2 file a version 3 file whose yarns fill their cells.
 pub const OLDEST_SCHEMA_VERSION: u32 = 1;
+/// The first version with colour orders.
+pub const COLOUR_ORDER_SCHEMA_VERSION: u32 = 2;
+/// The first version with yarn widths.
+pub const WIDTH_SCHEMA_VERSION: u32 = 3;
 
 /// An inclusive range of accepted values, shared by validation, docs and the sampler.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,6 +47,9 @@ pub const HEIGHTFIELD_RANGE: Range = Range::new(0.0, 10.0);
 pub const INCLINATION_RANGE: Range = Range::new(0.0, 80.0);
 /// Blend weight w between normal-mapped and plain Lambertian diffuse.
 pub const BLEND_RANGE: Range = Range::new(0.0, 1.0);
+/// A yarn's width as a fraction of its cell: 1 fills it (the paper's model); below, a gap
+/// between neighbouring yarns. Below a fifth the yarns are threads the model does not shade.
+pub const WIDTH_RANGE: Range = Range::new(0.2, 1.0);
 /// Optical thickness Tρ of the microflake layer.
 pub const OPTICAL_THICKNESS_RANGE: Range = Range::new(0.0, 1000.0);
 /// Noise level Q.
@@ -172,6 +180,19 @@ pub struct YarnParams {
     /// both ways; empty, every yarn is colour 0. Schema version 2.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub colour_order: Vec<ColourRun>,
+    /// Width of each yarn as a fraction of its cell, across the yarn: 1 (the default) fills
+    /// the cell; below, what lies behind the fabric shows between neighbouring yarns, and the
+    /// yarn under a crossing shows beside the one on top. Schema version 3.
+    #[serde(default = "full_width", skip_serializing_if = "is_full_width")]
+    pub width: f64,
+}
+
+fn full_width() -> f64 {
+    1.0
+}
+
+fn is_full_width(w: &f64) -> bool {
+    *w == 1.0
 }
 
 impl YarnParams {
@@ -193,6 +214,7 @@ impl YarnParams {
             max_inclination,
             colours: Vec::new(),
             colour_order: Vec::new(),
+            width: 1.0,
         }
     }
 
@@ -255,10 +277,13 @@ impl YarnParams {
         if self.colours.is_empty() && self.colour_order.is_empty() {
             return;
         }
-        if version < SCHEMA_VERSION {
+        if version < COLOUR_ORDER_SCHEMA_VERSION {
             errors.push(FieldError::new(
                 format!("{name}.colour_order"),
-                format!("colours and colour orders need schema_version {SCHEMA_VERSION}"),
+                format!(
+                    "colours and colour orders need schema_version \
+                     {COLOUR_ORDER_SCHEMA_VERSION} or later"
+                ),
             ));
         }
         if self.colours.len() >= MAX_YARN_COLOURS {
@@ -390,8 +415,8 @@ impl FabricParams {
         )
         .map_err(|e| ModelError::Params(vec![e]))?;
         p.validate().map_err(ModelError::Params)?;
-        // An older version reads as this one (version 1 is version 2 without colour orders),
-        // and is written as this one.
+        // An older version reads as this one (version 1 is version 2 without colour orders,
+        // version 2 is version 3 with full-width yarns), and is written as this one.
         let mut p = p;
         p.schema_version = SCHEMA_VERSION;
         Ok(p)
@@ -424,6 +449,14 @@ impl FabricParams {
             .check_colours("warp", self.schema_version, &mut errors);
         self.weft
             .check_colours("weft", self.schema_version, &mut errors);
+        for (name, y) in [("warp", &self.warp), ("weft", &self.weft)] {
+            if y.width != 1.0 && self.schema_version < WIDTH_SCHEMA_VERSION {
+                errors.push(FieldError::new(
+                    format!("{name}.width"),
+                    format!("yarn widths need schema_version {WIDTH_SCHEMA_VERSION} or later"),
+                ));
+            }
+        }
         if !(0..=MAX_NOISE_LEVEL as i64).contains(&self.noise_level) {
             errors.push(FieldError {
                 field: "noise_level".into(),
@@ -450,6 +483,11 @@ impl FabricParams {
     /// Whether either yarn system has a colour order (stripes or checks).
     pub fn has_colour_orders(&self) -> bool {
         self.warp.has_colour_order() || self.weft.has_colour_order()
+    }
+
+    /// Whether a yarn system leaves gaps between its yarns.
+    pub fn has_gaps(&self) -> bool {
+        self.warp.width < 1.0 || self.weft.width < 1.0
     }
 
     /// The same fabric with one colour per yarn system, each system's own.
@@ -569,7 +607,7 @@ mod tests {
         assert!(e.contains("noise_level"), "{e}");
         let e = err(&BASE.replace("120.0", "1e999"));
         assert!(e.contains("warp.density"), "{e}");
-        let e = err(&with("schema_version", "3"));
+        let e = err(&with("schema_version", "4"));
         assert!(e.contains("schema_version"), "{e}");
         let e = err(&with("optical_thickness", "-1"));
         assert!(e.contains("optical_thickness"), "{e}");

@@ -30,6 +30,13 @@ impl YarnKind {
             YarnKind::Weft => "weft",
         }
     }
+    /// The other yarn system.
+    pub const fn other(self) -> Self {
+        match self {
+            YarnKind::Warp => YarnKind::Weft,
+            YarnKind::Weft => YarnKind::Warp,
+        }
+    }
 }
 
 /// The five built-in patterns of the paper's Table 2 (index = the paper's pattern number).

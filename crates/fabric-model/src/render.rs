@@ -839,14 +839,23 @@ mod tests {
                 q.set_continuous(&v);
                 render_f64(&q, &sc, &st).unwrap()
             };
-            let up = eval(base[i] + h);
-            let dn = eval(base[i] - h);
-            let mid = render_f64(p, &sc, &st).unwrap();
+            // Three points around the value; at a bound of the valid range (a yarn width of
+            // 1) they step inside, with the one-sided second-order weights.
+            let valid = crate::param_table::CONTINUOUS[i].valid;
+            let (offsets, weights) = if base[i] + h > valid.max {
+                ([-2.0, -1.0, 0.0], [0.5, -2.0, 1.5])
+            } else if base[i] - h < valid.min {
+                ([0.0, 1.0, 2.0], [-1.5, 2.0, -0.5])
+            } else {
+                ([-1.0, 0.0, 1.0], [-0.5, 0.0, 0.5])
+            };
+            let [dn, mid, up] = offsets.map(|o| eval(base[i] + o * h));
             let mut checked = 0;
             let mut nonzero = 0;
             for (px, (_, d)) in jac.iter().enumerate() {
                 for c in 0..3 {
-                    let fd = (up[px][c] - dn[px][c]) / (2.0 * h);
+                    let f = [dn[px][c], mid[px][c], up[px][c]];
+                    let fd = (0..3).map(|k| weights[k] * f[k]).sum::<f64>() / h;
                     let an = d[c][i];
                     let scale = an.abs().max(fd.abs()).max(1e-3);
                     // A sample crossing a yarn boundary (density steps) makes one side jump:
@@ -894,6 +903,15 @@ mod tests {
         scene.image.clamp = None;
         scene.image.vignette_sigma_px = Some(300.0);
         check_jacobian(&p, &scene);
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences_with_gaps_between_yarns() {
+        let mut p = FabricParams::example_twill();
+        p.noise_level = 2;
+        p.warp.width = 0.7;
+        p.weft.width = 0.85;
+        check_jacobian(&p, &Scene::default_cylinder());
     }
 
     #[test]
@@ -1008,7 +1026,7 @@ mod tests {
             .collect();
         assert_eq!(
             hashes,
-            [0xb3c0_c6f5_a409_eb42, 0x8241_d110_b8ea_b936],
+            [0xc388_26d3_997f_5319, 0xf162_6c0b_84ef_ff94],
             "{hashes:x?}"
         );
     }

@@ -2,10 +2,10 @@
 //! the cosine and the light's irradiance. Generic over [`Partials`] so that one code path
 //! gives values (f32) and forward-mode derivatives (duals).
 //!
-//! Derivatives are taken with respect to a *local* set of 13 variables: both densities, the
-//! eight parameters of the yarn on top, w and Tρ. Only the top yarn's parameters affect a
-//! point, so this halves the dual width; [`local_to_global`] scatters into the 22 columns of
-//! [`crate::params::CONTINUOUS_NAMES`].
+//! Derivatives are taken with respect to a *local* set of 14 variables: both densities, the
+//! nine parameters of the yarn seen at the point, w and Tρ. Only the seen yarn's parameters
+//! affect a point, so this halves the dual width; [`local_to_global`] scatters into the
+//! columns of [`crate::params::CONTINUOUS_NAMES`].
 
 use crate::brdf::{diffuse_cosine, specular_lobe, Microflake};
 use crate::error::ModelError;
@@ -14,7 +14,7 @@ use crate::param_table::{index_of, Quantity, System};
 use crate::params::FabricParams;
 use crate::pattern::{CellInfo, WeavePattern, YarnKind};
 use crate::real::{Partials, V3};
-use crate::yarn::{locate, shading_frame};
+use crate::yarn::{locate_visible, shading_frame};
 
 /// Which yarn a local variable reads: a fixed system, or the yarn on top at the point.
 #[derive(Clone, Copy)]
@@ -38,6 +38,7 @@ const LOCAL_VARIABLES: [(LocalSystem, Quantity); LOCAL_COUNT] = [
     (LocalSystem::Top, Quantity::Specular(2)),
     (LocalSystem::Top, Quantity::HeightfieldScale),
     (LocalSystem::Top, Quantity::MaxInclination),
+    (LocalSystem::Top, Quantity::Width),
     (LocalSystem::Fixed(System::Fabric), Quantity::DiffuseBlend),
     (
         LocalSystem::Fixed(System::Fabric),
@@ -46,7 +47,7 @@ const LOCAL_VARIABLES: [(LocalSystem, Quantity); LOCAL_COUNT] = [
 ];
 
 /// Number of local derivative variables.
-pub const LOCAL_COUNT: usize = 13;
+pub const LOCAL_COUNT: usize = 14;
 
 /// The local variable `l` as a column of the global parameter vector, for each top yarn.
 /// A table lookup: the renderer calls it for every sample, and the search through the
@@ -89,6 +90,7 @@ pub struct ShadingMaterial<R> {
     pub specular: [R; 3],
     pub heightfield_scale: R,
     pub max_inclination: R,
+    pub width: R,
     pub diffuse_blend: R,
     pub optical_thickness: R,
 }
@@ -99,7 +101,7 @@ impl<R: Partials> ShadingMaterial<R> {
         let all = p.continuous();
         let columns = local_to_global(kind);
         let v: [R; LOCAL_COUNT] = std::array::from_fn(|l| R::variable(all[columns[l]], l));
-        let [warp_density, weft_density, roughness, d0, d1, d2, s0, s1, s2, heightfield_scale, max_inclination, diffuse_blend, optical_thickness] =
+        let [warp_density, weft_density, roughness, d0, d1, d2, s0, s1, s2, heightfield_scale, max_inclination, width, diffuse_blend, optical_thickness] =
             v;
         Self {
             warp_density,
@@ -109,6 +111,7 @@ impl<R: Partials> ShadingMaterial<R> {
             specular: [s0, s1, s2],
             heightfield_scale,
             max_inclination,
+            width,
             diffuse_blend,
             optical_thickness,
         }
@@ -244,17 +247,28 @@ pub fn shade<R: Partials>(
     )
 }
 
-/// The top yarn, its colour and its two lobes at one point, before the albedos: each channel
-/// of [`shade`] is k_s·specular + k_d·diffuse of that yarn's colour.
+/// The yarn seen, its colour and its two lobes at one point, before the albedos: each
+/// channel of [`shade`] is k_s·specular + k_d·diffuse of that yarn's colour. In a gap
+/// between yarns both lobes are zero: nothing behind the fabric returns the light
+/// (docs/model.md).
 pub fn lobes<R: Partials>(sh: &Shader<R>, pt: &ShadingPoint, cache: &mut NoiseCache) -> Lobes<R> {
     let m0 = &sh.materials[0];
-    let yp = locate(
+    let widths = [sh.materials[0].width, sh.materials[1].width];
+    let Some(yp) = locate_visible(
         &sh.pattern,
         pt.s_mm,
         pt.t_mm,
         m0.warp_density,
         m0.weft_density,
-    );
+        widths,
+    ) else {
+        return Lobes {
+            kind: YarnKind::Warp,
+            colour: 0,
+            specular: R::zero(),
+            diffuse: R::zero(),
+        };
+    };
     let kind = yp.cell.top;
     let m = &sh.materials[kind.index()];
     let noise = cache.get(&yp.cell, sh.noise_level);

@@ -41,7 +41,8 @@ pub struct YarnPoint<R> {
     pub along: R,
 }
 
-/// Locate the top yarn at (s, t) mm for the given warp and weft densities (yarns/inch).
+/// Locate the top yarn at (s, t) mm for the given warp and weft densities (yarns/inch), the
+/// yarns filling their cells (the paper's model).
 pub fn locate<R: Real>(
     pattern: &WeavePattern,
     s_mm: f64,
@@ -51,20 +52,70 @@ pub fn locate<R: Real>(
 ) -> YarnPoint<R> {
     let (j, fs) = cell_coordinate(s_mm, warp_density);
     let (k, ft) = cell_coordinate(t_mm, weft_density);
-    let cell = pattern.cell(j, k);
+    point_on(pattern.cell(j, k), j, k, fs, ft, R::one())
+}
+
+/// The yarn seen at (s, t) mm where yarns may be narrower than their cells (widths
+/// `[warp, weft]`, fractions of the cell): the top yarn where it covers the point; else the
+/// yarn under the crossing, where it does (it shows beside the top yarn, shaded as a float
+/// of one cell bending under it); else `None`, a gap between yarns. Which yarn covers a
+/// point depends on the widths' values only: the derivative with respect to a width is that
+/// of the seen yarn's shading across it, not of its edges (docs/model.md).
+pub fn locate_visible<R: Real>(
+    pattern: &WeavePattern,
+    s_mm: f64,
+    t_mm: f64,
+    warp_density: R,
+    weft_density: R,
+    widths: [R; 2],
+) -> Option<YarnPoint<R>> {
+    let (j, fs) = cell_coordinate(s_mm, warp_density);
+    let (k, ft) = cell_coordinate(t_mm, weft_density);
+    let covers = |frac: R, width: R| (frac.value() - 0.5).abs() <= 0.5 * width.value();
+    let on = [
+        covers(fs, widths[YarnKind::Warp.index()]),
+        covers(ft, widths[YarnKind::Weft.index()]),
+    ];
+    let top = pattern.cell(j, k);
+    let seen = if on[top.top.index()] {
+        top
+    } else {
+        let under = top.top.other();
+        if !on[under.index()] {
+            return None;
+        }
+        // The under yarn at this crossing: yarn j (a warp) or k (a weft), one cell long.
+        let (yarn, at) = match under {
+            YarnKind::Warp => (j, k),
+            YarnKind::Weft => (k, j),
+        };
+        CellInfo {
+            top: under,
+            yarn,
+            float_start: at,
+            float_len: 1,
+        }
+    };
+    Some(point_on(seen, j, k, fs, ft, widths[seen.top.index()]))
+}
+
+/// Position on yarn `cell.top` of the point at fraction (fs, ft) of cell (j, k), across in
+/// widths of a yarn `width` cells wide.
+#[inline]
+fn point_on<R: Real>(cell: CellInfo, j: i64, k: i64, fs: R, ft: R, width: R) -> YarnPoint<R> {
     let half = R::cst(0.5);
     let inv_len = 1.0 / cell.float_len as f64;
     match cell.top {
         // Warp j runs along t: across = s offset from the warp's centre line.
         YarnKind::Warp => YarnPoint {
             cell,
-            across: fs - half,
+            across: (fs - half) / width,
             along: (ft + R::cst((k - cell.float_start) as f64)).scale(inv_len) - half,
         },
         // Weft k runs along s; its local +x is the fabric's −t.
         YarnKind::Weft => YarnPoint {
             cell,
-            across: half - ft,
+            across: (half - ft) / width,
             along: (fs + R::cst((j - cell.float_start) as f64)).scale(inv_len) - half,
         },
     }
@@ -235,5 +286,67 @@ mod tests {
         let a = locate::<f64>(&p, 3.3, 1.7, 50.0, 40.0 + h);
         let b = locate::<f64>(&p, 3.3, 1.7, 50.0, 40.0 - h);
         assert!((y.along.d[1] - (a.along - b.along) / (2.0 * h)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn full_width_yarns_are_the_papers_model() {
+        for pattern in [BuiltinPattern::Plain, BuiltinPattern::Satin, BuiltinPattern::Twill90] {
+            let p = WeavePattern::builtin(pattern);
+            for i in 0..500 {
+                let (s, t) = (i as f64 * 0.0173 - 3.0, i as f64 * 0.0311 - 4.0);
+                let a = locate::<f64>(&p, s, t, 70.0, 55.0);
+                let b = locate_visible::<f64>(&p, s, t, 70.0, 55.0, [1.0, 1.0]).unwrap();
+                assert_eq!(a.cell, b.cell);
+                assert_eq!((a.across, a.along), (b.across, b.along));
+            }
+        }
+    }
+
+    #[test]
+    fn narrow_yarns_show_the_under_yarn_and_gaps() {
+        let p = WeavePattern::builtin(BuiltinPattern::Plain);
+        // 25.4 yarns/inch = 1 mm cells; cell (0, 0) has the warp on top.
+        let seen = |s: f64, t: f64| locate_visible::<f64>(&p, s, t, 25.4, 25.4, [0.6, 0.8]);
+        // On the warp's band: the warp, across rescaled to its width.
+        let y = seen(0.35, 0.5).unwrap();
+        assert_eq!(y.cell.top, YarnKind::Warp);
+        assert!((y.across - (-0.25)).abs() < 1e-12);
+        // Beside the warp, on the weft's band: the weft under the crossing, one cell long.
+        let y = seen(0.1, 0.5).unwrap();
+        assert_eq!((y.cell.top, y.cell.yarn, y.cell.float_len), (YarnKind::Weft, 0, 1));
+        assert!(y.across.abs() < 1e-12 && (y.along - (0.1 - 0.5)).abs() < 1e-12);
+        // Off both bands: a gap.
+        assert!(seen(0.1, 0.05).is_none());
+        // The under yarn's segment is its own: no float of that yarn has its key.
+        let under = seen(0.1, 0.5).unwrap().cell;
+        let floats: Vec<u64> = (0..8)
+            .map(|j| p.cell(j, 0))
+            .filter(|c| c.top == YarnKind::Weft)
+            .map(|c| c.segment_key())
+            .collect();
+        assert!(!floats.contains(&under.segment_key()));
+    }
+
+    #[test]
+    fn width_derivative_of_the_offset() {
+        type D = Dual64<2>;
+        let p = WeavePattern::builtin(BuiltinPattern::Twill);
+        let h = 1e-7;
+        for (s, t) in [(0.37, 1.2), (2.05, 0.41), (1.33, 3.71)] {
+            let widths = |a: f64, b: f64| [D::var(a, 0), D::var(b, 1)];
+            let Some(y) = locate_visible::<D>(&p, s, t, D::cst(40.0), D::cst(30.0), widths(0.7, 0.9))
+            else {
+                continue;
+            };
+            let k = y.cell.top.index();
+            let at = |dw: f64| {
+                let mut w = [0.7, 0.9];
+                w[k] += dw;
+                locate_visible::<f64>(&p, s, t, 40.0, 30.0, w).unwrap().across
+            };
+            let fd = (at(h) - at(-h)) / (2.0 * h);
+            assert!((y.across.d[k] - fd).abs() < 1e-6, "{} vs {fd}", y.across.d[k]);
+            assert_eq!(y.across.d[1 - k], 0.0);
+        }
     }
 }
