@@ -467,6 +467,9 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
             }
         }
     }
+    if let Some(g) = &r.gaps {
+        s += &format!("\n  gaps between yarns: {}", g.reason);
+    }
     let reg = &r.registration;
     if reg.found {
         s += &format!(

@@ -5,7 +5,8 @@
 //! then for warp and then weft: density, roughness, k_d (3), m, β, u_max; then w, Q, Tρ;
 //! then, only where `colour_orders.share` is above 0 (it is 0 by default, as Table 2 has no
 //! stripes, so that every earlier dataset keeps its bytes), one draw for the colour order,
-//! whose details come from a stream of their own.
+//! whose details come from a stream of their own; then, likewise only where `gaps.share` is
+//! above 0, one draw for the yarn widths (gaps between yarns).
 
 use crate::drafts::random_draft;
 use crate::error::DataError;
@@ -14,7 +15,7 @@ use fabric_model::param_table::{index_of, Quantity, Sampling, System, CONTINUOUS
 use fabric_model::params::{
     ColourRun, PatternSpec, Range, YarnColour, YarnParams, ALBEDO_RANGE, BLEND_RANGE,
     DENSITY_RANGE, HEIGHTFIELD_RANGE, INCLINATION_RANGE, MAX_COLOUR_REPEAT, MAX_NOISE_LEVEL,
-    MAX_YARN_COLOURS, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE, SCHEMA_VERSION,
+    MAX_YARN_COLOURS, OPTICAL_THICKNESS_RANGE, ROUGHNESS_RANGE, SCHEMA_VERSION, WIDTH_RANGE,
 };
 use fabric_model::pattern::MAX_DRAFT_SIZE;
 use fabric_model::FieldError;
@@ -96,6 +97,59 @@ pub struct SamplerConfig {
     pub optical_thickness: Dist,
     /// Stripes and checks: not in Table 2; none by default.
     pub colour_orders: ColourOrders,
+    /// Gaps between yarns: not in Table 2 (its yarns fill their cells); none by default.
+    pub gaps: Gaps,
+}
+
+/// How often and how wide samples get yarns narrower than their cells (docs/params.md).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Gaps {
+    /// Share of samples with gaps, 0..=1.
+    pub share: f64,
+    /// Each system's width (a fraction of its cell), uniform in `[min, max]`, the two
+    /// systems independent.
+    pub width: [f64; 2],
+}
+
+impl Default for Gaps {
+    fn default() -> Self {
+        Self {
+            share: 0.0,
+            width: [0.55, 0.9],
+        }
+    }
+}
+
+impl Gaps {
+    fn validate(&self) -> Result<(), DataError> {
+        let bad = |field: &str, message: String| {
+            Err(DataError::Sampler(FieldError::new(
+                format!("sampler.gaps.{field}"),
+                message,
+            )))
+        };
+        if !(0.0..=1.0).contains(&self.share) {
+            return bad("share", format!("{} is not a share in [0, 1]", self.share));
+        }
+        let [lo, hi] = self.width;
+        if !(WIDTH_RANGE.contains(lo) && WIDTH_RANGE.contains(hi) && lo <= hi) {
+            return bad(
+                "width",
+                format!(
+                    "[{lo}, {hi}] must be min ≤ max within [{}, {}]",
+                    WIDTH_RANGE.min, WIDTH_RANGE.max
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    fn apply(&self, rng: &mut Rng, p: &mut FabricParams) {
+        let [lo, hi] = self.width;
+        p.warp.width = lo + (hi - lo) * rng.uniform();
+        p.weft.width = lo + (hi - lo) * rng.uniform();
+    }
 }
 
 /// How often and how samples get a colour order (stripes or checks; docs/params.md).
@@ -250,6 +304,7 @@ impl Default for SamplerConfig {
             noise_levels: (0..=MAX_NOISE_LEVEL).collect(),
             optical_thickness: table2(System::Fabric, Quantity::OpticalThickness),
             colour_orders: ColourOrders::default(),
+            gaps: Gaps::default(),
         }
     }
 }
@@ -338,6 +393,7 @@ impl SamplerConfig {
         )?;
         check_dist("max_inclination", &self.max_inclination, INCLINATION_RANGE)?;
         self.colour_orders.validate()?;
+        self.gaps.validate()?;
         check_dist("diffuse_blend", &self.diffuse_blend, BLEND_RANGE)?;
         check_dist(
             "optical_thickness",
@@ -399,6 +455,13 @@ impl SamplerConfig {
             if u < self.colour_orders.share {
                 self.colour_orders
                     .apply(self, &mut Rng::new(u.to_bits() ^ 0x0c01_00e5), &mut p);
+            }
+        }
+        if self.gaps.share > 0.0 {
+            let u = rng.uniform();
+            if u < self.gaps.share {
+                self.gaps
+                    .apply(&mut Rng::new(u.to_bits() ^ 0x6a95_0000), &mut p);
             }
         }
         p
@@ -519,6 +582,35 @@ pub(crate) mod tests {
             .unwrap_err()
             .to_string()
             .contains("colour_orders.share"));
+    }
+
+    #[test]
+    fn gaps_are_drawn_only_when_asked_and_keep_the_other_draws() {
+        let none = SamplerConfig::default();
+        let mut some = SamplerConfig::default();
+        some.gaps.share = 0.5;
+        let (mut with, mut within) = (0, true);
+        for i in 0..200 {
+            let (a, b) = (sample_of(&none, 9, i), sample_of(&some, 9, i));
+            assert!(!a.has_gaps());
+            // Only the widths differ: the draws before them are the same.
+            let mut b_full = b.clone();
+            b_full.warp.width = 1.0;
+            b_full.weft.width = 1.0;
+            assert_eq!(a, b_full);
+            if b.has_gaps() {
+                with += 1;
+                within &= [b.warp.width, b.weft.width]
+                    .iter()
+                    .all(|w| (0.55..=0.9).contains(w));
+                b.validate().unwrap();
+            }
+        }
+        assert!((70..=130).contains(&with), "{with} of 200 with gaps");
+        assert!(within);
+        let mut bad = SamplerConfig::default();
+        bad.gaps.width = [0.9, 0.5];
+        assert!(bad.validate().unwrap_err().to_string().contains("gaps.width"));
     }
 
     #[test]

@@ -35,6 +35,7 @@ pub use crate::report::{
     Budget, CandidateReport, ColourOrderReport, DraftReport, Plan, Quality, ReadLattice, Report,
     RotationInfo, StartInfo, Timings, TruthCheck, Verdict,
 };
+use crate::gaps::GapReport;
 use crate::spectrum::{
     estimate_rotation_within, fit_densities, measure, patch_geometry, ModelPatch,
 };
@@ -232,8 +233,14 @@ pub const VISIBLE_NOVEL_VIEW_ERROR: f64 = 0.03;
 /// which the paper's Table 2 leaves fixed.
 pub fn default_layout(fit_gain: bool) -> Layout {
     Layout {
+        // The widths enter only where the photo shows gaps (stage 9b).
         free: (0..CONTINUOUS_COUNT)
-            .filter(|&i| CONTINUOUS[i].quantity != Quantity::MaxInclination)
+            .filter(|&i| {
+                !matches!(
+                    CONTINUOUS[i].quantity,
+                    Quantity::MaxInclination | Quantity::Width
+                )
+            })
             .collect(),
         gain: fit_gain,
     }
@@ -535,17 +542,14 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         log.warn(w.clone());
     }
 
-    let mut out_scene = fit_scene.clone();
-    out_scene.image.exposure *= chosen.gain;
-    let out_ps = out_scene.prepare()?;
     let (quality_before, renders) = timed(
         &mut log,
         |t| &mut t.quality_s,
-        |_| quality(photo, &out_ps, &chosen.params, opts.seed),
+        |_| quality_at(photo, &fit_scene, &chosen, opts.seed),
     )?;
-    let (chosen, colour_orders, (mut quality, renders)) = colour_orders_stage(
+    let (chosen, colour_orders, measured) = colour_orders_stage(
         photo,
-        &out_ps,
+        &fit_scene,
         &objective,
         &layout,
         chosen,
@@ -554,6 +558,10 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         &plan,
         &mut log,
     )?;
+    let (chosen, gaps, (mut quality, renders)) = gaps_stage(
+        photo, &fit_scene, &objective, &layout, chosen, measured, opts, &plan, &mut log,
+    )?;
+    let out_scene = output_scene(&fit_scene, chosen.gain);
 
     let truth = match opts.truth {
         Some(t) => Some(timed(
@@ -604,6 +612,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             candidates,
             draft,
             colour_orders,
+            gaps,
             pattern: params.pattern.name().to_string(),
             gain: chosen.gain,
             loss: chosen.terms,
@@ -2416,7 +2425,7 @@ pub fn render_preview(
 #[allow(clippy::too_many_arguments)]
 fn colour_orders_stage(
     photo: &Photo,
-    ps: &PreparedScene,
+    scene: &Scene,
     objective: &Objective,
     layout: &Layout,
     chosen: Refined,
@@ -2429,22 +2438,80 @@ fn colour_orders_stage(
     if !shows_stripes || opts.no_refine || !plan.read_draft || holds_an_albedo(&opts.hold) {
         return Ok((chosen, None, measured));
     }
+    let ps = output_scene(scene, chosen.gain).prepare()?;
     let (better, report) = timed(
         log,
         |t| &mut t.colour_order_s,
-        |_| fit_colour_orders(photo, ps, objective, layout, &chosen, opts.seed),
+        |_| fit_colour_orders(photo, &ps, objective, layout, &chosen, opts.seed),
     )?;
     Ok(match better {
         Some(b) => {
             let q = timed(
                 log,
                 |t| &mut t.quality_s,
-                |_| quality(photo, ps, &b.params, opts.seed),
+                |_| quality_at(photo, scene, &b, opts.seed),
             )?;
             (b, Some(report), q)
         }
         None => (chosen, Some(report), measured),
     })
+}
+
+/// Stage 9b: yarn widths below their cells, where the residual shows gaps between yarns
+/// and neither width is held (`crate::gaps`, docs/fit.md §5e); the quality measured again
+/// where they enter.
+#[allow(clippy::too_many_arguments)]
+fn gaps_stage(
+    photo: &Photo,
+    scene: &Scene,
+    objective: &Objective,
+    layout: &Layout,
+    chosen: Refined,
+    measured: (Quality, Renders),
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<(Refined, Option<GapReport>, (Quality, Renders))> {
+    let shows_gaps = measured.0.unexplained.iter().any(|u| u.what == "gaps");
+    let widths = crate::gaps::free_widths(&opts.hold);
+    if !shows_gaps || opts.no_refine || !plan.read_draft || widths.is_empty() {
+        return Ok((chosen, None, measured));
+    }
+    let (better, report) = timed(
+        log,
+        |t| &mut t.gaps_s,
+        |_| crate::gaps::fit_gaps(objective, layout, &chosen, &widths),
+    )?;
+    Ok(match better {
+        Some(b) => {
+            let q = timed(
+                log,
+                |t| &mut t.quality_s,
+                |_| quality_at(photo, scene, &b, opts.seed),
+            )?;
+            (b, Some(report), q)
+        }
+        None => (chosen, Some(report), measured),
+    })
+}
+
+/// The fit's scene with the answer's gain in its exposure: the scene the answer renders
+/// to the photo under.
+fn output_scene(scene: &Scene, gain: f64) -> Scene {
+    let mut out = scene.clone();
+    out.image.exposure *= gain;
+    out
+}
+
+/// [`quality`] of `answer` under the fit's scene at its gain.
+fn quality_at(
+    photo: &Photo,
+    scene: &Scene,
+    answer: &Refined,
+    seed: u64,
+) -> Result<(Quality, Renders)> {
+    let ps = output_scene(scene, answer.gain).prepare()?;
+    quality(photo, &ps, &answer.params, seed)
 }
 
 /// Whether `hold` fixes a k_d or k_s: the colour orders' stage rescales each system's

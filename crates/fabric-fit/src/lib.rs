@@ -23,6 +23,7 @@ pub mod exif;
 pub mod fft;
 pub mod fit;
 pub mod flat;
+pub mod gaps;
 pub mod metrics;
 pub mod novel;
 pub mod objective;

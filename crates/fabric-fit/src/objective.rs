@@ -30,6 +30,12 @@ use std::sync::Mutex;
 /// across the crop, large enough to average over many cell boundaries.
 pub const DENSITY_STEP: f64 = 2e-3;
 
+/// Step of the yarn widths' finite differences (a fraction of the cell): a width moves the
+/// edges between a yarn and a gap or the yarn under it, which a forward-mode derivative does
+/// not see; at this step about a hundredth of every cell changes hands, over thousands of
+/// cells in each view, so the sampled loss is smooth at its scale.
+pub const WIDTH_STEP: f64 = 0.01;
+
 /// ∂pixel/∂θ of a view, per pixel and channel.
 pub(crate) type PixelJacobians = Vec<[[f64; CONTINUOUS_COUNT]; 3]>;
 
@@ -702,11 +708,50 @@ impl Objective {
                 }
             }
         }
+        if jac {
+            self.width_columns(layout, p, gain, &mut rows)?;
+        }
         Ok(Evaluation {
             residuals: res,
             jacobian: jac.then_some(rows),
             terms,
         })
+    }
+
+    /// The yarn widths' columns of every residual by finite differences at [`WIDTH_STEP`]
+    /// (central, one-sided at the bound of full width): the edge between a yarn and what
+    /// shows beside it moves with the width, and the low-frequency view's boundary terms do
+    /// not cancel as the density's do (a wider yarn covers more, it does not move over).
+    fn width_columns(
+        &self,
+        layout: &Layout,
+        p: &FabricParams,
+        gain: f64,
+        rows: &mut [Vec<f64>],
+    ) -> Result<()> {
+        let v0 = p.continuous();
+        for (k, &pi) in layout.free.iter().enumerate() {
+            if CONTINUOUS[pi].quantity != Quantity::Width {
+                continue;
+            }
+            let valid = CONTINUOUS[pi].valid;
+            let (lo, hi) = (
+                (v0[pi] - WIDTH_STEP).max(valid.min),
+                (v0[pi] + WIDTH_STEP).min(valid.max),
+            );
+            let at = |x: f64| -> Result<Vec<f64>> {
+                let mut v = v0;
+                v[pi] = x;
+                let mut q = p.clone();
+                q.set_continuous(&v);
+                Ok(self.evaluate(layout, &q, gain, false)?.residuals)
+            };
+            let (rp, rm) = (at(hi)?, at(lo)?);
+            for (row, (a, b)) in rows.iter_mut().zip(rp.iter().zip(&rm)) {
+                row[k] = (a - b) / (hi - lo);
+            }
+        }
+        Ok(())
     }
 }
 

@@ -126,6 +126,8 @@ pub struct Timings {
     pub draft_s: f64,
     /// Reading the yarns' colour orders where the residual shows stripes (§5d).
     pub colour_order_s: f64,
+    /// Fitting the yarn widths where the residual shows gaps between yarns (§5e).
+    pub gaps_s: f64,
     pub truth_s: f64,
     pub quality_s: f64,
     pub total_s: f64,
@@ -248,6 +250,9 @@ pub struct Report {
     /// The yarns' colour orders, where the residual showed stripes (docs/fit.md §5d).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub colour_orders: Option<ColourOrderReport>,
+    /// The yarn widths, where the residual showed gaps between yarns (docs/fit.md §5e).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gaps: Option<crate::gaps::GapReport>,
     pub pattern: String,
     pub gain: f64,
     pub loss: Terms,
