@@ -61,9 +61,9 @@ pub fn export(
             "samples per pixel must be at least 1".into(),
         ));
     }
-    let summary = ExportSummary {
-        warnings: scene_warnings(scene),
-    };
+    let mut warnings = scene_warnings(scene);
+    warnings.extend(params_warnings(params));
+    let summary = ExportSummary { warnings };
     let surface = Mesh::of_surface(scene)?;
     let drape = Mesh::drape(options.drape_size_mm[0], options.drape_size_mm[1])?;
     let bake = |mesh: &Mesh, texels: usize| {
@@ -120,6 +120,18 @@ fn scene_warnings(scene: &PreparedScene) -> Vec<String> {
     w
 }
 
+/// The model's features the baked textures do not carry: gaps between yarns (the tile
+/// holds the top yarn's frame at every texel, so the exported yarns fill their cells).
+fn params_warnings(params: &FabricParams) -> Vec<String> {
+    if !params.has_gaps() {
+        return Vec::new();
+    }
+    vec![format!(
+        "the gaps between yarns (warp width {:.2}, weft {:.2} of the cell) are not exported: the exported yarns fill their cells",
+        params.warp.width, params.weft.width
+    )]
+}
+
 /// Every file [`export`] writes, relative to its folder.
 pub const FILES: &[&str] = &[
     "fabric.glb",
@@ -142,3 +154,18 @@ pub const FILES: &[&str] = &[
 
 /// The folders [`export`] makes.
 pub const DIRS: &[&str] = &["mitsuba", "mitsuba/textures"];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_between_yarns_are_named_as_not_exported() {
+        let mut p = FabricParams::example_twill();
+        assert!(params_warnings(&p).is_empty());
+        p.weft.width = 0.7;
+        let w = params_warnings(&p);
+        assert_eq!(w.len(), 1);
+        assert!(w[0].contains("gaps between yarns") && w[0].contains("0.70"), "{w:?}");
+    }
+}

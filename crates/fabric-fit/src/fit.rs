@@ -2480,7 +2480,10 @@ fn gaps_stage(
     let (better, report) = timed(
         log,
         |t| &mut t.gaps_s,
-        |_| crate::gaps::fit_gaps(objective, layout, &chosen, &widths),
+        |_| {
+            let held: Vec<usize> = opts.hold.iter().map(|h| h.0).collect();
+            crate::gaps::fit_gaps(objective, layout, &chosen, &widths, &held)
+        },
     )?;
     Ok(match better {
         Some(b) => {
@@ -2567,6 +2570,11 @@ fn quality(
     } else {
         f64::NAN
     };
+    let crop_residual = crate::residual::Crop {
+        photo: &pc,
+        render: &rc,
+        spectrum_correlation,
+    };
     let unexplained = crate::residual::unexplained(
         &crate::residual::WholeView {
             n: n as usize,
@@ -2574,12 +2582,9 @@ fn quality(
             render: &img_rgb,
             mask: &mask,
         },
-        &crate::residual::Crop {
-            photo: &pc,
-            render: &rc,
-            spectrum_correlation,
-        },
+        &crop_residual,
     );
+    let gap_depths = crate::residual::gap_depths(&crop_residual);
     // NaN counts as poor.
     let poor = !(residual_over_contrast <= POOR_RESIDUAL_OVER_CONTRAST)
         || !(spectrum_correlation >= POOR_SPECTRUM_CORRELATION);
@@ -2602,6 +2607,7 @@ fn quality(
         lattice_found: true,
         warning,
         unexplained,
+        gap_depths,
     };
     Ok((
         q,

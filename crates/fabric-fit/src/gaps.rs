@@ -24,6 +24,9 @@ pub const WIDTH_COST: f64 = 0.02;
 /// The widths the scan tries (both systems alike) for the refinement's start.
 pub const WIDTH_STARTS: [f64; 4] = [0.9, 0.8, 0.7, 0.6];
 
+/// Gauss–Newton iterations at each width of the scan, the widths held.
+pub const SCAN_ITERATIONS: u64 = 4;
+
 /// Gauss–Newton iterations of the refinement with free widths.
 pub const GAP_ITERATIONS: u64 = 10;
 
@@ -80,13 +83,15 @@ fn at_width(p: &FabricParams, widths: &[usize], w: f64) -> FabricParams {
     q
 }
 
-/// Fit the yarn widths `widths` (columns, from [`free_widths`]) from the answer `chosen`:
-/// the refined answer where the widths pay for themselves, and the report either way.
+/// Fit the yarn widths `widths` (columns, from [`free_widths`]) from the answer `chosen`,
+/// the columns `held` kept: the refined answer where the widths pay for themselves, and
+/// the report either way.
 pub fn fit_gaps(
     objective: &Objective,
     layout: &Layout,
     chosen: &Refined,
     widths: &[usize],
+    held: &[usize],
 ) -> Result<(Option<Refined>, GapReport)> {
     let base = chosen.terms.total;
     let mut report = GapReport {
@@ -102,14 +107,14 @@ pub fn fit_gaps(
         report.reason = "both widths are held".into();
         return Ok((None, report));
     }
-    let (start_width, start) = scan_start(objective, layout, chosen, widths)?;
+    let (start_width, start) = scan_start(objective, layout, chosen, widths, held)?;
     report.start_width = Some(start_width);
     let free = with_widths(layout, widths);
     let refined = refine(
         objective,
         &free,
-        &start,
-        chosen.gain,
+        &start.params,
+        start.gain,
         Method::GaussNewton,
         GAP_ITERATIONS,
         None,
@@ -160,39 +165,45 @@ pub fn fit_gaps(
     Ok((Some(answer), report))
 }
 
-/// The start of the refinement: the widths of [`WIDTH_STARTS`] with the lowest loss at
-/// `chosen`'s other parameters, both systems alike first, then each system on its own with
-/// the other at the best so far; the common width found, and `chosen` at the widths.
+/// The start of the refinement: for each width of [`WIDTH_STARTS`] (both systems alike),
+/// the answer at that width with its albedos solved for it where the loss prefers them
+/// (`albedo.rs`), then refined a few iterations with the widths held; the lowest loss
+/// wins. The full-width answer had explained the gaps it could not make with its other
+/// parameters (darker yarns, a deeper relief, another diffuse blend): at its parameters a
+/// narrower yarn looks worse than a wide one, and on four of six loose plain weaves the
+/// refinement from the plain scan's best went back toward full width (docs/results.md).
+/// The width started from, and the start.
 fn scan_start(
     objective: &Objective,
     layout: &Layout,
     chosen: &Refined,
     widths: &[usize],
-) -> Result<(f64, FabricParams)> {
+    held: &[usize],
+) -> Result<(f64, Refined)> {
     let loss = |q: &FabricParams| -> Result<f64> {
         Ok(objective.evaluate(layout, q, chosen.gain, false)?.terms.total)
     };
-    let mut best: Option<(f64, f64, FabricParams)> = None;
+    let mut best: Option<(f64, Refined)> = None;
     for w in WIDTH_STARTS {
         let q = at_width(&chosen.params, widths, w);
-        let l = loss(&q)?;
-        if best.as_ref().is_none_or(|b| l < b.0) {
-            best = Some((l, w, q));
+        let q = match objective.solve_albedos(&q, chosen.gain, held) {
+            Ok(solved) if loss(&solved)? < loss(&q)? => solved,
+            _ => q,
+        };
+        let r = refine(
+            objective,
+            layout,
+            &q,
+            chosen.gain,
+            Method::GaussNewton,
+            SCAN_ITERATIONS,
+            None,
+        )?;
+        if best.as_ref().is_none_or(|b| r.terms.total < b.1.terms.total) {
+            best = Some((w, r));
         }
     }
-    let (mut best_loss, common, mut q) = best.expect("the scan tries a width");
-    if widths.len() > 1 {
-        for &i in widths {
-            for w in WIDTH_STARTS.into_iter().filter(|&w| w != common) {
-                let trial = at_width(&q, &[i], w);
-                let l = loss(&trial)?;
-                if l < best_loss {
-                    (best_loss, q) = (l, trial);
-                }
-            }
-        }
-    }
-    Ok((common, q))
+    Ok(best.expect("the scan tries a width"))
 }
 
 #[cfg(test)]
@@ -253,7 +264,7 @@ mod tests {
         t.weft.width = 0.8;
         let (obj, chosen) = stage_inputs(&t);
         let layout = crate::fit::default_layout(false);
-        let (answer, report) = fit_gaps(&obj, &layout, &chosen, &free_widths(&[])).unwrap();
+        let (answer, report) = fit_gaps(&obj, &layout, &chosen, &free_widths(&[]), &[]).unwrap();
         assert!(report.entered, "{report:?}");
         let a = answer.unwrap();
         let at_truth = obj.evaluate(&layout, &t, 1.0, false).unwrap().terms.total;
@@ -268,7 +279,7 @@ mod tests {
         let (obj, chosen) = stage_inputs(&loose_plain());
         let layout = crate::fit::default_layout(false);
         eprintln!("terms at the truth {:?}", chosen.terms);
-        let (answer, report) = fit_gaps(&obj, &layout, &chosen, &free_widths(&[])).unwrap();
+        let (answer, report) = fit_gaps(&obj, &layout, &chosen, &free_widths(&[]), &[]).unwrap();
         assert!(answer.is_none() && !report.entered, "{report:?}");
     }
 

@@ -110,6 +110,10 @@ pub struct Quality {
     /// What the residual shows that the model does not make (`residual.rs`); empty when
     /// nothing crosses its threshold.
     pub unexplained: Vec<crate::residual::Unexplained>,
+    /// How far below its median the crop's darkest 2 % lie, photo and render (fractions of
+    /// the median; `residual::gap_depths`): "gaps" is their difference above its threshold.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gap_depths: Option<[f64; 2]>,
 }
 
 #[derive(Clone, Debug, Default, Serialize)]

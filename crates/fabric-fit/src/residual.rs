@@ -269,7 +269,9 @@ fn strongest_period(p: &[f64]) -> Option<(f64, f64, f64)> {
 }
 
 /// How far below its median the photo's darkest 2 % go, against the render's.
-fn gaps(c: &Crop) -> Option<Unexplained> {
+/// How far below its median the crop's darkest 2 % lie (a fraction of the median), photo
+/// and render: the measure behind "gaps", reported whatever its value.
+pub fn gap_depths(c: &Crop) -> Option<[f64; 2]> {
     let depth = |v: &[f64]| -> Option<f64> {
         let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
         if s.len() < 50 {
@@ -280,7 +282,11 @@ fn gaps(c: &Crop) -> Option<Unexplained> {
         let low = s[s.len() / 50];
         (med > 1e-6).then(|| (med - low) / med)
     };
-    let (p, r) = (depth(c.photo)?, depth(c.render)?);
+    Some([depth(c.photo)?, depth(c.render)?])
+}
+
+fn gaps(c: &Crop) -> Option<Unexplained> {
+    let [p, r] = gap_depths(c)?;
     let excess = p - r;
     (excess > GAP_DEPTH).then(|| Unexplained {
         what: "gaps",
