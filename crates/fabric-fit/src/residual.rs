@@ -11,8 +11,8 @@
 //!   systems have one colour each): the amplitude of the strongest period of the residual's
 //!   profile along each axis, and the share of that profile's variance it holds.
 //! - **Gaps between yarns**: the photo's darkest pixels in the full-resolution crop far
-//!   below the render's (holes between yarns, a dark backing showing through; the model's
-//!   yarns touch).
+//!   below the render's (holes between yarns, a dark backing showing through, where the
+//!   answer's yarns fill their cells); the fit then tries yarn widths (`crate::gaps`).
 //! - **The weave**: the crop's texture spectrum far from the render's, at any brightness
 //!   (a weave that is none of the built-ins, or a lattice that was not found).
 //!
@@ -42,8 +42,10 @@ pub const STRIPE_AMPLITUDE: f64 = 0.03;
 /// ... holding at least this share of its profile's variance.
 pub const STRIPE_SHARE: f64 = 0.3;
 /// Gaps: how much further below its median the photo's darkest 2 % go than the render's
-/// (fractions of the median).
-pub const GAP_DEPTH: f64 = 0.25;
+/// (fractions of the median). On the 20 held-out renders (yarns filling their cells) the
+/// excess is at most 0.06; on renders with gaps, under the full-width answer, 0.03 to 0.5
+/// (docs/results.md, "Gaps between yarns"): at 0.25, the gaps stage ran on 4 of 12.
+pub const GAP_DEPTH: f64 = 0.1;
 /// Weave: the crop's log-spectrum correlation below this.
 pub const WEAVE_SPECTRUM_CORRELATION: f64 = 0.8;
 
@@ -293,7 +295,7 @@ fn gaps(c: &Crop) -> Option<Unexplained> {
         measure: excess,
         threshold: GAP_DEPTH,
         detail: format!(
-            "the photo's darkest 2 % of the crop lie {:.0} % below its median, the render's {:.0} %: dark gaps between yarns (holes, a backing showing through) that the model's touching yarns do not have",
+            "the photo's darkest 2 % of the crop lie {:.0} % below its median, the render's {:.0} %: dark gaps between yarns (holes, a backing showing through) that the render does not have",
             p * 100.0,
             r * 100.0
         ),
