@@ -27,7 +27,15 @@ const TWILL: &str = r#"{"schema_version": 1, "pattern": "twill",
 #[test]
 fn renders_every_bundled_example_to_png() {
     let dir = tempfile::tempdir().unwrap();
-    for name in ["plain", "twill", "twill-90", "satin", "satin-90", "gingham"] {
+    for name in [
+        "plain",
+        "twill",
+        "twill-90",
+        "satin",
+        "satin-90",
+        "gingham",
+        "loose-plain",
+    ] {
         let out = dir.path().join(format!("{name}.png"));
         let ex = repo(&format!("assets/examples/{name}.json"));
         render_ok(&ex, &out, &["--size", "96x64"]);
@@ -42,7 +50,7 @@ fn renders_every_bundled_example_to_png() {
         assert_eq!(img.get_pixel(0, 32).0, [0, 0, 0]);
         assert_eq!(img.get_pixel(95, 32).0, [0, 0, 0]);
     }
-    assert_eq!(listing(dir.path()).len(), 6);
+    assert_eq!(listing(dir.path()).len(), 7);
 }
 
 #[test]

@@ -107,10 +107,18 @@ pub fn fit_gaps(
         report.reason = "both widths are held".into();
         return Ok((None, report));
     }
-    let (start_width, start) = scan_start(objective, layout, chosen, widths, held)?;
+    // The gain held at the answer's: the albedos and the gain trade freely (only the weak
+    // prior and the sensor clamp tell them apart), and with the widths moving the whole
+    // brightness the refinement let the gain drift to 0.8 on a render of gain 1, every
+    // albedo 25 % too bright.
+    let fixed_gain = Layout {
+        free: layout.free.clone(),
+        gain: false,
+    };
+    let (start_width, start) = scan_start(objective, &fixed_gain, chosen, widths, held)?;
     report.start_width = Some(start_width);
-    let free = with_widths(layout, widths);
-    let refined = refine(
+    let free = with_widths(&fixed_gain, widths);
+    let mut refined = refine(
         objective,
         &free,
         &start.params,
@@ -119,6 +127,10 @@ pub fn fit_gaps(
         GAP_ITERATIONS,
         None,
     )?;
+    // Judged as the answer was, its gain prior included.
+    refined.terms = objective
+        .evaluate(layout, &refined.params, refined.gain, false)?
+        .terms;
     let fitted = [refined.params.warp.width, refined.params.weft.width];
     report.widths = Some(fitted);
     report.loss_with = Some(refined.terms.total);

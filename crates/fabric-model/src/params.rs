@@ -650,6 +650,33 @@ mod tests {
         assert!(err("NaN").len() > 3);
     }
 
+    /// Yarn widths: version 3 reads and round-trips them, full widths are not written,
+    /// older versions and widths out of range are refused with the field named.
+    #[test]
+    fn yarn_widths_need_version_3_and_a_range() {
+        let v3 = with("schema_version", "3");
+        let mut v: serde_json::Value = serde_json::from_str(&v3).unwrap();
+        v["weft"]["width"] = 0.7.into();
+        let p = FabricParams::from_json_str(&v.to_string()).unwrap();
+        assert!(p.has_gaps() && p.warp.width == 1.0 && p.weft.width == 0.7);
+        let text = p.to_json_pretty();
+        assert!(text.contains("\"width\": 0.7") && text.matches("width").count() == 1);
+        assert_eq!(FabricParams::from_json_str(&text).unwrap(), p);
+        // Older files read as version 3 with full-width yarns.
+        let old = FabricParams::from_json_str(&with("schema_version", "2")).unwrap();
+        assert_eq!(old.schema_version, SCHEMA_VERSION);
+        assert!(!old.has_gaps());
+        v["schema_version"] = 2.into();
+        let e = err(&v.to_string());
+        assert!(e.contains("weft.width") && e.contains("schema_version 3"), "{e}");
+        v["schema_version"] = 3.into();
+        for bad in ["0.1", "1.2", "0"] {
+            v["weft"]["width"] = serde_json::from_str(bad).unwrap();
+            let e = err(&v.to_string());
+            assert!(e.contains("weft.width") && e.contains("[0.2, 1]"), "{bad}: {e}");
+        }
+    }
+
     /// A gingham's colour order: version 2 reads it, repeats it both ways, round-trips it;
     /// version 1 and every malformed order are refused with the field named.
     #[test]
