@@ -610,7 +610,11 @@ pub(crate) mod tests {
         assert!(within);
         let mut bad = SamplerConfig::default();
         bad.gaps.width = [0.9, 0.5];
-        assert!(bad.validate().unwrap_err().to_string().contains("gaps.width"));
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("gaps.width"));
     }
 
     #[test]

@@ -166,6 +166,9 @@ mod tests {
         p.weft.width = 0.7;
         let w = params_warnings(&p);
         assert_eq!(w.len(), 1);
-        assert!(w[0].contains("gaps between yarns") && w[0].contains("0.70"), "{w:?}");
+        assert!(
+            w[0].contains("gaps between yarns") && w[0].contains("0.70"),
+            "{w:?}"
+        );
     }
 }

@@ -24,6 +24,7 @@
 
 use crate::colour_order::fit_colour_orders;
 use crate::error::{FitError, Result};
+use crate::gaps::GapReport;
 use crate::metrics::{best_shift_ssim, spectrum_correlation, ssim};
 use crate::novel::novel_view_error;
 use crate::objective::{crop_window, Objective};
@@ -35,7 +36,6 @@ pub use crate::report::{
     Budget, CandidateReport, ColourOrderReport, DraftReport, Plan, Quality, ReadLattice, Report,
     RotationInfo, StartInfo, Timings, TruthCheck, Verdict,
 };
-use crate::gaps::GapReport;
 use crate::spectrum::{
     estimate_rotation_within, fit_densities, measure, patch_geometry, ModelPatch,
 };

@@ -173,7 +173,9 @@ pub fn fit_gaps(
         .terms;
     answer.iterations += chosen.iterations;
     answer.evaluations += chosen.evaluations;
-    answer.warnings.splice(0..0, chosen.warnings.iter().cloned());
+    answer
+        .warnings
+        .splice(0..0, chosen.warnings.iter().cloned());
     Ok((Some(answer), report))
 }
 
@@ -193,7 +195,10 @@ fn scan_start(
     held: &[usize],
 ) -> Result<(f64, Refined)> {
     let loss = |q: &FabricParams| -> Result<f64> {
-        Ok(objective.evaluate(layout, q, chosen.gain, false)?.terms.total)
+        Ok(objective
+            .evaluate(layout, q, chosen.gain, false)?
+            .terms
+            .total)
     };
     let mut best: Option<(f64, Refined)> = None;
     for w in WIDTH_STARTS {
@@ -211,7 +216,10 @@ fn scan_start(
             SCAN_ITERATIONS,
             None,
         )?;
-        if best.as_ref().is_none_or(|b| r.terms.total < b.1.terms.total) {
+        if best
+            .as_ref()
+            .is_none_or(|b| r.terms.total < b.1.terms.total)
+        {
             best = Some((w, r));
         }
     }
@@ -280,7 +288,10 @@ mod tests {
         assert!(report.entered, "{report:?}");
         let a = answer.unwrap();
         let at_truth = obj.evaluate(&layout, &t, 1.0, false).unwrap().terms.total;
-        let report = format!("{report:?}, loss at the truth {at_truth:.4e}, answer {:?}", a.params);
+        let report = format!(
+            "{report:?}, loss at the truth {at_truth:.4e}, answer {:?}",
+            a.params
+        );
         assert!(a.terms.total < 0.5 * chosen.terms.total, "{report:?}");
         assert!((a.params.warp.width - 0.65).abs() < 0.05, "{report:?}");
         assert!((a.params.weft.width - 0.8).abs() < 0.05, "{report:?}");

@@ -668,12 +668,18 @@ mod tests {
         assert!(!old.has_gaps());
         v["schema_version"] = 2.into();
         let e = err(&v.to_string());
-        assert!(e.contains("weft.width") && e.contains("schema_version 3"), "{e}");
+        assert!(
+            e.contains("weft.width") && e.contains("schema_version 3"),
+            "{e}"
+        );
         v["schema_version"] = 3.into();
         for bad in ["0.1", "1.2", "0"] {
             v["weft"]["width"] = serde_json::from_str(bad).unwrap();
             let e = err(&v.to_string());
-            assert!(e.contains("weft.width") && e.contains("[0.2, 1]"), "{bad}: {e}");
+            assert!(
+                e.contains("weft.width") && e.contains("[0.2, 1]"),
+                "{bad}: {e}"
+            );
         }
     }
 

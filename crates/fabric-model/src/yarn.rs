@@ -290,7 +290,11 @@ mod tests {
 
     #[test]
     fn full_width_yarns_are_the_papers_model() {
-        for pattern in [BuiltinPattern::Plain, BuiltinPattern::Satin, BuiltinPattern::Twill90] {
+        for pattern in [
+            BuiltinPattern::Plain,
+            BuiltinPattern::Satin,
+            BuiltinPattern::Twill90,
+        ] {
             let p = WeavePattern::builtin(pattern);
             for i in 0..500 {
                 let (s, t) = (i as f64 * 0.0173 - 3.0, i as f64 * 0.0311 - 4.0);
@@ -313,7 +317,10 @@ mod tests {
         assert!((y.across - (-0.25)).abs() < 1e-12);
         // Beside the warp, on the weft's band: the weft under the crossing, one cell long.
         let y = seen(0.1, 0.5).unwrap();
-        assert_eq!((y.cell.top, y.cell.yarn, y.cell.float_len), (YarnKind::Weft, 0, 1));
+        assert_eq!(
+            (y.cell.top, y.cell.yarn, y.cell.float_len),
+            (YarnKind::Weft, 0, 1)
+        );
         assert!(y.across.abs() < 1e-12 && (y.along - (0.1 - 0.5)).abs() < 1e-12);
         // Off both bands: a gap.
         assert!(seen(0.1, 0.05).is_none());
@@ -334,7 +341,8 @@ mod tests {
         let h = 1e-7;
         for (s, t) in [(0.37, 1.2), (2.05, 0.41), (1.33, 3.71)] {
             let widths = |a: f64, b: f64| [D::var(a, 0), D::var(b, 1)];
-            let Some(y) = locate_visible::<D>(&p, s, t, D::cst(40.0), D::cst(30.0), widths(0.7, 0.9))
+            let Some(y) =
+                locate_visible::<D>(&p, s, t, D::cst(40.0), D::cst(30.0), widths(0.7, 0.9))
             else {
                 continue;
             };
@@ -342,10 +350,16 @@ mod tests {
             let at = |dw: f64| {
                 let mut w = [0.7, 0.9];
                 w[k] += dw;
-                locate_visible::<f64>(&p, s, t, 40.0, 30.0, w).unwrap().across
+                locate_visible::<f64>(&p, s, t, 40.0, 30.0, w)
+                    .unwrap()
+                    .across
             };
             let fd = (at(h) - at(-h)) / (2.0 * h);
-            assert!((y.across.d[k] - fd).abs() < 1e-6, "{} vs {fd}", y.across.d[k]);
+            assert!(
+                (y.across.d[k] - fd).abs() < 1e-6,
+                "{} vs {fd}",
+                y.across.d[k]
+            );
             assert_eq!(y.across.d[1 - k], 0.0);
         }
     }
