@@ -2444,17 +2444,8 @@ fn colour_orders_stage(
         |t| &mut t.colour_order_s,
         |_| fit_colour_orders(photo, &ps, objective, layout, &chosen, opts.seed),
     )?;
-    Ok(match better {
-        Some(b) => {
-            let q = timed(
-                log,
-                |t| &mut t.quality_s,
-                |_| quality_at(photo, scene, &b, opts.seed),
-            )?;
-            (b, Some(report), q)
-        }
-        None => (chosen, Some(report), measured),
-    })
+    let (answer, measured) = adopt(photo, scene, better, chosen, measured, opts.seed, log)?;
+    Ok((answer, Some(report), measured))
 }
 
 /// Stage 9b: yarn widths below their cells, where the residual shows gaps between yarns
@@ -2485,16 +2476,31 @@ fn gaps_stage(
             crate::gaps::fit_gaps(objective, layout, &chosen, &widths, &held)
         },
     )?;
+    let (answer, measured) = adopt(photo, scene, better, chosen, measured, opts.seed, log)?;
+    Ok((answer, Some(report), measured))
+}
+
+/// A late stage's answer where it has one, with the quality measured again on it; else
+/// the answer and quality as they were.
+fn adopt(
+    photo: &Photo,
+    scene: &Scene,
+    better: Option<Refined>,
+    chosen: Refined,
+    measured: (Quality, Renders),
+    seed: u64,
+    log: &mut Log,
+) -> Result<(Refined, (Quality, Renders))> {
     Ok(match better {
         Some(b) => {
             let q = timed(
                 log,
                 |t| &mut t.quality_s,
-                |_| quality_at(photo, scene, &b, opts.seed),
+                |_| quality_at(photo, scene, &b, seed),
             )?;
-            (b, Some(report), q)
+            (b, q)
         }
-        None => (chosen, Some(report), measured),
+        None => (chosen, measured),
     })
 }
 

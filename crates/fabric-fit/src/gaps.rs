@@ -137,27 +137,14 @@ pub fn fit_gaps(
     let narrow = fitted.iter().filter(|w| **w < FULL_WIDTH).count();
     let score = refined.terms.total + WIDTH_COST * base * narrow as f64;
     report.entered = narrow > 0 && score < base;
-    report.reason = if narrow == 0 {
-        format!(
-            "the refinement from widths of {start_width} went back to yarns that fill their cells"
-        )
-    } else if report.entered {
-        format!(
-            "widths {:.2} (warp) and {:.2} (weft) lower the loss from {base:.4e} to {:.4e}, more than they cost ({:.0} % of the loss each)",
-            fitted[0],
-            fitted[1],
-            refined.terms.total,
-            WIDTH_COST * 100.0
-        )
-    } else {
-        format!(
-            "widths {:.2} and {:.2} reach a loss of {:.4e} against {base:.4e}: not enough to pay for them ({:.0} % of the loss each)",
-            fitted[0],
-            fitted[1],
-            refined.terms.total,
-            WIDTH_COST * 100.0
-        )
-    };
+    report.reason = entry_reason(
+        start_width,
+        fitted,
+        base,
+        refined.terms.total,
+        narrow,
+        report.entered,
+    );
     if !report.entered {
         return Ok((None, report));
     }
@@ -177,6 +164,32 @@ pub fn fit_gaps(
         .warnings
         .splice(0..0, chosen.warnings.iter().cloned());
     Ok((Some(answer), report))
+}
+
+/// Why the widths entered or not, for the report.
+fn entry_reason(
+    start_width: f64,
+    fitted: [f64; 2],
+    base: f64,
+    with: f64,
+    narrow: usize,
+    entered: bool,
+) -> String {
+    let [warp, weft] = fitted;
+    let cost = WIDTH_COST * 100.0;
+    if narrow == 0 {
+        format!(
+            "the refinement from widths of {start_width} went back to yarns that fill their cells"
+        )
+    } else if entered {
+        format!(
+            "widths {warp:.2} (warp) and {weft:.2} (weft) lower the loss from {base:.4e} to {with:.4e}, more than they cost ({cost:.0} % of the loss each)"
+        )
+    } else {
+        format!(
+            "widths {warp:.2} and {weft:.2} reach a loss of {with:.4e} against {base:.4e}: not enough to pay for them ({cost:.0} % of the loss each)"
+        )
+    }
 }
 
 /// The start of the refinement: for each width of [`WIDTH_STARTS`] (both systems alike),

@@ -831,6 +831,8 @@ mod tests {
         start.weft.roughness *= 1.2;
         start.warp.diffuse[1] *= 0.9;
         start.optical_thickness = 0.7;
+        // One width inside its range (a central secant), one at full width (one-sided).
+        start.weft.width = 0.85;
         let obj = Objective::new(&photo, &ps, settings, &start, 1).unwrap();
         let layout = Layout {
             free: (0..CONTINUOUS_COUNT).collect(),
@@ -881,6 +883,32 @@ mod tests {
                         j[i][k]
                     );
                 }
+                continue;
+            }
+            if k < CONTINUOUS_COUNT && CONTINUOUS[k].quantity == Quantity::Width {
+                // Every row is the secant of the residuals `evaluate` returns at the
+                // objective's width step, one-sided at a full width.
+                let at = |x: f64| {
+                    let mut v = v0;
+                    v[k] = x;
+                    let mut q = start.clone();
+                    q.set_continuous(&v);
+                    obj.evaluate(&layout, &q, gain, false).unwrap().residuals
+                };
+                let (hi, lo) = ((v0[k] + WIDTH_STEP).min(1.0), v0[k] - WIDTH_STEP);
+                let (ra, rb) = (at(hi), at(lo));
+                let mut moved = 0;
+                for i in 0..j.len() {
+                    let secant = (ra[i] - rb[i]) / (hi - lo);
+                    assert!(
+                        (j[i][k] - secant).abs() <= 1e-9 * (1.0 + secant.abs()),
+                        "{} (row {i}): {} vs the residuals' secant {secant}",
+                        layout.names()[k],
+                        j[i][k]
+                    );
+                    moved += (secant != 0.0) as usize;
+                }
+                assert!(moved > 100, "{}: {moved} rows move", layout.names()[k]);
                 continue;
             }
             let (fd, h) = if k < CONTINUOUS_COUNT {
