@@ -14,27 +14,8 @@ cd "$(dirname "$0")/.."
 WORK=${1:-data/eval-drafts}
 COUNT=${2:-24}
 SEED=7007
-cargo build --release --locked -q
-mkdir -p "$WORK/photos" "$WORK/fits"
-if [ ! -x "$WORK/fabricfit" ]; then
-  cp target/release/fabricfit "$WORK/fabricfit"
-  git rev-parse --short HEAD > "$WORK/commit" 2>/dev/null || true
-fi
-BIN=$PWD/$WORK/fabricfit
-case $WORK in /*) BIN=$WORK/fabricfit ;; esac
-echo '{"patterns": ["draft"]}' > "$WORK/sampler.json"
-$BIN generate "$WORK/set" --count "$COUNT" --seed $SEED --sampler "$WORK/sampler.json" --quiet
-out="$WORK/fits.jsonl"
-touch "$out"
-for ((i = 0; i < COUNT; i++)); do
-  params=$(printf "%s/set/samples/%05d/%08d.json" "$WORK" $((i / 1000)) "$i")
-  photo=$(printf "%s/photos/%04d.png" "$WORK" "$i")
-  [ -f "$photo" ] || $BIN render "$params" --size 3072x3072 --spp 16 --seed "$i" -o "$photo" --quiet
-  grep -q "\"photo\":\"$photo\"" "$out" && continue
-  line=$($BIN fit "$photo" -o "$WORK/fits" --truth "$params" --json --quiet) || { echo "eval-drafts: $photo failed" >&2; continue; }
-  echo "$line" >> "$out"
-  echo "eval-drafts: $i done"
-done
+source scripts/synthetic-fits.sh
+fit_synthetic_set eval-drafts "$WORK" "$COUNT" "$SEED" '{"patterns": ["draft"]}'
 python3 - "$WORK" > "$WORK/summary.md" <<'PY'
 import glob, json, os, sys
 work = sys.argv[1]
