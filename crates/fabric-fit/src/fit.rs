@@ -2476,8 +2476,27 @@ fn gaps_stage(
             crate::gaps::fit_gaps(objective, layout, &chosen, &widths, &held)
         },
     )?;
-    let (answer, measured) = adopt(photo, scene, better, chosen, measured, opts.seed, log)?;
-    Ok((answer, Some(report), measured))
+    let Some(better) = better else {
+        return Ok((chosen, Some(report), measured));
+    };
+    let after = timed(
+        log,
+        |t| &mut t.quality_s,
+        |_| quality_at(photo, scene, &better, opts.seed),
+    )?;
+    let (before, now) = (
+        measured.0.spectrum_correlation,
+        after.0.spectrum_correlation,
+    );
+    if now < before - crate::gaps::MAX_SPECTRUM_LOSS {
+        let mut report = report;
+        report.entered = false;
+        report.reason = format!(
+            "the widths lower the loss, but the crop's texture spectrum correlates {now:.2} with the photo's against {before:.2} without them: the gaps are not what the photo shows"
+        );
+        return Ok((chosen, Some(report), measured));
+    }
+    Ok((better, Some(report), after))
 }
 
 /// A late stage's answer where it has one, with the quality measured again on it; else

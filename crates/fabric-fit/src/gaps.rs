@@ -30,6 +30,12 @@ pub const SCAN_ITERATIONS: u64 = 4;
 /// Gauss–Newton iterations of the refinement with free widths.
 pub const GAP_ITERATIONS: u64 = 10;
 
+/// How far the crop's log-spectrum correlation with the photo (`Quality`) may fall when the
+/// widths enter: on real macro photos widths near 0.9 lowered the loss 8–10 % while the
+/// correlation fell 0.87 → 0.72 and 0.91 → 0.85 (docs/results.md); gaps the photo has make
+/// its texture closer, not further.
+pub const MAX_SPECTRUM_LOSS: f64 = 0.02;
+
 /// Widths at or above this are full: a refinement that ends there found no gap.
 pub const FULL_WIDTH: f64 = 0.995;
 
