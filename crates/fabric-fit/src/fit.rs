@@ -467,6 +467,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         }
         keep_candidates(&objective, &layout, &starts, plan.candidates)
     };
+    let first_start = starts[0].params.clone();
     let results = refine_candidates(
         &objective, &layout, &measures, starts, order, !from_net, opts, &plan, &mut log,
     )?;
@@ -559,7 +560,16 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         &mut log,
     )?;
     let (chosen, gaps, (mut quality, renders)) = gaps_stage(
-        photo, &fit_scene, &objective, &layout, chosen, measured, opts, &plan, &mut log,
+        photo,
+        &fit_scene,
+        &objective,
+        &layout,
+        chosen,
+        measured,
+        &first_start,
+        opts,
+        &plan,
+        &mut log,
     )?;
     let out_scene = output_scene(&fit_scene, chosen.gain);
 
@@ -2459,6 +2469,7 @@ fn gaps_stage(
     layout: &Layout,
     chosen: Refined,
     measured: (Quality, Renders),
+    first_start: &FabricParams,
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
@@ -2473,7 +2484,12 @@ fn gaps_stage(
         |t| &mut t.gaps_s,
         |_| {
             let held: Vec<usize> = opts.hold.iter().map(|h| h.0).collect();
-            crate::gaps::fit_gaps(objective, layout, &chosen, &widths, &held)
+            let mut restart = first_start.clone();
+            restart.pattern = chosen.params.pattern.clone();
+            restart.noise_level = chosen.params.noise_level;
+            restart.warp.density = chosen.params.warp.density;
+            restart.weft.density = chosen.params.weft.density;
+            crate::gaps::fit_gaps(objective, layout, &chosen, &widths, &held, Some(&restart))
         },
     )?;
     let Some(better) = better else {

@@ -98,6 +98,7 @@ pub fn fit_gaps(
     chosen: &Refined,
     widths: &[usize],
     held: &[usize],
+    restart: Option<&FabricParams>,
 ) -> Result<(Option<Refined>, GapReport)> {
     let base = chosen.terms.total;
     let mut report = GapReport {
@@ -121,7 +122,7 @@ pub fn fit_gaps(
         free: layout.free.clone(),
         gain: false,
     };
-    let (start_width, start) = scan_start(objective, &fixed_gain, chosen, widths, held)?;
+    let (start_width, start) = scan_start(objective, &fixed_gain, chosen, widths, held, restart)?;
     report.start_width = Some(start_width);
     let free = with_widths(&fixed_gain, widths);
     let mut refined = refine(
@@ -212,6 +213,7 @@ fn scan_start(
     chosen: &Refined,
     widths: &[usize],
     held: &[usize],
+    restart: Option<&FabricParams>,
 ) -> Result<(f64, Refined)> {
     let loss = |q: &FabricParams| -> Result<f64> {
         Ok(objective
@@ -220,8 +222,9 @@ fn scan_start(
             .total)
     };
     let mut best: Option<(f64, Refined)> = None;
-    for w in WIDTH_STARTS {
-        let q = at_width(&chosen.params, widths, w);
+    let origins: Vec<&FabricParams> = std::iter::once(&chosen.params).chain(restart).collect();
+    for (origin, w) in origins.iter().flat_map(|o| WIDTH_STARTS.map(|w| (*o, w))) {
+        let q = at_width(origin, widths, w);
         let q = match objective.solve_albedos(&q, chosen.gain, held) {
             Ok(solved) if loss(&solved)? < loss(&q)? => solved,
             _ => q,
@@ -303,7 +306,8 @@ mod tests {
         t.weft.width = 0.8;
         let (obj, chosen) = stage_inputs(&t);
         let layout = crate::fit::default_layout(false);
-        let (answer, report) = fit_gaps(&obj, &layout, &chosen, &free_widths(&[]), &[]).unwrap();
+        let (answer, report) =
+            fit_gaps(&obj, &layout, &chosen, &free_widths(&[]), &[], None).unwrap();
         assert!(report.entered, "{report:?}");
         let a = answer.unwrap();
         let at_truth = obj.evaluate(&layout, &t, 1.0, false).unwrap().terms.total;
@@ -321,7 +325,8 @@ mod tests {
         let (obj, chosen) = stage_inputs(&loose_plain());
         let layout = crate::fit::default_layout(false);
         eprintln!("terms at the truth {:?}", chosen.terms);
-        let (answer, report) = fit_gaps(&obj, &layout, &chosen, &free_widths(&[]), &[]).unwrap();
+        let (answer, report) =
+            fit_gaps(&obj, &layout, &chosen, &free_widths(&[]), &[], None).unwrap();
         assert!(answer.is_none() && !report.entered, "{report:?}");
     }
 
