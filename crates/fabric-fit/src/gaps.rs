@@ -200,12 +200,13 @@ fn entry_reason(
 }
 
 /// The start of the refinement: for each width of [`WIDTH_STARTS`] (both systems alike),
-/// the answer at that width with its albedos solved for it where the loss prefers them
-/// (`albedo.rs`), then refined a few iterations with the widths held; the lowest loss
-/// wins. The full-width answer had explained the gaps it could not make with its other
-/// parameters (darker yarns, a deeper relief, another diffuse blend): at its parameters a
-/// narrower yarn looks worse than a wide one, and on four of six loose plain weaves the
-/// refinement from the plain scan's best went back toward full width (docs/results.md).
+/// from the answer and from `restart` (the fit's first start at the answer's pattern,
+/// densities and Q), the parameters at that width with their albedos solved for it where
+/// the loss prefers them (`albedo.rs`), then refined a few iterations with the widths held;
+/// the lowest loss wins. The full-width answer has explained the gaps it could not make
+/// with its other parameters (darker yarns, a deeper relief, another diffuse blend): at its
+/// parameters a narrower yarn looks worse than a wide one, and a plain scan picked the
+/// widest on every loose plain weave tried; the first start has not (docs/fit.md §5e).
 /// The width started from, and the start.
 fn scan_start(
     objective: &Objective,
