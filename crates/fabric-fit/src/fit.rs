@@ -2484,11 +2484,7 @@ fn gaps_stage(
         |t| &mut t.gaps_s,
         |_| {
             let held: Vec<usize> = opts.hold.iter().map(|h| h.0).collect();
-            let mut restart = first_start.clone();
-            restart.pattern = chosen.params.pattern.clone();
-            restart.noise_level = chosen.params.noise_level;
-            restart.warp.density = chosen.params.warp.density;
-            restart.weft.density = chosen.params.weft.density;
+            let restart = crate::gaps::restart_from(first_start, &chosen.params);
             crate::gaps::fit_gaps(objective, layout, &chosen, &widths, &held, Some(&restart))
         },
     )?;

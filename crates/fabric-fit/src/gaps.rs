@@ -89,6 +89,17 @@ fn at_width(p: &FabricParams, widths: &[usize], w: f64) -> FabricParams {
     q
 }
 
+/// The scan's second origin: the fit's first start (before any refinement explained the
+/// gaps away) at the answer's pattern, densities and noise level.
+pub fn restart_from(first_start: &FabricParams, answer: &FabricParams) -> FabricParams {
+    let mut restart = first_start.clone();
+    restart.pattern = answer.pattern.clone();
+    restart.noise_level = answer.noise_level;
+    restart.warp.density = answer.warp.density;
+    restart.weft.density = answer.weft.density;
+    restart
+}
+
 /// Fit the yarn widths `widths` (columns, from [`free_widths`]) from the answer `chosen`,
 /// the columns `held` kept: the refined answer where the widths pay for themselves, and
 /// the report either way.
@@ -156,15 +167,18 @@ pub fn fit_gaps(
         return Ok((None, report));
     }
     let mut answer = refined;
-    for &i in widths {
-        // A width that came back full is full, not a hair below it.
-        if CONTINUOUS[i].get(&answer.params) >= FULL_WIDTH {
-            CONTINUOUS[i].set(&mut answer.params, 1.0);
-        }
+    // A width that came back full is full, not a hair below it (then judged again).
+    let full: Vec<usize> = widths
+        .iter()
+        .copied()
+        .filter(|&i| CONTINUOUS[i].get(&answer.params) >= FULL_WIDTH)
+        .collect();
+    if !full.is_empty() {
+        answer.params = at_width(&answer.params, &full, 1.0);
+        answer.terms = objective
+            .evaluate(layout, &answer.params, answer.gain, false)?
+            .terms;
     }
-    answer.terms = objective
-        .evaluate(layout, &answer.params, answer.gain, false)?
-        .terms;
     answer.iterations += chosen.iterations;
     answer.evaluations += chosen.evaluations;
     answer
