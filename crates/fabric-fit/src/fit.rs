@@ -8,11 +8,13 @@
 //! 5. [`keep_candidates`]: without FabricNet, the starts worth refining;
 //! 6. [`refine_candidates`]: per candidate the noise level, judged with the start's colours
 //!    and with its albedos solved at each level (`albedo.rs`), and short runs of both tracks
-//!    ([`refine_head`]); the better one's warp and weft exchanged ([`swap_restarts`]); then,
-//!    for those that can still win, Gauss–Newton (or L-BFGS) and a polish of each track
-//!    ([`refine_tail`]), the lower loss kept;
+//!    ([`refine_head`]); the better one's warp and weft exchanged ([`swap_restarts`]); the
+//!    texture crop lined up with the photo's pixels at the best head ([`align_crop_at`]);
+//!    then, for those that can still win, Gauss–Newton (or L-BFGS) and a polish of each
+//!    track ([`refine_tail`]), the lower loss kept;
 //! 7. [`choose`]: the pattern, the loss against FabricNet's prior; [`register_again`]: the
-//!    camera registered again with the answer as the silhouette's fabric; [`draft_candidate`]:
+//!    camera registered again with the answer as the silhouette's fabric (and the crop lined
+//!    up there again); [`draft_candidate`]:
 //!    the draft read from the photo, where it is another weave and fits better for its size,
 //!    else its lattice's densities ([`adopt_read_lattice`]);
 //! 8. [`hold_unconstrained`]: hold what the photo cannot tell, if that costs no fit;
@@ -33,8 +35,8 @@ use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, register_with, Registration};
 use crate::reparam::Layout;
 pub use crate::report::{
-    Budget, CandidateReport, ColourOrderReport, DraftReport, Plan, Quality, ReadLattice, Report,
-    RotationInfo, StartInfo, Timings, TruthCheck, Verdict,
+    Budget, CandidateReport, ColourOrderReport, CropAlignment, DraftReport, Plan, Quality,
+    ReadLattice, Report, RotationInfo, StartInfo, Timings, TruthCheck, Verdict,
 };
 use crate::spectrum::{
     estimate_rotation_within, fit_densities, measure, patch_geometry, ModelPatch,
@@ -76,6 +78,7 @@ impl Budget {
                 lattice_scan: false,
                 read_draft: false,
                 reregister: false,
+                align_crop: true,
             },
             Budget::Default => Plan {
                 loss: base,
@@ -90,6 +93,7 @@ impl Budget {
                 lattice_scan: false,
                 read_draft: true,
                 reregister: true,
+                align_crop: true,
             },
             Budget::Best => Plan {
                 loss: LossSettings {
@@ -110,6 +114,7 @@ impl Budget {
                 lattice_scan: true,
                 read_draft: true,
                 reregister: true,
+                align_crop: true,
             },
         }
     }
@@ -468,8 +473,17 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         keep_candidates(&objective, &layout, &starts, plan.candidates)
     };
     let first_start = starts[0].params.clone();
-    let results = refine_candidates(
-        &objective, &layout, &measures, starts, order, !from_net, opts, &plan, &mut log,
+    let mut objective = objective;
+    let (results, mut crop_alignment) = refine_candidates(
+        &mut objective,
+        &layout,
+        &measures,
+        starts,
+        order,
+        !from_net,
+        opts,
+        &plan,
+        &mut log,
     )?;
     let (chosen, candidates) = choose(results, opts.no_refine);
     let state = FitState {
@@ -492,6 +506,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
                     &layout,
                     opts,
                     &plan,
+                    &mut crop_alignment,
                     log,
                 )
             },
@@ -617,6 +632,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             plan,
             registration,
             registration_again,
+            crop_alignment,
             rotation,
             start: start_info,
             candidates,
@@ -687,6 +703,7 @@ fn register_again(
     layout: &Layout,
     opts: &FitOptions,
     plan: &Plan,
+    crop_alignment: &mut Option<CropAlignment>,
     log: &mut Log,
 ) -> Result<FitState> {
     log.say("register", Some("again"), 0, f64::NAN);
@@ -715,7 +732,7 @@ fn register_again(
         None => registered,
     };
     let ps = fit_scene.prepare()?;
-    let objective = Objective::new(photo, &ps, plan.loss, &chosen.params, opts.seed)?;
+    let mut objective = Objective::new(photo, &ps, plan.loss, &chosen.params, opts.seed)?;
     let ratio = first.distance_mm / again.distance_mm;
     let p = &chosen.params;
     let start = with_free_densities(
@@ -723,6 +740,13 @@ fn register_again(
         [p.warp.density * ratio, p.weft.density * ratio],
         &opts.hold,
     );
+    if plan.align_crop {
+        let lined_up = Refined {
+            params: start.clone(),
+            ..chosen.clone()
+        };
+        *crop_alignment = align_crop_at(&mut objective, &lined_up, log)?.or(*crop_alignment);
+    }
     // Evaluated there, not refined: the draft's lattice and the holds' polish follow; four
     // more steps here moved the held-out results by nothing the 20 photos can tell
     // (docs/results.md) and cost 0.5 s.
@@ -747,6 +771,31 @@ fn register_again(
         chosen: refined,
         registration: Some(again),
     })
+}
+
+/// The model's texture crop lined up with the photo's pixels at `at` ([`crate::crop_align`]):
+/// before the candidates' tails (stage 5), at the best head, and again in the camera
+/// registered again (stage 7a). The texture's band energies move with a fifth of a pixel of
+/// camera where a glint aliases or a coarse repeat leaks through the window, and the
+/// silhouette leaves the camera that far off: at the registered camera the truth's loss was
+/// 3× the answer's on held-out photo 0, lined up 0.7× (docs/results.md, "the crop lined
+/// up"). Where the render does not resemble the photo's crop pixel for pixel (a wrong
+/// lattice; a real fabric whose yarns lie elsewhere) the crop stays.
+fn align_crop_at(
+    objective: &mut Objective,
+    at: &Refined,
+    log: &mut Log,
+) -> Result<Option<CropAlignment>> {
+    let t = Instant::now();
+    log.say("line up the crop", None, 0, f64::NAN);
+    let found = objective.align_crop(&at.params, at.gain)?;
+    log.timings.register_s += t.elapsed().as_secs_f64();
+    Ok(found.map(|o| CropAlignment {
+        offset_px: o.offset,
+        correlation: o.correlation,
+        correlation_at_zero: o.correlation_at_zero,
+        moved: o.worth_moving(),
+    }))
 }
 
 /// Stage 2: the sample's rotation, given or from the spectrum of the centre. An estimate is
@@ -989,6 +1038,9 @@ struct StartMeasures {
     wide: (f64, f64),
     /// Whether the 2-D lattice chooses among ×½, ×1 and ×2 per axis (`spectrum::fit_densities`).
     octaves: bool,
+    /// The photo's repeat comb: the octave check's further choice, the repeat times its
+    /// fundamental (`spectrum::fit_densities`).
+    comb: Option<crate::repeat_comb::RepeatComb>,
 }
 
 impl StartMeasures {
@@ -1031,12 +1083,16 @@ impl StartMeasures {
         } else {
             (0.4, 3.5)
         };
+        let comb = spectrum
+            .as_ref()
+            .and_then(|(m, _)| crate::repeat_comb::repeat_comb(m));
         Self {
             spectrum,
             colours,
             held,
             wide,
             octaves: true,
+            comb,
         }
     }
 
@@ -1058,6 +1114,7 @@ impl StartMeasures {
                 self.held,
                 self.wide,
                 self.octaves,
+                self.comb.as_ref(),
             );
             log.timings.spectrum_s += t.elapsed().as_secs_f64();
             if start.spectrum.is_none() {
@@ -1185,7 +1242,7 @@ fn cannot_win(start: &Start, bar: f64) -> bool {
 /// refine one candidate (FabricNet's second had half of a fit's time, docs/results.md).
 #[allow(clippy::too_many_arguments)]
 fn refine_candidates(
-    objective: &Objective,
+    objective: &mut Objective,
     layout: &Layout,
     measures: &StartMeasures,
     starts: Vec<Start>,
@@ -1194,7 +1251,7 @@ fn refine_candidates(
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
-) -> Result<Vec<(Refined, CandidateReport)>> {
+) -> Result<(Vec<(Refined, CandidateReport)>, Option<CropAlignment>)> {
     let mut slots: Vec<Option<Start>> = starts.into_iter().map(Some).collect();
     let mut heads: Vec<Head> = Vec::new();
     let bar = |heads: &[Head]| {
@@ -1251,6 +1308,19 @@ fn refine_candidates(
         });
     }
     let bar = bar(&heads);
+    let alignment = if plan.align_crop && !opts.no_refine {
+        let best = heads
+            .iter()
+            .filter(|h| !h.pruned)
+            .min_by(|a, b| a.refined.1.terms.total.total_cmp(&b.refined.1.terms.total));
+        match best {
+            Some(h) => align_crop_at(objective, &h.refined.1, log)?,
+            None => None,
+        }
+    } else {
+        None
+    };
+    let objective = &*objective;
     let mut out = Vec::new();
     for mut h in heads {
         h.pruned |= !opts.no_refine && cannot_win(&h.start, bar);
@@ -1291,7 +1361,7 @@ fn refine_candidates(
         };
         out.push((r, report));
     }
-    Ok(out)
+    Ok((out, alignment))
 }
 
 /// A progress callback for the refinement of `name`.

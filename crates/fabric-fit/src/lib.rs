@@ -17,6 +17,7 @@
 pub mod albedo;
 pub mod colour_order;
 pub mod colours;
+pub mod crop_align;
 pub mod draft;
 pub mod error;
 pub mod exif;

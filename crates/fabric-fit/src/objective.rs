@@ -12,6 +12,7 @@
 //! ∂r/∂θ chains each term's derivative with respect to the image with the renderer's
 //! forward-mode Jacobian ∂pixel/∂θ.
 
+use crate::crop_align::{crop_offset, CropOffset};
 use crate::error::Result;
 use crate::photo::Photo;
 use crate::reparam::Layout;
@@ -106,6 +107,10 @@ pub struct Objective {
     pub(crate) lf_mask: Vec<usize>,
     pub(crate) lf_scale: f64,
     pub(crate) crop: RenderSettings,
+    /// The photo's crop pixels (linear), and the window they come from: the model's crop
+    /// window is this one moved by [`Objective::align_crop`].
+    crop_photo: Vec<[f64; 3]>,
+    crop_home: Window,
     pub(crate) bands: Bands,
     pub(crate) crop_target: [Vec<f64>; 3],
     pub(crate) crop_eps: [f64; 3],
@@ -282,6 +287,8 @@ impl Objective {
             lf_mask,
             lf_scale,
             crop,
+            crop_photo: crop_f64,
+            crop_home: crop.window,
             bands,
             crop_target,
             crop_eps,
@@ -291,6 +298,52 @@ impl Objective {
             geometry,
             last_views: Mutex::new(None),
         })
+    }
+
+    /// Lines the model's crop up with the photo's ([`crate::crop_align`]): the crop window
+    /// moves to the offset from the photo's where the render at `p` and `gain` correlates
+    /// best with the photo's crop, where that correlates better than no offset. Returns the
+    /// offset found, moved or not; `None` where the render does not resemble the photo's
+    /// crop pixel for pixel.
+    pub fn align_crop(&mut self, p: &FabricParams, gain: f64) -> Result<Option<CropOffset>> {
+        let home = RenderSettings {
+            window: self.crop_home,
+            ..self.crop
+        };
+        let st = self.clamped(&home, gain, false);
+        let found = crop_offset(p, &self.scene, &st, &self.crop_photo)?;
+        if let Some(o) = found.filter(CropOffset::worth_moving) {
+            let w = self.crop_home;
+            self.set_crop_window(Window {
+                x0: w.x0 + o.offset[0],
+                y0: w.y0 + o.offset[1],
+                x1: w.x1 + o.offset[0],
+                y1: w.y1 + o.offset[1],
+            })?;
+        }
+        Ok(found)
+    }
+
+    /// The model's crop window, as [`Objective::align_crop`] left it.
+    pub fn crop_window(&self) -> Window {
+        self.crop.window
+    }
+
+    /// The model's crop rendered over `window`, its cached sample geometry made again.
+    fn set_crop_window(&mut self, window: Window) -> Result<()> {
+        let old = self.crop;
+        self.geometry
+            .retain(|g| !(g.settings().window == old.window && g.settings().width == old.width));
+        self.crop.window = window;
+        let div = self.settings.jacobian_spp_divisor.max(1);
+        for spp in [self.crop.spp, (self.crop.spp / div).max(1)] {
+            let st = RenderSettings { spp, ..self.crop };
+            if self.geometry.iter().all(|g| *g.settings() != st) {
+                self.geometry.push(SampleGeometry::new(&self.scene, &st)?);
+            }
+        }
+        *self.last_views.lock().unwrap() = None;
+        Ok(())
     }
 
     /// Pixels of the fabric in the low-frequency view.

@@ -48,6 +48,23 @@ pub struct Plan {
     /// Stage 7a, the camera registered again with the answer as the edge templates' fabric
     /// (`fit::register_again`): all but `fast`.
     pub reregister: bool,
+    /// The model's texture crop lined up with the photo's pixels at the best head, before
+    /// the tails, and again in a camera registered again (`fit::align_crop_at`).
+    pub align_crop: bool,
+}
+
+/// Where the model's texture crop was moved to, relative to the photo's, the last time it
+/// was lined up (docs/fit.md §2, "the crop lined up").
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct CropAlignment {
+    /// The offset of best correlation, photo pixels (x right, y down).
+    pub offset_px: [f64; 2],
+    /// Normalised cross-correlation of the answer's crop render with the photo's, at the
+    /// offset and at none.
+    pub correlation: f64,
+    pub correlation_at_zero: f64,
+    /// Whether the crop moved there and the answer was refined again.
+    pub moved: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -241,6 +258,10 @@ pub struct Report {
     /// The camera registered again with the answer's fabric, where it moved (stage 7a).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub registration_again: Option<Registration>,
+    /// The texture crop lined up with the photo's pixels, where the answer's render
+    /// resembled the photo's crop pixel for pixel.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub crop_alignment: Option<CropAlignment>,
     pub rotation: Option<RotationInfo>,
     /// The lens falloff fitted to a flat capture (stage 3b; docs/fit.md §3, "Vignetting of
     /// a flat photo"): the Gaussian σ in photo pixels written to `scene.json`.

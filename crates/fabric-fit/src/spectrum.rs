@@ -11,6 +11,7 @@
 //! density to a fraction of a percent (docs/fit.md).
 
 use crate::fft::power_spectrum_2d;
+use crate::repeat_comb::RepeatComb;
 use fabric_model::{
     render, render_cached, FabricParams, PreparedScene, RenderSettings, SampleGeometry, Window,
 };
@@ -564,10 +565,10 @@ pub fn lattice_match(
 pub const MEASURABLE_DENSITY: (f64, f64) = (36.0, 400.0);
 
 /// Measure a candidate's densities in the photo, in place: a wide match (`wide` bounds the
-/// photo/model ratio), the octave check, then two narrow matches at the chosen densities,
-/// where the model's and the photo's peaks coincide. A density in `held` (given by the user)
-/// is neither measured nor octave-checked. Returns the last estimate, `None` when no axis
-/// could be matched.
+/// photo/model ratio), the octave check (with the repeat's `comb` as a further choice), then
+/// two narrow matches at the chosen densities, where the model's and the photo's peaks
+/// coincide. A density in `held` (given by the user) is neither measured nor octave-checked.
+/// Returns the last estimate, `None` when no axis could be matched.
 pub fn fit_densities(
     p: &mut FabricParams,
     patch: &ModelPatch,
@@ -575,6 +576,7 @@ pub fn fit_densities(
     held: [bool; 2],
     wide: (f64, f64),
     octaves: bool,
+    comb: Option<&RepeatComb>,
 ) -> Option<DensityEstimate> {
     let valid =
         |d: f64| d.is_finite() && (MEASURABLE_DENSITY.0..=MEASURABLE_DENSITY.1).contains(&d);
@@ -597,7 +599,7 @@ pub fn fit_densities(
         apply(p, e);
     }
     if octaves {
-        *p = octave_check(p, patch, photo, held, &valid);
+        *p = octave_check(p, patch, photo, held, &valid, comb);
     }
     for _ in 0..2 {
         if let Some(e) = estimate_densities(p, patch, photo, (0.9, 1.1)) {
@@ -611,28 +613,42 @@ pub fn fit_densities(
 /// The octave check: a comb at twice the pitch hits every other true peak, so the per-axis
 /// match can land an octave off (FabricNet's estimate does not settle it: at the ends of
 /// Table 2's range it is off by more than ×1.6). The 2-D lattice decides among ×½, ×1, ×2
-/// per axis ([`lattice_match`]); a held axis stays.
+/// per axis ([`lattice_match`]) and, given the repeat's comb, the pattern's repeat times its
+/// fundamental (a start off by ×1.5, which no octave mends, on a held-out twill); a held
+/// axis stays.
 fn octave_check(
     p: &FabricParams,
     patch: &ModelPatch,
     photo: &Marginals,
     held: [bool; 2],
     valid: &dyn Fn(f64) -> bool,
+    comb: Option<&RepeatComb>,
 ) -> FabricParams {
-    let factors = |held: bool| {
-        if held {
-            &[1.0][..]
-        } else {
-            &[1.0, 0.5, 2.0][..]
+    let from_comb = comb.and_then(|c| {
+        let compiled = p.pattern.compile().ok()?;
+        let draft = compiled.draft();
+        Some(c.densities(draft.first()?.len(), draft.len()))
+    });
+    let choices = |axis: usize, density: f64| -> Vec<f64> {
+        if held[axis] {
+            return vec![density];
         }
+        let mut out = vec![density, density * 0.5, density * 2.0];
+        if let Some(d) = from_comb.map(|d| d[axis]) {
+            // Only where no octave is within the comb's own error already.
+            if out.iter().all(|&o| (d / o - 1.0).abs() > COMB_DISTINCT) {
+                out.push(d);
+            }
+        }
+        out
     };
     let photo_peaks = peak_map(photo);
     let mut best = (f64::MIN, p.clone());
-    for &fw in factors(held[0]) {
-        for &ft in factors(held[1]) {
+    for &dw in &choices(0, p.warp.density) {
+        for &dt in &choices(1, p.weft.density) {
             let mut q = p.clone();
-            q.warp.density *= fw;
-            q.weft.density *= ft;
+            q.warp.density = dw;
+            q.weft.density = dt;
             if !valid(q.warp.density) || !valid(q.weft.density) {
                 continue;
             }
@@ -645,6 +661,10 @@ fn octave_check(
     }
     best.1
 }
+
+/// The comb's density is a choice of its own only where it differs from each octave by more
+/// than this: the comb is within 3 % of the truth on most axes (docs/results.md).
+pub const COMB_DISTINCT: f64 = 0.05;
 
 #[cfg(test)]
 mod tests {
@@ -739,6 +759,63 @@ mod tests {
             );
             assert!(ew.abs() < 0.005 && et.abs() < 0.005, "{pattern:?} {e:?}");
         }
+    }
+
+    /// A start off by ×½ on warp and ×1.5 on weft (FabricNet's on a held-out twill): the
+    /// octave check mends the warp alone; with the repeat's comb as a further choice it
+    /// mends both, and the narrow matches then land on the truth.
+    #[test]
+    fn the_repeat_comb_mends_a_start_no_octave_mends() {
+        let ps = scene(3072, 0.0);
+        let g = patch_geometry(&ps, 0.0).unwrap();
+        let (warp, weft) = (181.0, 61.0);
+        let pattern = BuiltinPattern::Twill;
+        let photo = render_raster(&truth(pattern, warp, weft), &ps, g.window, 3).unwrap();
+        let m = measure(&ps, &g, &|x, y| photo.bilinear(x, y)).unwrap();
+        let comb = crate::repeat_comb::repeat_comb(&m).expect("a comb on a clean twill");
+        let model = ModelPatch::new(&ps, &g).unwrap();
+        let mut start = FabricParams::defaults(PatternSpec::Builtin(pattern));
+        start.warp.density = warp * 0.5;
+        start.weft.density = weft * 1.5;
+        let valid = |d: f64| (MEASURABLE_DENSITY.0..=MEASURABLE_DENSITY.1).contains(&d);
+        let off = |p: &FabricParams| [p.warp.density / warp - 1.0, p.weft.density / weft - 1.0];
+        let octaves = octave_check(&start, &model, &m, [false; 2], &valid, None);
+        let with_comb = octave_check(&start, &model, &m, [false; 2], &valid, Some(&comb));
+        eprintln!(
+            "octaves {:?}, with the comb {:?}",
+            off(&octaves),
+            off(&with_comb)
+        );
+        assert!(
+            off(&octaves)[1].abs() > 0.2,
+            "no octave of ×1.5 is the truth"
+        );
+        assert!(
+            off(&with_comb).iter().all(|e| e.abs() < 0.05),
+            "{:?}",
+            off(&with_comb)
+        );
+        // Held axes stay where they are, comb or not.
+        let held = octave_check(&start, &model, &m, [false, true], &valid, Some(&comb));
+        assert_eq!(held.weft.density, start.weft.density);
+        let mut fitted = start.clone();
+        fit_densities(
+            &mut fitted,
+            &model,
+            &m,
+            [false; 2],
+            (0.9, 1.1),
+            true,
+            Some(&comb),
+        )
+        .unwrap();
+        // Within the narrow matches' reach of the truth: +1 % on this sparse weft with the
+        // start's other parameters at the defaults; the refinement takes the rest.
+        assert!(
+            off(&fitted).iter().all(|e| e.abs() < 0.02),
+            "{:?}",
+            off(&fitted)
+        );
     }
 
     #[test]
