@@ -15,6 +15,7 @@ use crate::repeat_comb::RepeatComb;
 use fabric_model::{
     render, render_cached, FabricParams, PreparedScene, RenderSettings, SampleGeometry, Window,
 };
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// Largest patch side (samples).
@@ -643,19 +644,28 @@ fn octave_check(
         out
     };
     let photo_peaks = peak_map(photo);
-    let mut best = (f64::MIN, p.clone());
+    let mut variants = Vec::new();
     for &dw in &choices(0, p.warp.density) {
         for &dt in &choices(1, p.weft.density) {
-            let mut q = p.clone();
-            q.warp.density = dw;
-            q.weft.density = dt;
-            if !valid(q.warp.density) || !valid(q.weft.density) {
-                continue;
+            if valid(dw) && valid(dt) {
+                let mut q = p.clone();
+                q.warp.density = dw;
+                q.weft.density = dt;
+                variants.push(q);
             }
-            if let Some(c) = lattice_match(&q, patch, &photo_peaks) {
-                if c > best.0 + 1e-9 {
-                    best = (c, q);
-                }
+        }
+    }
+    // Side by side: each variant's spectrum and peak map are serial work (the render
+    // alone is parallel); the first best in the listed order wins, as one at a time.
+    let scores: Vec<Option<f64>> = variants
+        .par_iter()
+        .map(|q| lattice_match(q, patch, &photo_peaks))
+        .collect();
+    let mut best = (f64::MIN, p.clone());
+    for (q, score) in variants.into_iter().zip(scores) {
+        if let Some(c) = score {
+            if c > best.0 + 1e-9 {
+                best = (c, q);
             }
         }
     }
