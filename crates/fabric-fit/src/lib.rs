@@ -25,6 +25,7 @@ pub mod fft;
 pub mod fit;
 pub mod flat;
 pub mod gaps;
+pub mod jpeg;
 pub mod metrics;
 pub mod novel;
 pub mod objective;

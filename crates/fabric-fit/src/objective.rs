@@ -14,11 +14,13 @@
 
 use crate::crop_align::{crop_offset, CropOffset};
 use crate::error::Result;
+use crate::jpeg::{round_trip, JpegGrid};
 use crate::photo::Photo;
 use crate::reparam::Layout;
 use crate::texture::Bands;
 use fabric_model::param_table::{Quantity, CONTINUOUS};
 use fabric_model::render::{render_jacobian_f64, RenderSettings, Window};
+use fabric_model::scene::Encoding;
 use fabric_model::shading::Lobes;
 use fabric_model::{
     render, render_cached, render_jacobian, render_jacobian_cached, render_lobes_cached,
@@ -55,6 +57,9 @@ pub struct LossSettings {
     pub jacobian_spp_divisor: u32,
     /// f64 shading instead of f32 (for derivative checks).
     pub precise: bool,
+    /// Where the photo is a JPEG, its compression mirrored on the model's crop before the
+    /// band energies (`jpeg.rs`).
+    pub mirror_jpeg: bool,
 }
 
 /// The default budget's sampling, chosen with 1-D loss profiles through the truth of
@@ -76,6 +81,7 @@ impl Default for LossSettings {
             gain_prior_sigma: std::f64::consts::LN_2,
             jacobian_spp_divisor: 4,
             precise: false,
+            mirror_jpeg: true,
         }
     }
 }
@@ -111,6 +117,8 @@ pub struct Objective {
     /// window is this one moved by [`Objective::align_crop`].
     crop_photo: Vec<[f64; 3]>,
     crop_home: Window,
+    /// The photo's JPEG compression and the scene's encoding, where the loss mirrors it.
+    jpeg: Option<(JpegGrid, Encoding)>,
     pub(crate) bands: Bands,
     pub(crate) crop_target: [Vec<f64>; 3],
     pub(crate) crop_eps: [f64; 3],
@@ -263,6 +271,11 @@ impl Objective {
         let crop_eps = std::array::from_fn(|c| {
             1e-3 * crop_target[c].iter().sum::<f64>() / crop_target[c].len() as f64 + 1e-12
         });
+        let encoding = scene.scene.image.encoding;
+        let jpeg = photo
+            .jpeg
+            .filter(|_| settings.mirror_jpeg)
+            .map(|g| (g, encoding));
         let div = settings.jacobian_spp_divisor.max(1);
         let mut geometry = Vec::new();
         for view in [lf, crop] {
@@ -289,6 +302,7 @@ impl Objective {
             crop,
             crop_photo: crop_f64,
             crop_home: crop.window,
+            jpeg,
             bands,
             crop_target,
             crop_eps,
@@ -549,15 +563,30 @@ impl Objective {
         Ok(self.texture_residuals_of(&v, gain))
     }
 
+    /// The crop (rendered at `gain`, in its units) as the photo's JPEG would leave it, where
+    /// the photo is one (`jpeg.rs`): on the photo crop's block grid, whatever offset the
+    /// model's crop was lined up at (its pixels stand for the photo crop's).
+    fn as_photographed(&self, v: &[[f64; 3]], gain: f64) -> Option<Vec<[f64; 3]>> {
+        let (grid, encoding) = self.jpeg?;
+        let phase = [
+            (self.crop_home.x0 as u32 + grid.origin[0]) as usize,
+            (self.crop_home.y0 as u32 + grid.origin[1]) as usize,
+        ];
+        let n = self.crop.width as usize;
+        Some(round_trip(v, n, gain, phase, grid.quality, encoding))
+    }
+
     /// The texture residuals of a crop rendered at `gain` with its clamp.
     fn texture_residuals_of(&self, v: &[[f64; 3]], gain: f64) -> Vec<f64> {
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         let mut out = Vec::with_capacity(3 * nb);
+        let photographed = self.as_photographed(v, gain);
+        let banded = photographed.as_deref().unwrap_or(v);
         for c in 0..3 {
             let e = self
                 .bands
-                .energies(&v.iter().map(|q| q[c]).collect::<Vec<_>>());
+                .energies(&banded.iter().map(|q| q[c]).collect::<Vec<_>>());
             let eps = self.crop_eps[c];
             for b in 0..nb {
                 let model = gain * gain * e[b] + eps;
@@ -654,10 +683,13 @@ impl Objective {
             }
         }
 
-        // Texture: log band energies, each channel.
+        // Texture: log band energies, each channel. Through a JPEG photo's compression the
+        // residuals take the compressed crop's energies, and the rows the log-derivatives of
+        // the uncompressed one's (quantisation has no useful derivative).
         let (v, d) = (crop_v, crop_d);
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
+        let photographed = self.as_photographed(&v, gain);
         for c in 0..3 {
             let img: Vec<f64> = v.iter().map(|q| q[c]).collect();
             let g2 = gain * gain;
@@ -679,9 +711,14 @@ impl Objective {
                 None => (self.bands.energies(&img), None),
             };
             let eps = self.crop_eps[c];
+            let compressed = photographed.as_ref().map(|p| {
+                self.bands
+                    .energies(&p.iter().map(|q| q[c]).collect::<Vec<_>>())
+            });
             for b in 0..nb {
                 let model = g2 * e[b] + eps;
-                let r = (model.ln() - (self.crop_target[c][b] + eps).ln()) * wt;
+                let seen = compressed.as_ref().map_or(model, |ej| g2 * ej[b] + eps);
+                let r = (seen.ln() - (self.crop_target[c][b] + eps).ln()) * wt;
                 res.push(r);
                 terms.texture += 0.5 * r * r;
                 if let Some(de) = &de {

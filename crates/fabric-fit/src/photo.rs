@@ -6,6 +6,7 @@
 
 use crate::error::{FitError, Result};
 use crate::exif::{lens_info, LensInfo};
+use crate::jpeg::{quality_of, JpegGrid};
 use fabric_data::image_io::decode;
 use fabric_data::ViewSpec;
 use fabric_model::limits::MAX_IMAGE_SIDE;
@@ -27,6 +28,9 @@ pub struct Photo {
     pub original_size: (u32, u32),
     /// What the EXIF says about the lens (a flat capture's field of view).
     pub lens: LensInfo,
+    /// A JPEG file's quality and block grid, where the square keeps the file's pixels
+    /// (no EXIF turn, no resize): the loss mirrors the compression (`jpeg.rs`).
+    pub jpeg: Option<JpegGrid>,
 }
 
 fn photo_error(path: &Path, message: impl Into<String>) -> FitError {
@@ -43,9 +47,15 @@ impl Photo {
             .map_err(|e| photo_error(path, format!("cannot read the photo: {}", io_words(&e))))?
             .with_guessed_format()
             .map_err(|e| photo_error(path, format!("cannot read the photo: {}", io_words(&e))))?;
-        if reader.format().is_none() {
+        let format = reader.format();
+        if format.is_none() {
             return Err(photo_error(path, "is not a PNG, JPEG or BMP image"));
         }
+        let jpeg_quality = if format == Some(image::ImageFormat::Jpeg) {
+            std::fs::read(path).ok().and_then(|b| quality_of(&b))
+        } else {
+            None
+        };
         let mut decoder = reader
             .into_decoder()
             .map_err(|e| photo_error(path, format!("cannot decode the photo: {e}")))?;
@@ -72,6 +82,13 @@ impl Photo {
             ));
         }
         // Centred square; 16-bit sources keep their precision through f32.
+        let jpeg = jpeg_quality
+            .filter(|_| orientation == image::metadata::Orientation::NoTransforms)
+            .filter(|_| side <= MAX_IMAGE_SIDE)
+            .map(|quality| JpegGrid {
+                quality,
+                origin: [((w - side) / 2) % 8, ((h - side) / 2) % 8],
+            });
         let img = img.crop_imm((w - side) / 2, (h - side) / 2, side, side);
         let img = if side > MAX_IMAGE_SIDE {
             img.resize_exact(
@@ -106,6 +123,7 @@ impl Photo {
             rgb,
             original_size: (w, h),
             lens,
+            jpeg,
         })
     }
 
@@ -117,6 +135,7 @@ impl Photo {
             rgb,
             original_size: (side, side),
             lens: LensInfo::default(),
+            jpeg: None,
         }
     }
 
