@@ -5,7 +5,9 @@
 //!   image, compared on the pixels the fabric covers entirely (background never enters),
 //!   relative to the photo's mean level.
 //! - Texture: log band energies ([`crate::texture`]) of each channel of the full-resolution
-//!   centre crop; phase-free.
+//!   centre crop; phase-free, but not quite at the pixel scale, so the model's crop is lined
+//!   up with the photo's pixels ([`crate::crop_align`]), and a JPEG photo's compression is
+//!   mirrored on it ([`crate::jpeg`]).
 //! - Gain: a weak log-normal prior at 1 (the scene's exposure is its calibration), which only
 //!   matters where the data cannot tell gain from albedo.
 //!
