@@ -136,24 +136,81 @@ fn product(x: &[f64], y: &[f64]) -> Vec<f64> {
     x.iter().zip(y).map(|(p, q)| p * q).collect()
 }
 
+/// Shifts whose SSIM [`best_shift_ssim`] computes: the best-correlated ones. SSIM's
+/// structure term is a local correlation, so its best shift is among the shifts that
+/// correlate best over the whole overlap; the exhaustive search (625 SSIMs at a reach of
+/// 12, 0.25–0.35 s of a 2.5 s fast fit) found the same maximum on the held-out photos
+/// (docs/results.md, "fast in 2 s").
+const SHIFT_CANDIDATES: usize = 16;
+
 /// The best SSIM over integer shifts of `b` against `a` within ±`reach` pixels, on the
-/// overlapping part (n×n images). The shifts run in parallel against one reference.
+/// overlapping part (n×n images): every shift ranked by correlation, SSIM at the
+/// [`SHIFT_CANDIDATES`] best.
 pub fn best_shift_ssim(a: &[f64], b: &[f64], n: usize, reach: usize) -> f64 {
     use rayon::prelude::*;
-    let reach = reach.min(n / 4);
-    let m = n - 2 * reach;
-    let cut = |x: &[f64], dx: usize, dy: usize| -> Vec<f64> {
+    let shifts = Shifts::new(n, reach);
+    let a_cut = shifts.cut(a, shifts.reach, shifts.reach);
+    let mut ranked: Vec<(f64, usize)> = (0..shifts.count())
+        .into_par_iter()
+        .map(|k| {
+            let (dx, dy) = shifts.offset(k);
+            (correlation(&a_cut, &shifts.cut(b, dx, dy)), k)
+        })
+        .collect();
+    // Best first; a NaN (a flat image) ranks last.
+    ranked.sort_by(|x, y| y.0.partial_cmp(&x.0).unwrap_or(std::cmp::Ordering::Greater));
+    ranked.truncate(SHIFT_CANDIDATES);
+    let reference = SsimReference::new(&a_cut, shifts.m, shifts.m);
+    ranked
+        .par_iter()
+        .map(|&(_, k)| {
+            let (dx, dy) = shifts.offset(k);
+            reference.against(&shifts.cut(b, dx, dy), None)
+        })
+        .reduce(|| f64::MIN, f64::max)
+}
+
+/// The integer shifts within ±`reach` of an n×n image, and the m×m overlap each leaves.
+struct Shifts {
+    n: usize,
+    reach: usize,
+    m: usize,
+}
+
+impl Shifts {
+    fn new(n: usize, reach: usize) -> Self {
+        let reach = reach.min(n / 4);
+        Shifts {
+            n,
+            reach,
+            m: n - 2 * reach,
+        }
+    }
+
+    fn count(&self) -> usize {
+        (2 * self.reach + 1).pow(2)
+    }
+
+    /// The k-th shift's offset of the overlap's corner.
+    fn offset(&self, k: usize) -> (usize, usize) {
+        let side = 2 * self.reach + 1;
+        (k % side, k / side)
+    }
+
+    fn cut(&self, x: &[f64], dx: usize, dy: usize) -> Vec<f64> {
+        let (n, m) = (self.n, self.m);
         (0..m)
             .flat_map(|y| (0..m).map(move |xx| (xx, y)))
             .map(|(xx, y)| x[(y + dy) * n + xx + dx])
             .collect()
-    };
-    let reference = SsimReference::new(&cut(a, reach, reach), m, m);
-    let side = 2 * reach + 1;
-    (0..side * side)
-        .into_par_iter()
-        .map(|k| reference.against(&cut(b, k % side, k / side), None))
-        .reduce(|| f64::MIN, f64::max)
+    }
+}
+
+/// Pearson correlation of two equally long images (NaN where either is flat).
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let pairs: Vec<(f64, f64)> = a.iter().copied().zip(b.iter().copied()).collect();
+    let (saa, sab, sbb) = centred_moments(&pairs);
+    sab / (saa * sbb).sqrt()
 }
 
 /// Pearson correlation of the log band energies of two n×n images.
@@ -198,5 +255,56 @@ mod tests {
         assert!(ssim(&a, &b, n, n, None) < 0.9);
         assert!(best_shift_ssim(&a, &b, n, 4) > 0.999);
         assert!(spectrum_correlation(&a, &b, n) > 0.95);
+    }
+
+    /// Every shift's SSIM, the search [`best_shift_ssim`] ranks by correlation.
+    fn best_shift_ssim_exhaustive(a: &[f64], b: &[f64], n: usize, reach: usize) -> f64 {
+        let shifts = Shifts::new(n, reach);
+        let reference = SsimReference::new(
+            &shifts.cut(a, shifts.reach, shifts.reach),
+            shifts.m,
+            shifts.m,
+        );
+        (0..shifts.count())
+            .map(|k| {
+                let (dx, dy) = shifts.offset(k);
+                reference.against(&shifts.cut(b, dx, dy), None)
+            })
+            .fold(f64::MIN, f64::max)
+    }
+
+    #[test]
+    fn the_best_correlated_shifts_hold_the_best_ssim_of_a_noisy_weave() {
+        // A twill-like texture (diagonal ridges over a yarn grid) against itself shifted
+        // and with other noise, as a render against its photo.
+        let n = 128;
+        let texture = |x: f64, y: f64| {
+            let yarn =
+                (x * std::f64::consts::TAU / 5.0).cos() * (y * std::f64::consts::TAU / 5.0).cos();
+            let ridge = ((x + y) * std::f64::consts::TAU / 20.0).sin();
+            0.45 + 0.2 * yarn + 0.15 * ridge
+        };
+        let mut state = 12345u64;
+        let mut noise = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.2
+        };
+        for (sx, sy) in [(3.0, -2.0), (-7.5, 4.0), (11.0, 9.0), (0.0, 0.0)] {
+            let a: Vec<f64> = (0..n * n)
+                .map(|i| texture((i % n) as f64, (i / n) as f64) + noise())
+                .collect();
+            let b: Vec<f64> = (0..n * n)
+                .map(|i| texture((i % n) as f64 - sx, (i / n) as f64 - sy) + noise())
+                .collect();
+            let fast = best_shift_ssim(&a, &b, n, 12);
+            let all = best_shift_ssim_exhaustive(&a, &b, n, 12);
+            assert!(fast <= all + 1e-12);
+            assert!(
+                (fast - all).abs() < 1e-12,
+                "shift ({sx}, {sy}): {fast} against {all}"
+            );
+        }
     }
 }

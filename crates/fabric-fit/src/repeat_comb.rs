@@ -19,6 +19,7 @@
 
 use crate::spectrum::Marginals;
 use fabric_model::yarn::MM_PER_INCH;
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// Peaks counted: the strongest this many local maxima of the whitened spectrum.
@@ -91,48 +92,53 @@ pub fn repeat_comb(m: &Marginals) -> Option<RepeatComb> {
 /// The strongest [`PEAKS`] local maxima (3 × 3) of the power at least 3 bins from the
 /// origin, in one half-plane, whose prominence exceeds [`MIN_PEAK_PROMINENCE`].
 fn spectral_peaks(power: &[f64], n: usize) -> Vec<Peak> {
+    // Each bin's log once: the maximum test alone reads every bin nine times.
+    let log_power: Vec<f64> = power.iter().map(|p| (p + 1e-300).ln()).collect();
     let ln = |kx: i64, ky: i64| -> f64 {
         let (x, y) = (
             kx.rem_euclid(n as i64) as usize,
             ky.rem_euclid(n as i64) as usize,
         );
-        (power[y * n + x] + 1e-300).ln()
+        log_power[y * n + x]
     };
     let h = (n / 2) as i64;
-    let mut found: Vec<Peak> = Vec::new();
-    for ky in 0..h {
-        for kx in (-h + 1)..h {
-            if (ky == 0 && kx <= 0) || kx * kx + ky * ky < 9 {
-                continue;
-            }
-            let c = ln(kx, ky);
-            let is_max = (-1..=1)
-                .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
-                .filter(|&d| d != (0, 0))
-                .all(|(dx, dy)| c > ln(kx + dx, ky + dy));
-            if !is_max {
-                continue;
-            }
-            let r = NEIGHBOURHOOD as i64;
-            let mut around: Vec<f64> = (-r..=r)
-                .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
-                .map(|(dx, dy)| ln(kx + dx, ky + dy))
-                .collect();
-            let mid = around.len() / 2;
-            let median = *around.select_nth_unstable_by(mid, f64::total_cmp).1;
-            let prominence = c - median;
-            if prominence > MIN_PEAK_PROMINENCE.ln() {
-                let offset = |a: f64, b: f64| parabola(a, c, b);
-                found.push(Peak {
-                    prominence,
-                    k: [
-                        kx as f64 + offset(ln(kx - 1, ky), ln(kx + 1, ky)),
-                        ky as f64 + offset(ln(kx, ky - 1), ln(kx, ky + 1)),
-                    ],
-                });
-            }
+    // A bin is a peak by its own neighbourhood alone: the rows are searched in parallel
+    // (and collected in order, as one at a time).
+    let peak_at = |kx: i64, ky: i64| -> Option<Peak> {
+        if (ky == 0 && kx <= 0) || kx * kx + ky * ky < 9 {
+            return None;
         }
-    }
+        let c = ln(kx, ky);
+        let is_max = (-1..=1)
+            .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
+            .filter(|&d| d != (0, 0))
+            .all(|(dx, dy)| c > ln(kx + dx, ky + dy));
+        if !is_max {
+            return None;
+        }
+        let r = NEIGHBOURHOOD as i64;
+        let mut around: Vec<f64> = (-r..=r)
+            .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
+            .map(|(dx, dy)| ln(kx + dx, ky + dy))
+            .collect();
+        let mid = around.len() / 2;
+        let median = *around.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let prominence = c - median;
+        (prominence > MIN_PEAK_PROMINENCE.ln()).then(|| {
+            let offset = |a: f64, b: f64| parabola(a, c, b);
+            Peak {
+                prominence,
+                k: [
+                    kx as f64 + offset(ln(kx - 1, ky), ln(kx + 1, ky)),
+                    ky as f64 + offset(ln(kx, ky - 1), ln(kx, ky + 1)),
+                ],
+            }
+        })
+    };
+    let mut found: Vec<Peak> = (0..h)
+        .into_par_iter()
+        .flat_map_iter(|ky| ((-h + 1)..h).filter_map(move |kx| peak_at(kx, ky)))
+        .collect();
     found.sort_by(|a, b| b.prominence.total_cmp(&a.prominence));
     found.truncate(PEAKS);
     found

@@ -76,15 +76,15 @@ fn patch_pixels(ps: &PreparedScene, g: &PatchGeometry) -> Option<Vec<(f64, f64)>
     let r = (ps.scene.surface.rotation_deg() + g.rotation_deg).to_radians();
     let (c, s) = (r.cos(), r.sin());
     let h = g.n as f64 * 0.5;
-    let mut out = Vec::with_capacity(g.n * g.n);
-    for j in 0..g.n {
-        let t = (j as f64 - h + 0.5) * g.spacing_mm;
-        for i in 0..g.n {
-            let u = (i as f64 - h + 0.5) * g.spacing_mm;
-            out.push(ps.pixel_at(cx + u * c - t * s, cy + u * s + t * c)?);
-        }
-    }
-    Some(out)
+    // By rows in parallel: each position is a ray traced back (`pixel_at`).
+    (0..g.n * g.n)
+        .into_par_iter()
+        .map(|k| {
+            let t = ((k / g.n) as f64 - h + 0.5) * g.spacing_mm;
+            let u = ((k % g.n) as f64 - h + 0.5) * g.spacing_mm;
+            ps.pixel_at(cx + u * c - t * s, cy + u * s + t * c)
+        })
+        .collect()
 }
 
 /// The largest patch (power of two, ≤ `MAX_PATCH`) that is visible whole around the centre.
@@ -140,16 +140,20 @@ pub struct Marginals {
 pub fn measure(
     ps: &PreparedScene,
     g: &PatchGeometry,
-    lum: &dyn Fn(f64, f64) -> f64,
+    lum: &(dyn Fn(f64, f64) -> f64 + Sync),
 ) -> Option<Marginals> {
     let px = patch_pixels(ps, g)?;
     Some(measure_at(&px, g, lum))
 }
 
 /// [`measure`] at the patch's image positions `px` (from [`patch_pixels`]).
-fn measure_at(px: &[(f64, f64)], g: &PatchGeometry, lum: &dyn Fn(f64, f64) -> f64) -> Marginals {
+fn measure_at(
+    px: &[(f64, f64)],
+    g: &PatchGeometry,
+    lum: &(dyn Fn(f64, f64) -> f64 + Sync),
+) -> Marginals {
     let n = g.n;
-    let vals: Vec<f64> = px.iter().map(|&(x, y)| lum(x, y)).collect();
+    let vals: Vec<f64> = px.par_iter().map(|&(x, y)| lum(x, y)).collect();
     let hann = crate::fft::hann(n);
     let mut wsum = 0.0;
     let mut mean = 0.0;
