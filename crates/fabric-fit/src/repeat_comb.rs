@@ -238,6 +238,7 @@ mod tests {
             spacing_mm: mm_per_px,
             axes: [Vec::new(), Vec::new()],
             power: crate::fft::power_spectrum_2d(&img, n),
+            samples: Vec::new(),
         }
     }
 

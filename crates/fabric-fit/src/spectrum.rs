@@ -134,6 +134,29 @@ pub struct Marginals {
     pub axes: [Vec<f64>; 2],
     /// The full 2-D power spectrum (for the rotation search).
     pub power: Vec<f64>,
+    /// The patch's luminance samples, row-major (empty where they were not kept): their
+    /// centre block is the octave check's patch ([`Marginals::centre`]).
+    pub samples: Vec<f64>,
+}
+
+/// The octave check's patch is the centre block of half the spectrum's side, down to this.
+const MIN_OCTAVE_PATCH: usize = 128;
+
+impl Marginals {
+    /// The spectrum of the centre block of half the side: the same grid's middle samples
+    /// (the grid is centred on the image centre), windowed on their own. `None` below
+    /// [`MIN_OCTAVE_PATCH`] or where the samples were not kept.
+    pub fn centre(&self) -> Option<Marginals> {
+        let (n, h) = (self.n, self.n / 2);
+        if h < MIN_OCTAVE_PATCH || self.samples.len() != n * n {
+            return None;
+        }
+        let o = n / 4;
+        let vals = (0..h * h)
+            .map(|k| self.samples[(k / h + o) * n + k % h + o])
+            .collect();
+        Some(spectrum_of(vals, h, self.spacing_mm))
+    }
 }
 
 /// Windowed power spectrum of a patch read through `lum`.
@@ -152,8 +175,12 @@ fn measure_at(
     g: &PatchGeometry,
     lum: &(dyn Fn(f64, f64) -> f64 + Sync),
 ) -> Marginals {
-    let n = g.n;
     let vals: Vec<f64> = px.par_iter().map(|&(x, y)| lum(x, y)).collect();
+    spectrum_of(vals, g.n, g.spacing_mm)
+}
+
+/// The Hann-windowed power spectrum of n×n samples `vals` (row-major) and its marginals.
+fn spectrum_of(vals: Vec<f64>, n: usize, spacing_mm: f64) -> Marginals {
     let hann = crate::fft::hann(n);
     let mut wsum = 0.0;
     let mut mean = 0.0;
@@ -187,9 +214,10 @@ fn measure_at(
     }
     Marginals {
         n,
-        spacing_mm: g.spacing_mm,
+        spacing_mm,
         axes: [s_axis, t_axis],
         power,
+        samples: vals,
     }
 }
 
@@ -447,10 +475,68 @@ pub fn render_raster(
 /// candidate (the wide match, the octave check's nine lattices, the narrow matches).
 pub struct ModelPatch {
     scene: PreparedScene,
-    geometry: SampleGeometry,
-    /// The patch at rotation 0 in the turned scene, and its image positions.
+    /// The patch at rotation 0 in the turned scene.
+    full: PatchView,
+    /// Its centre block of half the side ([`Marginals::centre`]), where there is one: the
+    /// octave check's lattices are told apart there at a quarter of the samples.
+    centre: Option<PatchView>,
+}
+
+/// A patch as the renderer sees it: its geometry, its samples' image positions and the
+/// shading points of the window they lie in.
+struct PatchView {
     patch: PatchGeometry,
     pixels: Vec<(f64, f64)>,
+    geometry: SampleGeometry,
+}
+
+impl PatchView {
+    fn new(scene: &PreparedScene, patch: PatchGeometry, pixels: Vec<(f64, f64)>) -> Option<Self> {
+        let geometry = SampleGeometry::new(scene, &raster_settings(patch.window, 7)).ok()?;
+        Some(Self {
+            patch,
+            pixels,
+            geometry,
+        })
+    }
+
+    /// The centre block of half the side, in a window around its own positions.
+    fn centre(&self, scene: &PreparedScene) -> Option<Self> {
+        let (n, h) = (self.patch.n, self.patch.n / 2);
+        if h < MIN_OCTAVE_PATCH {
+            return None;
+        }
+        let o = n / 4;
+        let pixels: Vec<(f64, f64)> = (0..h * h)
+            .map(|k| self.pixels[(k / h + o) * n + k % h + o])
+            .collect();
+        let outer = self.patch.window;
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for &(x, y) in &pixels {
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+        // The same margin as the full patch's window (`patch_geometry`), inside it.
+        let window = Window {
+            x0: (x0 - 2.0).floor().max(outer.x0),
+            y0: (y0 - 2.0).floor().max(outer.y0),
+            x1: (x1 + 2.0).ceil().min(outer.x1),
+            y1: (y1 + 2.0).ceil().min(outer.y1),
+        };
+        let patch = PatchGeometry {
+            n: h,
+            window,
+            ..self.patch
+        };
+        Self::new(scene, patch, pixels)
+    }
+
+    fn marginals(&self, params: &FabricParams, scene: &PreparedScene) -> Option<Marginals> {
+        let img = render_cached(params, scene, &self.geometry, None).ok()?;
+        let raster = raster_of(&img, self.patch.window);
+        Some(measure_at(&self.pixels, &self.patch, &|x, y| {
+            raster.bilinear(x, y)
+        }))
+    }
 }
 
 impl ModelPatch {
@@ -461,22 +547,18 @@ impl ModelPatch {
         let mut patch = *g;
         patch.rotation_deg = 0.0;
         let pixels = patch_pixels(&scene, &patch)?;
-        let geometry = SampleGeometry::new(&scene, &raster_settings(g.window, 7)).ok()?;
+        let full = PatchView::new(&scene, patch, pixels)?;
+        let centre = full.centre(&scene);
         Some(Self {
             scene,
-            geometry,
-            patch,
-            pixels,
+            full,
+            centre,
         })
     }
 
     /// The candidate's own spectrum over the patch.
     fn marginals(&self, params: &FabricParams) -> Option<Marginals> {
-        let img = render_cached(params, &self.scene, &self.geometry, None).ok()?;
-        let raster = raster_of(&img, self.patch.window);
-        Some(measure_at(&self.pixels, &self.patch, &|x, y| {
-            raster.bilinear(x, y)
-        }))
+        self.full.marginals(params, &self.scene)
     }
 }
 
@@ -542,7 +624,18 @@ pub fn lattice_match(
     patch: &ModelPatch,
     photo_peaks: &[f64],
 ) -> Option<f64> {
-    let model = patch.marginals(params)?;
+    lattice_match_at(params, &patch.scene, &patch.full, photo_peaks)
+}
+
+/// [`lattice_match`] on one view of the patch, `photo_peaks` being the photo's peak map
+/// over the same samples.
+fn lattice_match_at(
+    params: &FabricParams,
+    scene: &PreparedScene,
+    view: &PatchView,
+    photo_peaks: &[f64],
+) -> Option<f64> {
+    let model = view.marginals(params, scene)?;
     let (a, b) = (photo_peaks, peak_map(&model));
     let n = model.n as i64;
     let (lo, hi) = (3.0, n as f64 * 0.45);
@@ -647,7 +740,12 @@ fn octave_check(
         }
         out
     };
-    let photo_peaks = peak_map(photo);
+    // The lattices are told apart on the patch's centre block where both sides have one
+    // (a quarter of the samples per render; docs/results.md, "fast in 2 s").
+    let (photo_peaks, view) = match (photo.centre(), patch.centre.as_ref()) {
+        (Some(c), Some(view)) if c.n == view.patch.n => (peak_map(&c), view),
+        _ => (peak_map(photo), &patch.full),
+    };
     let mut variants = Vec::new();
     for &dw in &choices(0, p.warp.density) {
         for &dt in &choices(1, p.weft.density) {
@@ -663,7 +761,7 @@ fn octave_check(
     // alone is parallel); the first best in the listed order wins, as one at a time.
     let scores: Vec<Option<f64>> = variants
         .par_iter()
-        .map(|q| lattice_match(q, patch, &photo_peaks))
+        .map(|q| lattice_match_at(q, &patch.scene, view, &photo_peaks))
         .collect();
     let mut best = (f64::MIN, p.clone());
     for (q, score) in variants.into_iter().zip(scores) {
@@ -717,6 +815,7 @@ mod tests {
             spacing_mm: 0.1,
             axes: [vec![], vec![]],
             power: power.clone(),
+            samples: Vec::new(),
         };
         let got = peak_map(&m);
         let floor = power.iter().cloned().fold(0.0, f64::max) * 1e-10 + 1e-300;
