@@ -35,7 +35,7 @@ use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, register_with, Registration};
 use crate::reparam::Layout;
 pub use crate::report::{
-    Budget, CandidateReport, ColourOrderReport, CropAlignment, DraftReport, Plan, Preview, Quality,
+    Budget, CandidateReport, ColourOrderReport, CropAlignment, DraftReport, Plan, Quality,
     ReadLattice, Report, RotationInfo, StartInfo, Timings, TruthCheck, Verdict,
 };
 use crate::spectrum::{
@@ -79,10 +79,6 @@ impl Budget {
                 read_draft: false,
                 reregister: false,
                 align_crop: true,
-                preview: Preview {
-                    side: 512,
-                    quality_samples: 64,
-                },
             },
             Budget::Default => Plan {
                 loss: base,
@@ -98,7 +94,6 @@ impl Budget {
                 read_draft: true,
                 reregister: true,
                 align_crop: true,
-                preview: Preview::FULL,
             },
             Budget::Best => Plan {
                 loss: LossSettings {
@@ -120,18 +115,9 @@ impl Budget {
                 read_draft: true,
                 reregister: true,
                 align_crop: true,
-                preview: Preview::FULL,
             },
         }
     }
-}
-
-impl Preview {
-    /// The default's and `best`'s: up to [`PREVIEW_SIDE`]², 256 samples per quality pixel.
-    pub const FULL: Preview = Preview {
-        side: PREVIEW_SIDE,
-        quality_samples: 256,
-    };
 }
 
 /// Progress of a fit, for a bar.
@@ -198,7 +184,7 @@ pub struct FitResult {
 
 /// The answer rendered as the quality stage compares it with the photo.
 pub struct Renders {
-    /// The whole view, at most [`PREVIEW_SIDE`]² (the plan's [`Preview`], [`render_preview`]).
+    /// The whole view, at most [`PREVIEW_SIDE`]² ([`render_preview`]).
     pub whole: fabric_model::Image,
     /// The photo's centre crop (`objective::crop_window`, at most 128²) at its resolution.
     pub crop: fabric_model::Image,
@@ -575,7 +561,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
     let (quality_before, renders) = timed(
         &mut log,
         |t| &mut t.quality_s,
-        |_| quality_at(photo, &fit_scene, &chosen, opts.seed, plan.preview),
+        |_| quality_at(photo, &fit_scene, &chosen, opts.seed),
     )?;
     let (chosen, colour_orders, measured) = colour_orders_stage(
         photo,
@@ -2482,23 +2468,24 @@ fn colour_from_photo(objective: &Objective, p: &mut FabricParams) {
 /// `fabricfit render params.json --scene scene.json` renders it at the photo's own size.
 pub const PREVIEW_SIDE: u32 = 1024;
 
-/// Side of the whole-view comparison of [`quality`] (the samples behind each of its pixels
-/// are the plan's, [`Preview`]).
+/// Side of the whole-view comparison of [`quality`], and the samples behind each of its
+/// pixels: 256, so that the render is as smooth as the photo's area average (16 leave ~13 %
+/// noise, which SSIM would count).
 const QUALITY_SIDE: u32 = 128;
+const QUALITY_SAMPLES: u32 = 256;
 
-/// The answer's render of the whole view at (at most) `preview.side`², with enough samples
-/// per pixel that its [`QUALITY_SIDE`]² average has `preview.quality_samples` behind each
-/// pixel. The scene's sensor clamp acts on each sample, each standing for one of the photo's
-/// finer pixels, so that a preview pixel is what the photo's pixels average to.
+/// The answer's render of the whole view at (at most) [`PREVIEW_SIDE`]², with enough samples
+/// per pixel that its [`QUALITY_SIDE`]² average has [`QUALITY_SAMPLES`] behind each pixel.
+/// The scene's sensor clamp acts on each sample, each standing for one of the photo's finer
+/// pixels, so that a preview pixel is what the photo's pixels average to.
 pub fn render_preview(
     params: &FabricParams,
     ps: &PreparedScene,
     seed: u64,
-    preview: Preview,
 ) -> Result<fabric_model::Image> {
     // A photo's scene is square (`photo::photo_scene`), as the photo is.
-    let side = ps.width().min(preview.side);
-    let per_pixel = (QUALITY_SIDE as f64 / side as f64).powi(2) * preview.quality_samples as f64;
+    let side = ps.width().min(PREVIEW_SIDE);
+    let per_pixel = (QUALITY_SIDE as f64 / side as f64).powi(2) * QUALITY_SAMPLES as f64;
     let st = RenderSettings {
         width: side,
         height: side,
@@ -2537,15 +2524,7 @@ fn colour_orders_stage(
         |t| &mut t.colour_order_s,
         |_| fit_colour_orders(photo, &ps, objective, layout, &chosen, opts.seed),
     )?;
-    let (answer, measured) = adopt(
-        photo,
-        scene,
-        better,
-        chosen,
-        measured,
-        (opts.seed, plan.preview),
-        log,
-    )?;
+    let (answer, measured) = adopt(photo, scene, better, chosen, measured, opts.seed, log)?;
     Ok((answer, Some(report), measured))
 }
 
@@ -2585,7 +2564,7 @@ fn gaps_stage(
     let after = timed(
         log,
         |t| &mut t.quality_s,
-        |_| quality_at(photo, scene, &better, opts.seed, plan.preview),
+        |_| quality_at(photo, scene, &better, opts.seed),
     )?;
     let (before, now) = (
         measured.0.spectrum_correlation,
@@ -2610,7 +2589,7 @@ fn adopt(
     better: Option<Refined>,
     chosen: Refined,
     measured: (Quality, Renders),
-    (seed, preview): (u64, Preview),
+    seed: u64,
     log: &mut Log,
 ) -> Result<(Refined, (Quality, Renders))> {
     Ok(match better {
@@ -2618,7 +2597,7 @@ fn adopt(
             let q = timed(
                 log,
                 |t| &mut t.quality_s,
-                |_| quality_at(photo, scene, &b, seed, preview),
+                |_| quality_at(photo, scene, &b, seed),
             )?;
             (b, q)
         }
@@ -2640,10 +2619,9 @@ fn quality_at(
     scene: &Scene,
     answer: &Refined,
     seed: u64,
-    preview: Preview,
 ) -> Result<(Quality, Renders)> {
     let ps = output_scene(scene, answer.gain).prepare()?;
-    quality(photo, &ps, &answer.params, seed, preview)
+    quality(photo, &ps, &answer.params, seed)
 }
 
 /// Whether `hold` fixes a k_d or k_s: the colour orders' stage rescales each system's
@@ -2664,14 +2642,13 @@ fn quality(
     ps: &PreparedScene,
     params: &FabricParams,
     seed: u64,
-    preview: Preview,
 ) -> Result<(Quality, Renders)> {
     let enc = ps.scene.image.encoding;
     let side = photo.side;
     let display = |p: [f32; 3]| encode(luminance(p.map(|v| v.clamp(0.0, 1.0))), enc) as f64;
     // Whole view, on fully covered pixels: the preview, area-averaged as the photo is.
     let n = QUALITY_SIDE;
-    let preview = render_preview(params, ps, seed, preview)?;
+    let preview = render_preview(params, ps, seed)?;
     let whole = |rgb: Vec<[f32; 3]>| {
         let s = preview.width as f64;
         Photo::from_linear(preview.width, rgb).area_resample([0.0, 0.0, s, s], n)
@@ -2690,8 +2667,8 @@ fn quality(
     let ssim_crop = ssim(&pc, &rc, cs, cs, None);
     // One weave repeat, in pixels, bounds the shift.
     let pat = params.pattern.compile()?;
-    let mm_per_yarn = 25.4 / params.warp.density.min(params.weft.density);
-    let repeat_mm = mm_per_yarn * pat.warps().max(pat.wefts()) as f64;
+    let mm_px = 25.4 / params.warp.density.min(params.weft.density);
+    let repeat_mm = mm_px * pat.warps().max(pat.wefts()) as f64;
     let px_per_mm = 1.0 / crate::spectrum::centre_mm_per_px(ps).unwrap_or(1.0);
     let reach = ((repeat_mm * px_per_mm).ceil() as usize).clamp(2, 12);
     let ssim_crop_best_shift = best_shift_ssim(&pc, &rc, cs, reach);

@@ -51,18 +51,6 @@ pub struct Plan {
     /// The model's texture crop lined up with the photo's pixels at the best head, before
     /// the tails, and again in a camera registered again (`fit::align_crop_at`).
     pub align_crop: bool,
-    /// The quality stage's whole-view render (`fit::render_preview`), also `render.png`.
-    pub preview: Preview,
-}
-
-/// The side of the whole-view preview and the samples behind each pixel of the 128² view
-/// the quality stage measures on it: 1024² and 256, so that the render is as smooth as the
-/// photo's area average (16 leave ~13 % noise, which SSIM would count); `fast` takes
-/// 512² and 64, a quarter of the samples (docs/results.md, "fast in 2 s").
-#[derive(Clone, Copy, Debug, Serialize)]
-pub struct Preview {
-    pub side: u32,
-    pub quality_samples: u32,
 }
 
 /// Where the model's texture crop was moved to, relative to the photo's, the last time it
