@@ -7,7 +7,7 @@
 use crate::photo::Photo;
 use fabric_model::scene::Surface;
 use fabric_model::Scene;
-use fabric_model::{render, RenderSettings};
+use fabric_model::{render_cached, RenderSettings, SampleGeometry};
 use glam::DVec3;
 use serde::Serialize;
 
@@ -230,6 +230,52 @@ fn match_shift(
     Some(0.5 * (lo + hi))
 }
 
+/// How far from its silhouette the template is read, in [`match_shift`]'s reaches: its
+/// window (a reach to the background side, two to the fabric's) at shifts within a reach
+/// of the guess reads the template within three reaches of the edge (and a pixel to
+/// interpolate); four leave a margin.
+const STRIP_REACH: f64 = 4.0;
+
+/// The edge template: `fabric` rendered at 1 sample per pixel only where [`match_shift`]
+/// reads it, a strip around each side's silhouette points over the bands' rows (`bands`,
+/// as fractions of the height), black elsewhere. The strips' pixels are the whole image's
+/// render bit for bit (`SampleGeometry::of_pixels`), at about a fifth of its samples.
+fn edge_strips(
+    fabric: &fabric_model::FabricParams,
+    ps: &fabric_model::PreparedScene,
+    edges: &[[Option<f64>; 2]],
+    bands: (f64, f64),
+    margin: f64,
+) -> Option<Vec<[f32; 3]>> {
+    let st = RenderSettings::full(ps, 1, 5);
+    let (w, h) = (st.width, st.height);
+    let mut img = vec![[0.0f32; 3]; (w * h) as usize];
+    let y0 = (bands.0 * h as f64).floor().max(0.0) as u32;
+    let y1 = ((bands.1 * h as f64).ceil() + 1.0).min(h as f64) as u32;
+    for s in 0..2 {
+        let xs: Vec<f64> = edges.iter().filter_map(|e| e[s]).collect();
+        if xs.is_empty() || y1 <= y0 {
+            continue;
+        }
+        let lo = xs.iter().cloned().fold(f64::MAX, f64::min);
+        let hi = xs.iter().cloned().fold(f64::MIN, f64::max);
+        let x0 = (lo - margin).floor().max(0.0) as u32;
+        let x1 = (hi + margin).ceil().min(w as f64) as u32;
+        if x1 <= x0 {
+            continue;
+        }
+        let part = SampleGeometry::of_pixels(ps, &st, (x0, y0, x1, y1)).ok()?;
+        let strip = render_cached(fabric, ps, &part, None).ok()?;
+        let sw = x1 - x0;
+        for j in 0..y1 - y0 {
+            for i in 0..sw {
+                img[((y0 + j) * w + x0 + i) as usize] = strip.rgb[(j * sw + i) as usize];
+            }
+        }
+    }
+    Some(img)
+}
+
 /// Solve the camera from the photo's silhouette; returns the registered scene (the input scene
 /// on failure) and what was found. `scene` is at the photo's resolution.
 pub fn register(photo: &Photo, scene: &Scene) -> (Scene, Registration) {
@@ -313,18 +359,21 @@ pub fn register_with(
     // render under the current camera (a grey fabric): the dim ramp of a grazing fabric then
     // biases nothing, since the template has it too.
     type Templates = (Vec<Vec<f64>>, Vec<[Option<f64>; 2]>);
+    let reach = 3.0 * k;
     let template = |sc: &Scene| -> Option<Templates> {
         let mut t = sc.clone();
         t.camera.width = side;
         t.camera.height = side;
         t.image.background = [0.0; 3];
         let ps = t.prepare().ok()?;
-        let img = render(fabric, &ps, &RenderSettings::full(&ps, 1, 5), None).ok()?;
-        let profiles = rows
-            .iter()
-            .map(|&y| profile(&img.rgb, side, y / n))
-            .collect();
-        Some((profiles, model_edges(sc, &rows, side)?))
+        let edges = model_edges(sc, &rows, side)?;
+        let bands = (
+            rows[0] / n - band_h * 0.5,
+            rows[BANDS - 1] / n + band_h * 0.5,
+        );
+        let img = edge_strips(fabric, &ps, &edges, bands, STRIP_REACH * reach)?;
+        let profiles = rows.iter().map(|&y| profile(&img, side, y / n)).collect();
+        Some((profiles, edges))
     };
     let place = |sc: &Scene| -> Option<Vec<(usize, usize, f64)>> {
         let (tp, te) = template(sc)?;
@@ -333,7 +382,7 @@ pub fn register_with(
                 .iter()
                 .filter_map(|&(b, s, xc)| {
                     let e = te[b][s]?;
-                    let d = match_shift(&fine_profiles[b], &tp[b], xc, e, 3.0 * k, s == 0)?;
+                    let d = match_shift(&fine_profiles[b], &tp[b], xc, e, reach, s == 0)?;
                     Some((b, s, e + d))
                 })
                 .collect(),

@@ -186,6 +186,55 @@ impl SampleGeometry {
         })
     }
 
+    /// The pixels `x0..x1` × `y0..y1` of the view `st` alone, each sampled exactly as
+    /// `st`'s own render samples it (a sample's position is seeded by its pixel in `st`):
+    /// rendered through it, a part of a view gives that part's pixels of the whole view's
+    /// render, bit for bit, at the cost of its own pixels.
+    pub fn of_pixels(
+        scene: &PreparedScene,
+        st: &RenderSettings,
+        (x0, y0, x1, y1): (u32, u32, u32, u32),
+    ) -> Result<Self, ModelError> {
+        st.validate()?;
+        if !(x0 < x1 && y0 < y1 && x1 <= st.width && y1 <= st.height) {
+            return Err(ModelError::Render(format!(
+                "pixels {x0}..{x1} × {y0}..{y1} are not a part of a {}×{} view",
+                st.width, st.height
+            )));
+        }
+        let n = st.spp;
+        let points = (y0..y1)
+            .into_par_iter()
+            .flat_map_iter(|iy| {
+                (x0..x1).flat_map(move |ix| {
+                    let sampler = PixelSampler::new(st.seed, ix, iy, n);
+                    (0..n).map(move |i| sample_point(scene, st, &sampler, ix, iy, i))
+                })
+            })
+            .collect();
+        let w = &st.window;
+        let (sx, sy) = (
+            (w.x1 - w.x0) / st.width as f64,
+            (w.y1 - w.y0) / st.height as f64,
+        );
+        let window = Window {
+            x0: w.x0 + x0 as f64 * sx,
+            y0: w.y0 + y0 as f64 * sy,
+            x1: w.x0 + x1 as f64 * sx,
+            y1: w.y0 + y1 as f64 * sy,
+        };
+        Ok(Self {
+            settings: RenderSettings {
+                window,
+                width: x1 - x0,
+                height: y1 - y0,
+                clamp: None,
+                ..*st
+            },
+            points,
+        })
+    }
+
     /// The view it was made for (without a clamp).
     pub fn settings(&self) -> &RenderSettings {
         &self.settings
@@ -578,6 +627,40 @@ mod tests {
             assert_eq!(a.image, b.image);
             assert_eq!(a.jacobian, b.jacobian);
         }
+    }
+
+    /// A part of a view rendered through [`SampleGeometry::of_pixels`] is that part of the
+    /// whole view's render, bit for bit; a part beyond the view is refused.
+    #[test]
+    fn a_part_of_a_view_renders_its_pixels_of_the_whole() {
+        let p = FabricParams::example_twill();
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        let st = RenderSettings {
+            window: Window {
+                x0: 100.0,
+                y0: 80.0,
+                x1: 400.0,
+                y1: 380.0,
+            },
+            ..small(&sc, 24, 3)
+        };
+        let whole = render(&p, &sc, &st, None).unwrap();
+        let (x0, y0, x1, y1) = (5, 9, 17, 20);
+        let part = SampleGeometry::of_pixels(&sc, &st, (x0, y0, x1, y1)).unwrap();
+        let img = render_cached(&p, &sc, &part, None).unwrap();
+        assert_eq!((img.width, img.height), (x1 - x0, y1 - y0));
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let (i, j) = (
+                    ((y - y0) * (x1 - x0) + x - x0) as usize,
+                    (y * st.width + x) as usize,
+                );
+                assert_eq!(img.rgb[i], whole.rgb[j], "pixel ({x}, {y})");
+                assert_eq!(img.coverage[i], whole.coverage[j]);
+            }
+        }
+        assert!(SampleGeometry::of_pixels(&sc, &st, (0, 0, st.width + 1, 4)).is_err());
+        assert!(SampleGeometry::of_pixels(&sc, &st, (4, 0, 4, 4)).is_err());
     }
 
     /// A per-sample clamp averages clamped samples (never above the level, below the
