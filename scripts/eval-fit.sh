@@ -8,6 +8,7 @@
 #   scripts/eval-fit.sh [WORK_DIR]              (default WORK_DIR: ./data/eval-fit)
 #   COUNT=100 MODES="default no-refine fast no-net best lbfgs" scripts/eval-fit.sh
 #   LIMIT_best=40 ...                           (fit only the first 40 photos in mode best)
+#   MODES= scripts/eval-fit.sh                  (render the photos, fit none)
 #
 # Writes WORK_DIR/MODE.jsonl (one report per photo, each with its "truth" check: the loss
 # at the true parameters, the novel-view error and the verdict) and WORK_DIR/summary.md (the
@@ -16,7 +17,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK=${1:-data/eval-fit}
 COUNT=${COUNT:-100}
-MODES=${MODES:-default no-refine fast no-net best}
+MODES=${MODES-default no-refine fast no-net best}
 SEED=5005
 cargo build --release --locked -q
 mkdir -p "$WORK/photos"
@@ -65,5 +66,9 @@ for mode in $MODES; do
     echo "eval-fit: $mode $i done"
   done
 done
+if [ -z "$MODES" ]; then
+  echo "eval-fit: MODES is empty: photos only"
+  exit 0
+fi
 python3 scripts/fit-results.py "$WORK" $MODES > "$WORK/summary.md"
 echo "eval-fit: done in $(( ($(date +%s) - start) / 60 )) min; tables in $WORK/summary.md"
