@@ -576,6 +576,19 @@ mod tests {
         }
     }
 
+    /// 24² pixels over a 300² part of the default view, off its centre.
+    fn part_of_the_view(scene: &PreparedScene, spp: u32) -> RenderSettings {
+        RenderSettings {
+            window: Window {
+                x0: 100.0,
+                y0: 80.0,
+                x1: 400.0,
+                y1: 380.0,
+            },
+            ..small(scene, 24, spp)
+        }
+    }
+
     #[test]
     fn renders_are_deterministic_and_thread_independent() {
         let p = FabricParams::example_twill();
@@ -598,15 +611,7 @@ mod tests {
     fn cached_geometry_renders_the_same_pixels() {
         let p = FabricParams::example_twill();
         let sc = Scene::default_cylinder().prepare().unwrap();
-        let st = RenderSettings {
-            window: Window {
-                x0: 100.0,
-                y0: 80.0,
-                x1: 400.0,
-                y1: 380.0,
-            },
-            ..small(&sc, 24, 5)
-        };
+        let st = part_of_the_view(&sc, 5);
         let g = SampleGeometry::new(&sc, &st).unwrap();
         for clamp in [
             None,
@@ -635,15 +640,7 @@ mod tests {
     fn a_part_of_a_view_renders_its_pixels_of_the_whole() {
         let p = FabricParams::example_twill();
         let sc = Scene::default_cylinder().prepare().unwrap();
-        let st = RenderSettings {
-            window: Window {
-                x0: 100.0,
-                y0: 80.0,
-                x1: 400.0,
-                y1: 380.0,
-            },
-            ..small(&sc, 24, 3)
-        };
+        let st = part_of_the_view(&sc, 3);
         let whole = render(&p, &sc, &st, None).unwrap();
         let (x0, y0, x1, y1) = (5, 9, 17, 20);
         let part = SampleGeometry::of_pixels(&sc, &st, (x0, y0, x1, y1)).unwrap();
