@@ -140,7 +140,7 @@ fn product(x: &[f64], y: &[f64]) -> Vec<f64> {
 /// structure term is a local correlation, so its best shift is among the shifts that
 /// correlate best over the whole overlap; the exhaustive search (625 SSIMs at a reach of
 /// 12, 0.25–0.35 s of a 2.5 s fast fit) found the same maximum on the held-out photos
-/// (docs/results.md, "fast in 2 s").
+/// (docs/results.md, "Fast in 2 s?").
 const SHIFT_CANDIDATES: usize = 16;
 
 /// The best SSIM over integer shifts of `b` against `a` within ±`reach` pixels, on the

@@ -105,24 +105,45 @@ pub fn patch_geometry(ps: &PreparedScene, rotation_deg: f64) -> Option<PatchGeom
         };
         // Use at most a third of the image: the centre is where the scene is best known.
         if let Some(px) = patch_pixels(ps, &g) {
-            let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-            for &(x, y) in &px {
-                x0 = x0.min(x);
-                y0 = y0.min(y);
-                x1 = x1.max(x);
-                y1 = y1.max(y);
-            }
-            let (x0, y0) = ((x0 - 2.0).floor().max(0.0), (y0 - 2.0).floor().max(0.0));
-            let x1 = (x1 + 2.0).ceil().min(ps.width() as f64);
-            let y1 = (y1 + 2.0).ceil().min(ps.height() as f64);
-            if x1 - x0 <= ps.width() as f64 * 0.55 || n == MIN_PATCH {
-                g.window = Window { x0, y0, x1, y1 };
+            let window = window_around(&px, Window::full(ps));
+            if window.x1 - window.x0 <= ps.width() as f64 * 0.55 || n == MIN_PATCH {
+                g.window = window;
                 return Some(g);
             }
         }
         n /= 2;
     }
     None
+}
+
+/// The window around the image positions `px`, two pixels wide of them (the bilinear
+/// taps and the rounding), inside `within`.
+fn window_around(px: &[(f64, f64)], within: Window) -> Window {
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for &(x, y) in px {
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+    }
+    Window {
+        x0: (x0 - 2.0).floor().max(within.x0),
+        y0: (y0 - 2.0).floor().max(within.y0),
+        x1: (x1 + 2.0).ceil().min(within.x1),
+        y1: (y1 + 2.0).ceil().min(within.y1),
+    }
+}
+
+/// The centre block of half the side of an n×n row-major grid: the octave check's patch
+/// (the grid is centred on the image centre, so its middle samples are the half-size
+/// patch's). `None` below [`MIN_OCTAVE_PATCH`] or where `grid` is not n×n.
+fn centre_block<T: Copy>(grid: &[T], n: usize) -> Option<Vec<T>> {
+    let (h, o) = (n / 2, n / 4);
+    if h < MIN_OCTAVE_PATCH || grid.len() != n * n {
+        return None;
+    }
+    Some(
+        (0..h * h)
+            .map(|k| grid[(k / h + o) * n + k % h + o])
+            .collect(),
+    )
 }
 
 /// The patch's spectral marginals: power summed over the other axis, bins 0..n/2, for the
@@ -143,19 +164,11 @@ pub struct Marginals {
 const MIN_OCTAVE_PATCH: usize = 128;
 
 impl Marginals {
-    /// The spectrum of the centre block of half the side: the same grid's middle samples
-    /// (the grid is centred on the image centre), windowed on their own. `None` below
-    /// [`MIN_OCTAVE_PATCH`] or where the samples were not kept.
+    /// The spectrum of the [`centre_block`] of the samples, windowed on its own; `None`
+    /// where the patch is too small or the samples were not kept.
     pub fn centre(&self) -> Option<Marginals> {
-        let (n, h) = (self.n, self.n / 2);
-        if h < MIN_OCTAVE_PATCH || self.samples.len() != n * n {
-            return None;
-        }
-        let o = n / 4;
-        let vals = (0..h * h)
-            .map(|k| self.samples[(k / h + o) * n + k % h + o])
-            .collect();
-        Some(spectrum_of(vals, h, self.spacing_mm))
+        let vals = centre_block(&self.samples, self.n)?;
+        Some(spectrum_of(vals, self.n / 2, self.spacing_mm))
     }
 }
 
@@ -500,31 +513,13 @@ impl PatchView {
         })
     }
 
-    /// The centre block of half the side, in a window around its own positions.
+    /// The [`centre_block`] of the patch, in a window around its own positions inside
+    /// the patch's.
     fn centre(&self, scene: &PreparedScene) -> Option<Self> {
-        let (n, h) = (self.patch.n, self.patch.n / 2);
-        if h < MIN_OCTAVE_PATCH {
-            return None;
-        }
-        let o = n / 4;
-        let pixels: Vec<(f64, f64)> = (0..h * h)
-            .map(|k| self.pixels[(k / h + o) * n + k % h + o])
-            .collect();
-        let outer = self.patch.window;
-        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        for &(x, y) in &pixels {
-            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
-        }
-        // The same margin as the full patch's window (`patch_geometry`), inside it.
-        let window = Window {
-            x0: (x0 - 2.0).floor().max(outer.x0),
-            y0: (y0 - 2.0).floor().max(outer.y0),
-            x1: (x1 + 2.0).ceil().min(outer.x1),
-            y1: (y1 + 2.0).ceil().min(outer.y1),
-        };
+        let pixels = centre_block(&self.pixels, self.patch.n)?;
         let patch = PatchGeometry {
-            n: h,
-            window,
+            n: self.patch.n / 2,
+            window: window_around(&pixels, self.patch.window),
             ..self.patch
         };
         Self::new(scene, patch, pixels)
@@ -741,7 +736,7 @@ fn octave_check(
         out
     };
     // The lattices are told apart on the patch's centre block where both sides have one
-    // (a quarter of the samples per render; docs/results.md, "fast in 2 s").
+    // (a quarter of the samples per render; docs/results.md, "Fast in 2 s?").
     let (photo_peaks, view) = match (photo.centre(), patch.centre.as_ref()) {
         (Some(c), Some(view)) if c.n == view.patch.n => (peak_map(&c), view),
         _ => (peak_map(photo), &patch.full),

@@ -167,22 +167,31 @@ pub struct SampleGeometry {
     points: Vec<Option<ShadingPoint>>,
 }
 
+/// The shading points of the pixels `x0..x1` × `y0..y1` of the view `st`, `st.spp` per
+/// pixel, pixels row-major, each sample seeded by its pixel in `st`.
+fn sample_points(
+    scene: &PreparedScene,
+    st: &RenderSettings,
+    (x0, y0, x1, y1): (u32, u32, u32, u32),
+) -> Vec<Option<ShadingPoint>> {
+    let n = st.spp;
+    (y0..y1)
+        .into_par_iter()
+        .flat_map_iter(|iy| {
+            (x0..x1).flat_map(move |ix| {
+                let sampler = PixelSampler::new(st.seed, ix, iy, n);
+                (0..n).map(move |i| sample_point(scene, st, &sampler, ix, iy, i))
+            })
+        })
+        .collect()
+}
+
 impl SampleGeometry {
     pub fn new(scene: &PreparedScene, st: &RenderSettings) -> Result<Self, ModelError> {
         st.validate()?;
-        let (w, n) = (st.width, st.spp);
-        let points = (0..st.height)
-            .into_par_iter()
-            .flat_map_iter(|iy| {
-                (0..w).flat_map(move |ix| {
-                    let sampler = PixelSampler::new(st.seed, ix, iy, n);
-                    (0..n).map(move |i| sample_point(scene, st, &sampler, ix, iy, i))
-                })
-            })
-            .collect();
         Ok(Self {
             settings: RenderSettings { clamp: None, ..*st },
-            points,
+            points: sample_points(scene, st, (0, 0, st.width, st.height)),
         })
     }
 
@@ -202,16 +211,7 @@ impl SampleGeometry {
                 st.width, st.height
             )));
         }
-        let n = st.spp;
-        let points = (y0..y1)
-            .into_par_iter()
-            .flat_map_iter(|iy| {
-                (x0..x1).flat_map(move |ix| {
-                    let sampler = PixelSampler::new(st.seed, ix, iy, n);
-                    (0..n).map(move |i| sample_point(scene, st, &sampler, ix, iy, i))
-                })
-            })
-            .collect();
+        let points = sample_points(scene, st, (x0, y0, x1, y1));
         let w = &st.window;
         let (sx, sy) = (
             (w.x1 - w.x0) / st.width as f64,
