@@ -36,7 +36,8 @@ use crate::register::{register, register_with, Registration};
 use crate::reparam::Layout;
 pub use crate::report::{
     Budget, CandidateReport, ColourOrderReport, CropAlignment, DraftReport, Plan, Quality,
-    ReadLattice, Report, RotationInfo, StartInfo, Timings, TruthCheck, Verdict,
+    ReadLattice, Report, RotationInfo, StartInfo, TextureRestartReport, Timings, TruthCheck,
+    Verdict,
 };
 use crate::spectrum::{
     estimate_rotation_within, fit_densities, measure, patch_geometry, ModelPatch,
@@ -79,6 +80,7 @@ impl Budget {
                 read_draft: false,
                 reregister: false,
                 align_crop: true,
+                texture_restarts: false,
             },
             Budget::Default => Plan {
                 loss: base,
@@ -94,6 +96,7 @@ impl Budget {
                 read_draft: true,
                 reregister: true,
                 align_crop: true,
+                texture_restarts: true,
             },
             Budget::Best => Plan {
                 loss: LossSettings {
@@ -115,6 +118,7 @@ impl Budget {
                 read_draft: true,
                 reregister: true,
                 align_crop: true,
+                texture_restarts: true,
             },
         }
     }
@@ -520,6 +524,11 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         chosen,
         registration: registration_again,
     } = state;
+    let (chosen, restarts) = timed(
+        &mut log,
+        |t| &mut t.texture_restarts_s,
+        |log| texture_restarts(&objective, &layout, chosen, opts, &plan, log),
+    )?;
     let (chosen, draft) = if opts.no_refine || opts.pattern.is_some() || !plan.read_draft {
         (chosen, None)
     } else {
@@ -637,6 +646,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             start: start_info,
             candidates,
             draft,
+            texture_restarts: restarts,
             colour_orders,
             gaps,
             pattern: params.pattern.name().to_string(),
@@ -1329,14 +1339,30 @@ fn refine_candidates(
             (track, refined)
         } else {
             let first_head = refined.terms.total;
-            let first = refine_tail(objective, layout, &h.start, refined, opts, plan, log)?;
+            let first = refine_tail(
+                objective,
+                layout,
+                h.start.params.pattern.name(),
+                refined,
+                opts,
+                plan,
+                log,
+            )?;
             match h.second {
                 None => (track, first),
                 Some((_, second)) if second.terms.total > SECOND_TRACK_RATIO * first_head => {
                     (track, at_point(&second, &first, first.clone()))
                 }
                 Some((other_track, second)) => {
-                    let other = refine_tail(objective, layout, &h.start, second, opts, plan, log)?;
+                    let other = refine_tail(
+                        objective,
+                        layout,
+                        h.start.params.pattern.name(),
+                        second,
+                        opts,
+                        plan,
+                        log,
+                    )?;
                     if other.terms.total < first.terms.total {
                         h.swap = None;
                         (other_track, at_point(&first, &other, other.clone()))
@@ -1551,18 +1577,172 @@ fn swap_restarts(
     Ok((out, swap))
 }
 
+/// How many grid variants (the lowest basis losses) get short runs in
+/// [`texture_restarts`], beside the density scan's point; the best after them is refined
+/// to the end.
+pub const GEOMETRY_RUNS: usize = 1;
+
+/// How many steps of [`DENSITY_SCAN_STEP`] the density scan goes each way (±8 %).
+pub const DENSITY_SCAN_STEPS: i32 = 8;
+
+/// Stage 7a′: where the answer's texture term is above
+/// [`crate::texture_restarts::TEXTURE_GATE`] (the answer does not explain the photo's
+/// texture), restarts from two other basins: its yarns' roughness and relief moved over a
+/// grid, one yarn or both ([`crate::texture_restarts::variants`]), the albedos solved at
+/// each variant's geometry and judged on its basis images; and its densities scanned a few
+/// per cent each way ([`density_scan`]). The [`GEOMETRY_RUNS`] best grid variants and the
+/// scan's point get short runs, the best of those a tail ([`refine_tail`]), and it replaces
+/// the answer where its loss ends lower. The answer's noise level and pattern stay.
+fn texture_restarts(
+    objective: &Objective,
+    layout: &Layout,
+    chosen: Refined,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<(Refined, Option<TextureRestartReport>)> {
+    use crate::texture_restarts::{variants, TEXTURE_GATE};
+    if opts.no_refine || !plan.texture_restarts || !(chosen.terms.texture > TEXTURE_GATE) {
+        return Ok((chosen, None));
+    }
+    log.say("texture restarts", None, 0, chosen.terms.total);
+    let held: Vec<usize> = opts.hold.iter().map(|h| h.0).collect();
+    let refine_layout = without_gain(layout);
+    let candidates = variants(&chosen.params, &held);
+    let mut scored: Vec<(f64, String, FabricParams)> = Vec::new();
+    for (name, q) in &candidates {
+        let Ok(basis) = objective.albedo_basis(q) else {
+            continue;
+        };
+        let solved = objective.solve_with(&basis, q, chosen.gain, &held);
+        let l = objective.basis_loss(&basis, &solved, chosen.gain);
+        if l.is_finite() {
+            scored.push((l, name.clone(), solved));
+        }
+    }
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut report = TextureRestartReport {
+        texture_before: chosen.terms.texture,
+        loss_before: chosen.terms.total,
+        variants: candidates.len(),
+        runs: Vec::new(),
+        continued: None,
+        adopted: false,
+    };
+    // The best grid variant and the density scan's point each get a short run: their
+    // losses before it do not tell which basin is deeper (held-out photo 4: the grid's
+    // 0.060 ended at 0.030, the scan's 0.059 at 0.056).
+    let mut starts: Vec<(f64, String, FabricParams)> =
+        scored.into_iter().take(GEOMETRY_RUNS).collect();
+    starts.extend(density_scan(
+        objective,
+        &refine_layout,
+        &chosen,
+        &opts.hold,
+        DENSITY_SCAN_STEPS,
+    ));
+    let mut best: Option<(String, Refined)> = None;
+    let mut spent = (0, 0);
+    for (loss, name, q) in starts {
+        let r = refine(
+            objective,
+            &refine_layout,
+            &q,
+            chosen.gain,
+            opts.method,
+            plan.start_iterations,
+            None,
+        )?;
+        spent = (spent.0 + r.iterations, spent.1 + r.evaluations);
+        report.runs.push((name.clone(), loss, r.terms.total));
+        if best
+            .as_ref()
+            .is_none_or(|b| r.terms.total < b.1.terms.total)
+        {
+            best = Some((name, r));
+        }
+    }
+    let Some((name, head)) = best else {
+        return Ok((chosen, Some(report)));
+    };
+    // The continued run's own counts come back with its tail.
+    spent = (spent.0 - head.iterations, spent.1 - head.evaluations);
+    let pattern = chosen.params.pattern.name().to_string();
+    let tail = refine_tail(objective, layout, &pattern, head, opts, plan, log)?;
+    report.continued = Some((name, tail.terms.total));
+    let mut out = if tail.terms.total < chosen.terms.total {
+        report.adopted = true;
+        at_point(&chosen, &tail, tail.clone())
+    } else {
+        at_point(&tail, &chosen, chosen.clone())
+    };
+    out.iterations += spent.0;
+    out.evaluations += spent.1;
+    Ok((out, Some(report)))
+}
+
+/// Each yarn system's density scaled by 1 ± k · [`DENSITY_SCAN_STEP`], k = 1 … `steps`, at
+/// `at`'s other parameters, the best of each axis combined: the texture term's minimum in
+/// density is narrow and Gauss–Newton does not cross to it from a few per cent away (held-out
+/// photo 13, a satin's warp 3.6 % low). Returns the combination (its loss, its name) where it
+/// is lower than `at`'s.
+fn density_scan(
+    objective: &Objective,
+    layout: &Layout,
+    at: &Refined,
+    hold: &[(usize, f64)],
+    steps: i32,
+) -> Option<(f64, String, FabricParams)> {
+    let loss = |q: &FabricParams| {
+        objective
+            .evaluate(layout, q, at.gain, false)
+            .map(|e| e.terms.total)
+            .ok()
+            .filter(|l| l.is_finite())
+            .unwrap_or(f64::MAX)
+    };
+    let p = &at.params;
+    let fitted = [p.warp.density, p.weft.density];
+    let mut factors = [1.0f64; 2];
+    for axis in 0..2 {
+        let mut best = at.terms.total;
+        for k in (-steps..=steps).filter(|&k| k != 0) {
+            let f = 1.0 + DENSITY_SCAN_STEP * k as f64;
+            let mut d = fitted;
+            d[axis] *= f;
+            let q = with_free_densities(p, d, hold);
+            if q == *p {
+                break;
+            }
+            let l = loss(&q);
+            if l < best {
+                best = l;
+                factors[axis] = f;
+            }
+        }
+    }
+    if factors == [1.0, 1.0] {
+        return None;
+    }
+    let q = with_free_densities(p, [fitted[0] * factors[0], fitted[1] * factors[1]], hold);
+    let name = format!("densities × {:.3}, {:.3}", factors[0], factors[1]);
+    Some((loss(&q), name, q))
+}
+
+/// The density scan's step ([`density_scan`]), relative.
+pub const DENSITY_SCAN_STEP: f64 = 0.01;
+
 /// Stage 6b: the best short run continued for the rest of the plan's iterations, Q searched
 /// again at the refined parameters (unless given), and a polish with the gain free.
 fn refine_tail(
     objective: &Objective,
     layout: &Layout,
-    start: &Start,
+    name: &str,
     head: Refined,
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
 ) -> Result<Refined> {
-    let name = start.params.pattern.name();
     let cb = refine_progress(log, name);
     let refine_layout = without_gain(layout);
     let rest = if opts.noise_level.is_none() {
@@ -2087,7 +2267,15 @@ fn draft_candidate(
     let best = match best {
         Some((_, h, reading)) => {
             let t = Instant::now();
-            let refined = refine_tail(objective, layout, &h.start, h.head, opts, plan, log)?;
+            let refined = refine_tail(
+                objective,
+                layout,
+                h.start.params.pattern.name(),
+                h.head,
+                opts,
+                plan,
+                log,
+            )?;
             log.timings.refine_s += t.elapsed().as_secs_f64();
             Some((refined.terms.total * h.cost, refined, reading, h.name))
         }
@@ -2826,6 +3014,47 @@ mod tests {
 
     /// A reading whose lattice is the photo's moves the fitted densities there; a density
     /// the user held stays, and a lattice that explains the photo worse is not adopted.
+    #[test]
+    fn the_density_scan_finds_a_warp_a_few_per_cent_off() {
+        let mut s = photo_scene(&Scene::default_cylinder(), 256);
+        s.image.exposure = 0.3;
+        let ps = s.prepare().unwrap();
+        let truth = FabricParams::example_twill();
+        let st = RenderSettings {
+            width: 256,
+            height: 256,
+            ..RenderSettings::full(&ps, 16, 3)
+        };
+        let photo = Photo::from_linear(256, render(&truth, &ps, &st, None).unwrap().rgb);
+        let settings = crate::objective::LossSettings {
+            lf_size: 16,
+            lf_spp: 64,
+            crop_size: 128,
+            crop_spp: 8,
+            ..Default::default()
+        };
+        let obj = Objective::new(&photo, &ps, settings, &truth, 1).unwrap();
+        let layout = without_gain(&default_layout(true));
+        let mut off = truth.clone();
+        off.warp.density *= 1.05;
+        let at = refine(&obj, &layout, &off, 1.0, Method::GaussNewton, 0, None).unwrap();
+        let (loss, _, q) = density_scan(&obj, &layout, &at, &[], 8).expect("a lower loss");
+        assert!(loss < at.terms.total);
+        assert!(
+            (q.warp.density / truth.warp.density - 1.0).abs() < 0.012,
+            "{} against {}",
+            q.warp.density,
+            truth.warp.density
+        );
+        assert!((q.weft.density / truth.weft.density - 1.0).abs() < 0.012);
+        // A held density is not scanned.
+        let warp = index_of(System::Warp, Quantity::Density);
+        let held = [(warp, off.warp.density)];
+        if let Some((_, _, q)) = density_scan(&obj, &layout, &at, &held, 8) {
+            assert_eq!(q.warp.density, off.warp.density);
+        }
+    }
+
     #[test]
     fn a_confirmed_reading_sets_the_densities_the_loss_does_not_reject() {
         let mut s = photo_scene(&Scene::default_cylinder(), 256);

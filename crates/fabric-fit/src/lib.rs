@@ -40,6 +40,7 @@ pub mod residual;
 pub mod spectrum;
 pub mod swaps;
 pub mod texture;
+pub mod texture_restarts;
 pub mod uncertainty;
 pub mod weave_family;
 pub mod yarn_lattice;

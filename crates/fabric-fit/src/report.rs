@@ -51,6 +51,29 @@ pub struct Plan {
     /// The model's texture crop lined up with the photo's pixels at the best head, before
     /// the tails, and again in a camera registered again (`fit::align_crop_at`).
     pub align_crop: bool,
+    /// Where the answer's texture term is above `texture_restarts::TEXTURE_GATE`, its
+    /// densities scanned and its yarns' roughness and relief restarted from a grid
+    /// (`fit::texture_restarts`): all but `fast`.
+    pub texture_restarts: bool,
+}
+
+/// The restarts where the answer's texture term was above the gate (docs/fit.md §5,
+/// "Restarts where the texture is missed").
+#[derive(Clone, Debug, Serialize)]
+pub struct TextureRestartReport {
+    /// The answer's texture term, which opened the gate, and its total loss.
+    pub texture_before: f64,
+    pub loss_before: f64,
+    /// Grid variants of the yarns' geometry judged (albedos solved on each one's basis
+    /// images).
+    pub variants: usize,
+    /// The points given short runs (the best grid variant, the density scan's point): name,
+    /// loss before, loss after the short run.
+    pub runs: Vec<(String, f64, f64)>,
+    /// The best short run, refined to the end: its name and final loss.
+    pub continued: Option<(String, f64)>,
+    /// Whether it replaced the answer (its final loss is lower).
+    pub adopted: bool,
 }
 
 /// Where the model's texture crop was moved to, relative to the photo's, the last time it
@@ -149,6 +172,8 @@ pub struct Timings {
     pub colour_order_s: f64,
     /// Fitting the yarn widths where the residual shows gaps between yarns (§5e).
     pub gaps_s: f64,
+    /// The restarts where the texture was missed, where they ran (§5).
+    pub texture_restarts_s: f64,
     pub truth_s: f64,
     pub quality_s: f64,
     pub total_s: f64,
@@ -272,6 +297,8 @@ pub struct Report {
     /// The draft read from the photo and whether it entered the fit (docs/fit.md §5c).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub draft: Option<DraftReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub texture_restarts: Option<TextureRestartReport>,
     /// The yarns' colour orders, where the residual showed stripes (docs/fit.md §5d).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub colour_orders: Option<ColourOrderReport>,
