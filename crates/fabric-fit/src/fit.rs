@@ -1682,10 +1682,11 @@ fn texture_restarts(
 }
 
 /// Each yarn system's density scaled by 1 ± k · [`DENSITY_SCAN_STEP`], k = 1 … `steps`, at
-/// `at`'s other parameters, the best of each axis combined: the texture term's minimum in
-/// density is narrow and Gauss–Newton does not cross to it from a few per cent away (held-out
-/// photo 13, a satin's warp 3.6 % low). Returns the combination (its loss, its name) where it
-/// is lower than `at`'s.
+/// `at`'s other parameters: both axes scanned from `at`, the one that gains most moved, then
+/// the other scanned again from there (a warp 5 % off moves the weft's own minimum). The
+/// texture term's minimum in density is narrow (about ±2 %) and Gauss–Newton does not cross
+/// to it from a few per cent away (held-out photo 13, a satin's warp 3.6 % low). Returns the
+/// point (its loss, its name) where it is lower than `at`'s; a held density stays.
 fn density_scan(
     objective: &Objective,
     layout: &Layout,
@@ -1701,32 +1702,43 @@ fn density_scan(
             .filter(|l| l.is_finite())
             .unwrap_or(f64::MAX)
     };
-    let p = &at.params;
-    let fitted = [p.warp.density, p.weft.density];
-    let mut factors = [1.0f64; 2];
-    for axis in 0..2 {
-        let mut best = at.terms.total;
+    let fitted = [at.params.warp.density, at.params.weft.density];
+    // The best (loss, factor) of one axis from `factors`, the other axis as it is there.
+    let scan = |axis: usize, factors: [f64; 2], bar: f64| {
+        let mut best = (bar, factors[axis]);
         for k in (-steps..=steps).filter(|&k| k != 0) {
-            let f = 1.0 + DENSITY_SCAN_STEP * k as f64;
-            let mut d = fitted;
-            d[axis] *= f;
-            let q = with_free_densities(p, d, hold);
-            if q == *p {
+            let mut f = factors;
+            f[axis] *= 1.0 + DENSITY_SCAN_STEP * k as f64;
+            let q = with_free_densities(&at.params, [fitted[0] * f[0], fitted[1] * f[1]], hold);
+            if q.warp.density == fitted[0] * factors[0] && q.weft.density == fitted[1] * factors[1]
+            {
+                // Held: nothing to scan.
                 break;
             }
             let l = loss(&q);
-            if l < best {
-                best = l;
-                factors[axis] = f;
+            if l < best.0 {
+                best = (l, f[axis]);
             }
         }
-    }
+        best
+    };
+    let bar = at.terms.total;
+    let each = [scan(0, [1.0; 2], bar), scan(1, [1.0; 2], bar)];
+    let first = if each[0].0 <= each[1].0 { 0 } else { 1 };
+    let mut factors = [1.0; 2];
+    factors[first] = each[first].1;
+    let (l, f) = scan(1 - first, factors, each[first].0);
+    factors[1 - first] = f;
     if factors == [1.0, 1.0] {
         return None;
     }
-    let q = with_free_densities(p, [fitted[0] * factors[0], fitted[1] * factors[1]], hold);
+    let q = with_free_densities(
+        &at.params,
+        [fitted[0] * factors[0], fitted[1] * factors[1]],
+        hold,
+    );
     let name = format!("densities × {:.3}, {:.3}", factors[0], factors[1]);
-    Some((loss(&q), name, q))
+    Some((l, name, q))
 }
 
 /// The density scan's step ([`density_scan`]), relative.
@@ -3018,6 +3030,9 @@ mod tests {
     fn the_density_scan_finds_a_warp_a_few_per_cent_off() {
         let mut s = photo_scene(&Scene::default_cylinder(), 256);
         s.image.exposure = 0.3;
+        // The view's centre as a phone photo shows it: yarns of several pixels (the whole
+        // cylinder at 256² puts a yarn under a pixel, and the crop's texture is noise).
+        s.camera.fov_y_deg /= 8.0;
         let ps = s.prepare().unwrap();
         let truth = FabricParams::example_twill();
         let st = RenderSettings {
