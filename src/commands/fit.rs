@@ -450,6 +450,14 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
     if let Some(d) = r.draft.as_ref().filter(|d| d.candidate.is_some()) {
         s += &format!("\n  weave read from the photo: {}", d.reason);
     }
+    if let Some(t) = r.texture_restarts.as_ref().filter(|t| t.adopted) {
+        if let Some((name, loss)) = &t.continued {
+            s += &format!(
+                "\n  restarted where the texture was missed: {name} (loss {:.4} → {loss:.4})",
+                t.loss_before
+            );
+        }
+    }
     if let Some(c) = &r.colour_orders {
         s += &format!("\n  yarn colour orders: {}", c.reason);
         for (name, y) in [("warp", &res.params.warp), ("weft", &res.params.weft)] {
