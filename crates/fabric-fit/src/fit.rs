@@ -3026,12 +3026,12 @@ mod tests {
 
     /// A reading whose lattice is the photo's moves the fitted densities there; a density
     /// the user held stays, and a lattice that explains the photo worse is not adopted.
-    #[test]
-    fn the_density_scan_finds_a_warp_a_few_per_cent_off() {
+    /// A 256² photo of the view's centre as a phone photo shows it, yarns of several pixels
+    /// (the whole cylinder at 256² puts a yarn under a pixel, and the crop's texture is
+    /// noise), and its objective.
+    fn resolved_twill() -> (Objective, FabricParams) {
         let mut s = photo_scene(&Scene::default_cylinder(), 256);
         s.image.exposure = 0.3;
-        // The view's centre as a phone photo shows it: yarns of several pixels (the whole
-        // cylinder at 256² puts a yarn under a pixel, and the crop's texture is noise).
         s.camera.fov_y_deg /= 8.0;
         let ps = s.prepare().unwrap();
         let truth = FabricParams::example_twill();
@@ -3048,7 +3048,73 @@ mod tests {
             crop_spp: 8,
             ..Default::default()
         };
-        let obj = Objective::new(&photo, &ps, settings, &truth, 1).unwrap();
+        (
+            Objective::new(&photo, &ps, settings, &truth, 1).unwrap(),
+            truth,
+        )
+    }
+
+    fn options<'a>() -> FitOptions<'a> {
+        FitOptions {
+            budget: Budget::Default,
+            method: Method::GaussNewton,
+            seed: 1,
+            predictor: None,
+            fit_gain: true,
+            iterations: None,
+            texture_weight: None,
+            no_refine: false,
+            rotation_deg: None,
+            hold: Vec::new(),
+            pattern: None,
+            noise_level: None,
+            lattice_densities: None,
+            weave_family: None,
+            weave_draft: None,
+            truth: None,
+            progress: None,
+        }
+    }
+
+    #[test]
+    fn the_restarts_run_where_the_texture_is_missed_and_keep_only_a_lower_loss() {
+        let (obj, truth) = resolved_twill();
+        let layout = default_layout(true);
+        let plan = Budget::Default.plan();
+        let mut log = Log {
+            progress: None,
+            timings: Timings::default(),
+            warnings: Vec::new(),
+        };
+        let at_truth = refine(&obj, &layout, &truth, 1.0, Method::GaussNewton, 0, None).unwrap();
+        let mut off = truth.clone();
+        off.warp.density *= 1.05;
+        off.weft.roughness = 0.03;
+        let at = refine(&obj, &layout, &off, 1.0, Method::GaussNewton, 0, None).unwrap();
+        assert!(at.terms.texture > crate::texture_restarts::TEXTURE_GATE);
+        let opts = options();
+        let (r, report) =
+            texture_restarts(&obj, &layout, at.clone(), &opts, &plan, &mut log).unwrap();
+        let report = report.expect("the gate opens");
+        assert!(
+            report.adopted && r.terms.total < at.terms.total,
+            "{report:?}"
+        );
+        assert!((r.params.warp.density / truth.warp.density - 1.0).abs() < 0.01);
+        // At the truth the texture is explained (3 · 10⁻⁴ here): nothing runs; nor in `fast`.
+        assert!(at_truth.terms.texture < crate::texture_restarts::TEXTURE_GATE);
+        let (r, report) =
+            texture_restarts(&obj, &layout, at_truth.clone(), &opts, &plan, &mut log).unwrap();
+        assert!(report.is_none() && r.params == at_truth.params);
+        let fast = Budget::Fast.plan();
+        let (_, report) =
+            texture_restarts(&obj, &layout, at.clone(), &opts, &fast, &mut log).unwrap();
+        assert!(report.is_none());
+    }
+
+    #[test]
+    fn the_density_scan_finds_a_warp_a_few_per_cent_off() {
+        let (obj, truth) = resolved_twill();
         let layout = without_gain(&default_layout(true));
         let mut off = truth.clone();
         off.warp.density *= 1.05;
