@@ -52,6 +52,7 @@ use fabric_model::scene::Surface;
 use fabric_model::{render, FabricParams, PreparedScene, RenderSettings, Scene};
 use fabric_model::{BuiltinPattern, CONTINUOUS_COUNT};
 use fabric_net::Predictor;
+use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
@@ -1609,17 +1610,16 @@ fn texture_restarts(
     let held: Vec<usize> = opts.hold.iter().map(|h| h.0).collect();
     let refine_layout = without_gain(layout);
     let candidates = variants(&chosen.params, &held);
-    let mut scored: Vec<(f64, String, FabricParams)> = Vec::new();
-    for (name, q) in &candidates {
-        let Ok(basis) = objective.albedo_basis(q) else {
-            continue;
-        };
-        let solved = objective.solve_with(&basis, q, chosen.gain, &held);
-        let l = objective.basis_loss(&basis, &solved, chosen.gain);
-        if l.is_finite() {
-            scored.push((l, name.clone(), solved));
-        }
-    }
+    // Side by side: a basis is one small lobe pass of each view.
+    let mut scored: Vec<(f64, String, FabricParams)> = candidates
+        .par_iter()
+        .filter_map(|(name, q)| {
+            let basis = objective.albedo_basis(q).ok()?;
+            let solved = objective.solve_with(&basis, q, chosen.gain, &held);
+            let l = objective.basis_loss(&basis, &solved, chosen.gain);
+            l.is_finite().then(|| (l, name.clone(), solved))
+        })
+        .collect();
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut report = TextureRestartReport {
         texture_before: chosen.terms.texture,
@@ -1703,21 +1703,33 @@ fn density_scan(
             .unwrap_or(f64::MAX)
     };
     let fitted = [at.params.warp.density, at.params.weft.density];
-    // The best (loss, factor) of one axis from `factors`, the other axis as it is there.
+    // The best (loss, factor) of one axis from `factors`, the other axis as it is there; the
+    // points evaluated side by side (a loss is two small renders and a serial FFT), the best
+    // taken in the order of the steps.
     let scan = |axis: usize, factors: [f64; 2], bar: f64| {
-        let mut best = (bar, factors[axis]);
-        for k in (-steps..=steps).filter(|&k| k != 0) {
+        let point = |k: i32| {
             let mut f = factors;
             f[axis] *= 1.0 + DENSITY_SCAN_STEP * k as f64;
             let q = with_free_densities(&at.params, [fitted[0] * f[0], fitted[1] * f[1]], hold);
-            if q.warp.density == fitted[0] * factors[0] && q.weft.density == fitted[1] * factors[1]
-            {
-                // Held: nothing to scan.
-                break;
-            }
-            let l = loss(&q);
+            (f[axis], q)
+        };
+        let density = |q: &FabricParams| [q.warp.density, q.weft.density][axis];
+        if density(&point(1).1) == fitted[axis] * factors[axis] {
+            // Held: nothing to scan.
+            return (bar, factors[axis]);
+        }
+        let steps: Vec<i32> = (-steps..=steps).filter(|&k| k != 0).collect();
+        let losses: Vec<(f64, f64)> = steps
+            .par_iter()
+            .map(|&k| {
+                let (f, q) = point(k);
+                (loss(&q), f)
+            })
+            .collect();
+        let mut best = (bar, factors[axis]);
+        for (l, f) in losses {
             if l < best.0 {
-                best = (l, f[axis]);
+                best = (l, f);
             }
         }
         best
