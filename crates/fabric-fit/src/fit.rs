@@ -1643,16 +1643,23 @@ fn texture_restarts(
     ));
     let mut best: Option<(String, Refined)> = None;
     let mut spent = (0, 0);
-    for (loss, name, q) in starts {
-        let r = refine(
-            objective,
-            &refine_layout,
-            &q,
-            chosen.gain,
-            opts.method,
-            plan.start_iterations,
-            None,
-        )?;
+    // The short runs side by side, taken in order.
+    let runs: Vec<Result<Refined>> = starts
+        .par_iter()
+        .map(|(_, _, q)| {
+            refine(
+                objective,
+                &refine_layout,
+                q,
+                chosen.gain,
+                opts.method,
+                plan.start_iterations,
+                None,
+            )
+        })
+        .collect();
+    for ((loss, name, _), r) in starts.into_iter().zip(runs) {
+        let r = r?;
         spent = (spent.0 + r.iterations, spent.1 + r.evaluations);
         report.runs.push((name.clone(), loss, r.terms.total));
         if best
