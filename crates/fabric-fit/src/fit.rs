@@ -3045,13 +3045,14 @@ mod tests {
 
     /// A reading whose lattice is the photo's moves the fitted densities there; a density
     /// the user held stays, and a lattice that explains the photo worse is not adopted.
-    /// A 256² photo of the view's centre as a phone photo shows it, yarns of several pixels
-    /// (the whole cylinder at 256² puts a yarn under a pixel, and the crop's texture is
-    /// noise), and its objective.
-    fn resolved_twill() -> (Objective, FabricParams) {
+    /// A 256² photo of the example twill on the default cylinder, the field of view narrowed
+    /// `zoom` times, and its objective. At `zoom` 8 the view's centre shows yarns of several
+    /// pixels as a phone photo does; the whole cylinder at 256² puts a yarn under a pixel,
+    /// and the crop's texture is noise.
+    fn twill_objective(zoom: f64) -> (Objective, FabricParams) {
         let mut s = photo_scene(&Scene::default_cylinder(), 256);
         s.image.exposure = 0.3;
-        s.camera.fov_y_deg /= 8.0;
+        s.camera.fov_y_deg /= zoom;
         let ps = s.prepare().unwrap();
         let truth = FabricParams::example_twill();
         let st = RenderSettings {
@@ -3071,6 +3072,10 @@ mod tests {
             Objective::new(&photo, &ps, settings, &truth, 1).unwrap(),
             truth,
         )
+    }
+
+    fn resolved_twill() -> (Objective, FabricParams) {
+        twill_objective(8.0)
     }
 
     fn options<'a>() -> FitOptions<'a> {
@@ -3157,24 +3162,7 @@ mod tests {
 
     #[test]
     fn a_confirmed_reading_sets_the_densities_the_loss_does_not_reject() {
-        let mut s = photo_scene(&Scene::default_cylinder(), 256);
-        s.image.exposure = 0.3;
-        let ps = s.prepare().unwrap();
-        let truth = FabricParams::example_twill();
-        let st = RenderSettings {
-            width: 256,
-            height: 256,
-            ..RenderSettings::full(&ps, 16, 3)
-        };
-        let photo = Photo::from_linear(256, render(&truth, &ps, &st, None).unwrap().rgb);
-        let settings = crate::objective::LossSettings {
-            lf_size: 16,
-            lf_spp: 64,
-            crop_size: 128,
-            crop_spp: 8,
-            ..Default::default()
-        };
-        let obj = Objective::new(&photo, &ps, settings, &truth, 1).unwrap();
+        let (obj, truth) = twill_objective(1.0);
         let layout = default_layout(true);
         let mut fitted = truth.clone();
         fitted.warp.density *= 1.03;
