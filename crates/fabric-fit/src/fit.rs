@@ -1340,30 +1340,15 @@ fn refine_candidates(
             (track, refined)
         } else {
             let first_head = refined.terms.total;
-            let first = refine_tail(
-                objective,
-                layout,
-                h.start.params.pattern.name(),
-                refined,
-                opts,
-                plan,
-                log,
-            )?;
+            let name = h.start.params.pattern.name().to_string();
+            let first = refine_tail(objective, layout, &name, refined, opts, plan, log)?;
             match h.second {
                 None => (track, first),
                 Some((_, second)) if second.terms.total > SECOND_TRACK_RATIO * first_head => {
                     (track, at_point(&second, &first, first.clone()))
                 }
                 Some((other_track, second)) => {
-                    let other = refine_tail(
-                        objective,
-                        layout,
-                        h.start.params.pattern.name(),
-                        second,
-                        opts,
-                        plan,
-                        log,
-                    )?;
+                    let other = refine_tail(objective, layout, &name, second, opts, plan, log)?;
                     if other.terms.total < first.terms.total {
                         h.swap = None;
                         (other_track, at_point(&first, &other, other.clone()))
