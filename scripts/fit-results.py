@@ -38,7 +38,11 @@ def summarise(work, mode):
     times, ssim_w, ssim_c, ssim_s, spec = [], [], [], [], []
     poor = 0
     verdicts, novel, novel_spec, ratio, norm_err = {}, [], [], [], []
+    restarts = [0, 0]  # run, kept (report.json "texture_restarts")
     for r in rows:
+        if r.get("texture_restarts"):
+            restarts[0] += 1
+            restarts[1] += bool(r["texture_restarts"]["adopted"])
         t_check = r.get("truth")
         if t_check:
             verdicts[t_check["verdict"]] = verdicts.get(t_check["verdict"], 0) + 1
@@ -63,7 +67,7 @@ def summarise(work, mode):
         "ssim_whole": statistics.median(ssim_w), "ssim_crop": statistics.median(ssim_c),
         "ssim_shift": statistics.median(ssim_s), "spectrum": statistics.median(spec),
         "poor": poor, "verdicts": verdicts, "novel": novel, "novel_spec": novel_spec,
-        "ratio": ratio, "norm_err": norm_err,
+        "ratio": ratio, "norm_err": norm_err, "restarts": restarts,
     }
 
 
@@ -78,10 +82,11 @@ def main():
     if any(s["novel"] for s in res):
         print("The truth check (report.json \"truth\"): verdicts, the novel-view error (8×8-averaged "
               "linear relative RMS; median / 90th percentile), its log-spectrum correlation, the loss "
-              "at the truth over the fit's loss, and the normalised parameter error:")
+              "at the truth over the fit's loss, the normalised parameter error, and the restarts "
+              "where the texture was missed (run / kept):")
         print()
-        print("| mode | agree | search | objective | novel-view error | novel-view spectrum corr. | truth / fit loss (median) | normalised parameter error |")
-        print("|---|---|---|---|---|---|---|---|")
+        print("| mode | agree | search | objective | novel-view error | novel-view spectrum corr. | truth / fit loss (median) | normalised parameter error | restarts |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for s in res:
             if not s["novel"]:
                 continue
@@ -91,7 +96,7 @@ def main():
             print(f"| {s['mode']} | {cell('agree')} | {cell('search')} | {cell('objective')} | "
                   f"{pct(s['novel'], 0.5) * 100:.1f} % / {pct(s['novel'], 0.9) * 100:.1f} % | "
                   f"{statistics.median(s['novel_spec']):.3f} | {statistics.median(s['ratio']):.2f} | "
-                  f"{statistics.median(s['norm_err']):.3f} |")
+                  f"{statistics.median(s['norm_err']):.3f} | {s['restarts'][0]} / {s['restarts'][1]} |")
         print()
     qs, units = QUANTITIES, UNITS
     print("Median / 90th-percentile absolute error (warp and weft pooled; colour channels pooled):")
