@@ -1587,29 +1587,18 @@ fn texture_restarts(
     plan: &Plan,
     log: &mut Log,
 ) -> Result<(Refined, Option<TextureRestartReport>)> {
-    use crate::texture_restarts::{variants, TEXTURE_GATE};
+    use crate::texture_restarts::TEXTURE_GATE;
     if opts.no_refine || !plan.texture_restarts || !(chosen.terms.texture > TEXTURE_GATE) {
         return Ok((chosen, None));
     }
     log.say("texture restarts", None, 0, chosen.terms.total);
     let held: Vec<usize> = opts.hold.iter().map(|h| h.0).collect();
     let refine_layout = without_gain(layout);
-    let candidates = variants(&chosen.params, &held);
-    // Side by side: a basis is one small lobe pass of each view.
-    let mut scored: Vec<(f64, String, FabricParams)> = candidates
-        .par_iter()
-        .filter_map(|(name, q)| {
-            let basis = objective.albedo_basis(q).ok()?;
-            let solved = objective.solve_with(&basis, q, chosen.gain, &held);
-            let l = objective.basis_loss(&basis, &solved, chosen.gain);
-            l.is_finite().then(|| (l, name.clone(), solved))
-        })
-        .collect();
-    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (scored, variants) = grid_points(objective, &chosen, &held);
     let mut report = TextureRestartReport {
         texture_before: chosen.terms.texture,
         loss_before: chosen.terms.total,
-        variants: candidates.len(),
+        variants,
         runs: Vec::new(),
         continued: None,
         adopted: false,
@@ -1628,21 +1617,14 @@ fn texture_restarts(
     ));
     let mut best: Option<(String, Refined)> = None;
     let mut spent = (0, 0);
-    // The short runs side by side, taken in order.
-    let runs: Vec<Result<Refined>> = starts
-        .par_iter()
-        .map(|(_, _, q)| {
-            refine(
-                objective,
-                &refine_layout,
-                q,
-                chosen.gain,
-                opts.method,
-                plan.start_iterations,
-                None,
-            )
-        })
-        .collect();
+    let runs = short_runs(
+        objective,
+        &refine_layout,
+        &starts,
+        chosen.gain,
+        opts.method,
+        plan,
+    );
     for ((loss, name, _), r) in starts.into_iter().zip(runs) {
         let r = r?;
         spent = (spent.0 + r.iterations, spent.1 + r.evaluations);
@@ -1671,6 +1653,53 @@ fn texture_restarts(
     out.iterations += spent.0;
     out.evaluations += spent.1;
     Ok((out, Some(report)))
+}
+
+/// The grid variants of `at` ([`crate::texture_restarts::variants`]), each with its albedos
+/// solved on its basis images and judged there, best first; and how many were tried.
+fn grid_points(
+    objective: &Objective,
+    at: &Refined,
+    held: &[usize],
+) -> (Vec<(f64, String, FabricParams)>, usize) {
+    let candidates = crate::texture_restarts::variants(&at.params, held);
+    // Side by side: a basis is one small lobe pass of each view.
+    let mut scored: Vec<(f64, String, FabricParams)> = candidates
+        .par_iter()
+        .filter_map(|(name, q)| {
+            let basis = objective.albedo_basis(q).ok()?;
+            let solved = objective.solve_with(&basis, q, at.gain, held);
+            let l = objective.basis_loss(&basis, &solved, at.gain);
+            l.is_finite().then(|| (l, name.clone(), solved))
+        })
+        .collect();
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    (scored, candidates.len())
+}
+
+/// A short run (`plan.start_iterations`) from each of `starts`, side by side, in their order.
+fn short_runs(
+    objective: &Objective,
+    layout: &Layout,
+    starts: &[(f64, String, FabricParams)],
+    gain: f64,
+    method: Method,
+    plan: &Plan,
+) -> Vec<Result<Refined>> {
+    starts
+        .par_iter()
+        .map(|(_, _, q)| {
+            refine(
+                objective,
+                layout,
+                q,
+                gain,
+                method,
+                plan.start_iterations,
+                None,
+            )
+        })
+        .collect()
 }
 
 /// Each yarn system's density scaled by 1 ± k · [`DENSITY_SCAN_STEP`], k = 1 … `steps`, at
