@@ -1145,8 +1145,13 @@ impl StartMeasures {
 
 /// The loss at `p` (gain 1), `f64::MAX` where it cannot be evaluated.
 fn loss_at(objective: &Objective, layout: &Layout, p: &FabricParams) -> f64 {
+    loss_with_gain(objective, layout, p, 1.0)
+}
+
+/// The loss at `p` and `gain` (`f64::MAX` where it cannot be evaluated or is not finite).
+fn loss_with_gain(objective: &Objective, layout: &Layout, p: &FabricParams, gain: f64) -> f64 {
     objective
-        .evaluate(layout, p, 1.0, false)
+        .evaluate(layout, p, gain, false)
         .map(|e| e.terms.total)
         .ok()
         .filter(|l| l.is_finite())
@@ -1568,6 +1573,9 @@ fn swap_restarts(
 /// to the end.
 pub const GEOMETRY_RUNS: usize = 1;
 
+/// The density scan's step ([`density_scan`]), relative.
+pub const DENSITY_SCAN_STEP: f64 = 0.01;
+
 /// How many steps of [`DENSITY_SCAN_STEP`] the density scan goes each way (±8 %).
 pub const DENSITY_SCAN_STEPS: i32 = 8;
 
@@ -1715,14 +1723,7 @@ fn density_scan(
     hold: &[(usize, f64)],
     steps: i32,
 ) -> Option<(f64, String, FabricParams)> {
-    let loss = |q: &FabricParams| {
-        objective
-            .evaluate(layout, q, at.gain, false)
-            .map(|e| e.terms.total)
-            .ok()
-            .filter(|l| l.is_finite())
-            .unwrap_or(f64::MAX)
-    };
+    let loss = |q: &FabricParams| loss_with_gain(objective, layout, q, at.gain);
     let fitted = [at.params.warp.density, at.params.weft.density];
     // The best (loss, factor) of one axis from `factors`, the other axis as it is there; the
     // points evaluated side by side (a loss is two small renders and a serial FFT), the best
@@ -1773,9 +1774,6 @@ fn density_scan(
     let name = format!("densities × {:.3}, {:.3}", factors[0], factors[1]);
     Some((l, name, q))
 }
-
-/// The density scan's step ([`density_scan`]), relative.
-pub const DENSITY_SCAN_STEP: f64 = 0.01;
 
 /// Stage 6b: the best short run continued for the rest of the plan's iterations, Q searched
 /// again at the refined parameters (unless given), and a polish with the gain free.
@@ -2312,15 +2310,8 @@ fn draft_candidate(
     let best = match best {
         Some((_, h, reading)) => {
             let t = Instant::now();
-            let refined = refine_tail(
-                objective,
-                layout,
-                h.start.params.pattern.name(),
-                h.head,
-                opts,
-                plan,
-                log,
-            )?;
+            let name = h.start.params.pattern.name().to_string();
+            let refined = refine_tail(objective, layout, &name, h.head, opts, plan, log)?;
             log.timings.refine_s += t.elapsed().as_secs_f64();
             Some((refined.terms.total * h.cost, refined, reading, h.name))
         }
@@ -2900,8 +2891,8 @@ fn quality(
     let ssim_crop = ssim(&pc, &rc, cs, cs, None);
     // One weave repeat, in pixels, bounds the shift.
     let pat = params.pattern.compile()?;
-    let mm_px = 25.4 / params.warp.density.min(params.weft.density);
-    let repeat_mm = mm_px * pat.warps().max(pat.wefts()) as f64;
+    let mm_per_yarn = 25.4 / params.warp.density.min(params.weft.density);
+    let repeat_mm = mm_per_yarn * pat.warps().max(pat.wefts()) as f64;
     let px_per_mm = 1.0 / crate::spectrum::centre_mm_per_px(ps).unwrap_or(1.0);
     let reach = ((repeat_mm * px_per_mm).ceil() as usize).clamp(2, 12);
     let ssim_crop_best_shift = best_shift_ssim(&pc, &rc, cs, reach);
@@ -3057,8 +3048,6 @@ mod tests {
         assert_eq!(merge(r(0.5, 3), r(0.2, 1)).terms.total, 0.2);
     }
 
-    /// A reading whose lattice is the photo's moves the fitted densities there; a density
-    /// the user held stays, and a lattice that explains the photo worse is not adopted.
     /// A 256² photo of the example twill on the default cylinder, the field of view narrowed
     /// `zoom` times, and its objective. At `zoom` 8 the view's centre shows yarns of several
     /// pixels as a phone photo does; the whole cylinder at 256² puts a yarn under a pixel,
@@ -3174,6 +3163,8 @@ mod tests {
         }
     }
 
+    /// A reading whose lattice is the photo's moves the fitted densities there; a density
+    /// the user held stays, and a lattice that explains the photo worse is not adopted.
     #[test]
     fn a_confirmed_reading_sets_the_densities_the_loss_does_not_reject() {
         let (obj, truth) = twill_objective(1.0);

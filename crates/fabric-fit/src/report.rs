@@ -297,6 +297,7 @@ pub struct Report {
     /// The draft read from the photo and whether it entered the fit (docs/fit.md §5c).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub draft: Option<DraftReport>,
+    /// The restarts where the answer missed the texture, where they ran (docs/fit.md §5).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub texture_restarts: Option<TextureRestartReport>,
     /// The yarns' colour orders, where the residual showed stripes (docs/fit.md §5d).
