@@ -1579,14 +1579,32 @@ pub const DENSITY_SCAN_STEP: f64 = 0.01;
 /// How many steps of [`DENSITY_SCAN_STEP`] the density scan goes each way (±8 %).
 pub const DENSITY_SCAN_STEPS: i32 = 8;
 
+/// Gauss–Newton iterations of the short run from each other noise level in
+/// [`texture_restarts`]. Two tell the levels apart as well as four on held-out photos 20,
+/// 21 and 39 (the true Q's loss 2.5–4× below the next level's after either) for half the
+/// time (docs/results.md, "The noise level restarted").
+pub const NOISE_LEVEL_RUN_ITERATIONS: u64 = 2;
+
+/// A point a restart starts from: its loss there, its name for the report, its parameters,
+/// and the iterations of its short run.
+struct RestartPoint {
+    loss: f64,
+    name: String,
+    params: FabricParams,
+    iterations: u64,
+}
+
 /// Stage 7a′: where the answer's texture term is above
 /// [`crate::texture_restarts::TEXTURE_GATE`] (the answer does not explain the photo's
-/// texture), restarts from two other basins: its yarns' roughness and relief moved over a
-/// grid, one yarn or both ([`crate::texture_restarts::variants`]), the albedos solved at
-/// each variant's geometry and judged on its basis images; and its densities scanned a few
-/// per cent each way ([`density_scan`]). The [`GEOMETRY_RUNS`] best grid variants and the
-/// scan's point get short runs, the best of those a tail ([`refine_tail`]), and it replaces
-/// the answer where its loss ends lower. The answer's noise level and pattern stay.
+/// texture), restarts from three kinds of other basin: its yarns' roughness and relief
+/// moved over a grid, one yarn or both ([`crate::texture_restarts::variants`]), the albedos
+/// solved at each variant's geometry and judged on its basis images; its densities scanned
+/// a few per cent each way ([`density_scan`]); and, where the texture term is above
+/// [`crate::texture_restarts::NOISE_LEVEL_GATE`] too, every other noise level, its albedos
+/// solved there ([`noise_level_points`]; unless Q is given). The [`GEOMETRY_RUNS`] best
+/// grid variants, the scan's point and every level get short runs, the best of those a tail
+/// ([`refine_tail`]), and it replaces the answer where its loss ends lower. The pattern
+/// stays.
 fn texture_restarts(
     objective: &Objective,
     layout: &Layout,
@@ -1595,7 +1613,7 @@ fn texture_restarts(
     plan: &Plan,
     log: &mut Log,
 ) -> Result<(Refined, Option<TextureRestartReport>)> {
-    use crate::texture_restarts::TEXTURE_GATE;
+    use crate::texture_restarts::{NOISE_LEVEL_GATE, TEXTURE_GATE};
     if opts.no_refine || !plan.texture_restarts || !(chosen.terms.texture > TEXTURE_GATE) {
         return Ok((chosen, None));
     }
@@ -1614,34 +1632,51 @@ fn texture_restarts(
     // The best grid variant and the density scan's point each get a short run: their
     // losses before it do not tell which basin is deeper (held-out photo 4: the grid's
     // 0.060 ended at 0.030, the scan's 0.059 at 0.056).
-    let mut starts: Vec<(f64, String, FabricParams)> =
-        scored.into_iter().take(GEOMETRY_RUNS).collect();
-    starts.extend(density_scan(
-        objective,
-        &refine_layout,
-        &chosen,
-        &opts.hold,
-        DENSITY_SCAN_STEPS,
-    ));
+    let short = |(loss, name, params): (f64, String, FabricParams)| RestartPoint {
+        loss,
+        name,
+        params,
+        iterations: plan.start_iterations,
+    };
+    let mut starts: Vec<RestartPoint> = scored.into_iter().take(GEOMETRY_RUNS).map(short).collect();
+    starts.extend(
+        density_scan(
+            objective,
+            &refine_layout,
+            &chosen,
+            &opts.hold,
+            DENSITY_SCAN_STEPS,
+        )
+        .map(short),
+    );
+    // Every level gets its run: judged at the answer's geometry, which has adapted to its
+    // own Q, the true level ranked fourth or lower on held-out photo 21.
+    if opts.noise_level.is_none() && chosen.terms.texture > NOISE_LEVEL_GATE {
+        starts.extend(
+            noise_level_points(objective, &chosen, &held, &plan.start_noise_grid)
+                .into_iter()
+                .map(|(loss, name, params)| RestartPoint {
+                    loss,
+                    name,
+                    params,
+                    iterations: NOISE_LEVEL_RUN_ITERATIONS,
+                }),
+        );
+    }
     let mut best: Option<(String, Refined)> = None;
     let mut spent = (0, 0);
-    let runs = short_runs(
-        objective,
-        &refine_layout,
-        &starts,
-        chosen.gain,
-        opts.method,
-        plan,
-    );
-    for ((loss, name, _), r) in starts.into_iter().zip(runs) {
+    let runs = short_runs(objective, &refine_layout, &starts, chosen.gain, opts.method);
+    for (start, r) in starts.into_iter().zip(runs) {
         let r = r?;
         spent = (spent.0 + r.iterations, spent.1 + r.evaluations);
-        report.runs.push((name.clone(), loss, r.terms.total));
+        report
+            .runs
+            .push((start.name.clone(), start.loss, r.terms.total));
         if best
             .as_ref()
             .is_none_or(|b| r.terms.total < b.1.terms.total)
         {
-            best = Some((name, r));
+            best = Some((start.name, r));
         }
     }
     let Some((name, head)) = best else {
@@ -1685,25 +1720,46 @@ fn grid_points(
     (scored, candidates.len())
 }
 
-/// A short run (`plan.start_iterations`) from each of `starts`, side by side, in their order.
+/// The answer at each other noise level of `grid`, its albedos solved on that level's
+/// basis images and judged there, in the grid's order. Held albedos stay.
+fn noise_level_points(
+    objective: &Objective,
+    at: &Refined,
+    held: &[usize],
+    grid: &[u32],
+) -> Vec<(f64, String, FabricParams)> {
+    grid.par_iter()
+        .filter(|&&q| q as i64 != at.params.noise_level)
+        .filter_map(|&q| {
+            let mut p = at.params.clone();
+            p.noise_level = q as i64;
+            let basis = objective.albedo_basis(&p).ok()?;
+            let solved = objective.solve_with(&basis, &p, at.gain, held);
+            let l = objective.basis_loss(&basis, &solved, at.gain);
+            l.is_finite()
+                .then(|| (l, format!("noise level {q}"), solved))
+        })
+        .collect()
+}
+
+/// A short run from each of `starts` (its own iterations), side by side, in their order.
 fn short_runs(
     objective: &Objective,
     layout: &Layout,
-    starts: &[(f64, String, FabricParams)],
+    starts: &[RestartPoint],
     gain: f64,
     method: Method,
-    plan: &Plan,
 ) -> Vec<Result<Refined>> {
     starts
         .par_iter()
-        .map(|(_, _, q)| {
+        .map(|s| {
             refine(
                 objective,
                 layout,
-                q,
+                &s.params,
                 gain,
                 method,
-                plan.start_iterations,
+                s.iterations,
                 None,
             )
         })
@@ -3053,11 +3109,15 @@ mod tests {
     /// pixels as a phone photo does; the whole cylinder at 256² puts a yarn under a pixel,
     /// and the crop's texture is noise.
     fn twill_objective(zoom: f64) -> (Objective, FabricParams) {
+        objective_of(zoom, FabricParams::example_twill())
+    }
+
+    /// As [`twill_objective`], for the fabric `truth`.
+    fn objective_of(zoom: f64, truth: FabricParams) -> (Objective, FabricParams) {
         let mut s = photo_scene(&Scene::default_cylinder(), 256);
         s.image.exposure = 0.3;
         s.camera.fov_y_deg /= zoom;
         let ps = s.prepare().unwrap();
-        let truth = FabricParams::example_twill();
         let st = RenderSettings {
             width: 256,
             height: 256,
@@ -3137,6 +3197,55 @@ mod tests {
         let (_, report) =
             texture_restarts(&obj, &layout, at.clone(), &opts, &fast, &mut log).unwrap();
         assert!(report.is_none());
+    }
+
+    #[test]
+    fn a_wrong_noise_level_is_restarted_unless_given() {
+        let truth = FabricParams {
+            noise_level: 5,
+            ..FabricParams::example_twill()
+        };
+        let (obj, truth) = objective_of(8.0, truth);
+        let layout = default_layout(true);
+        let plan = Budget::Default.plan();
+        let mut log = Log {
+            progress: None,
+            timings: Timings::default(),
+            warnings: Vec::new(),
+        };
+        let off = FabricParams {
+            noise_level: 1,
+            ..truth.clone()
+        };
+        let at = refine(&obj, &layout, &off, 1.0, Method::GaussNewton, 0, None).unwrap();
+        assert!(
+            at.terms.texture > crate::texture_restarts::NOISE_LEVEL_GATE,
+            "{:?}",
+            at.terms
+        );
+        let (r, report) =
+            texture_restarts(&obj, &layout, at.clone(), &options(), &plan, &mut log).unwrap();
+        let report = report.expect("the gate opens");
+        let levels = report
+            .runs
+            .iter()
+            .filter(|(name, _, _)| name.starts_with("noise level"))
+            .count();
+        assert_eq!(levels, plan.start_noise_grid.len() - 1, "{report:?}");
+        assert!(report.adopted, "{report:?}");
+        assert_eq!(r.params.noise_level, truth.noise_level, "{report:?}");
+        // A Q the user gave is not restarted.
+        let given = FitOptions {
+            noise_level: Some(1),
+            ..options()
+        };
+        let (_, report) =
+            texture_restarts(&obj, &layout, at.clone(), &given, &plan, &mut log).unwrap();
+        let report = report.expect("the gate opens");
+        assert!(report
+            .runs
+            .iter()
+            .all(|(n, _, _)| !n.starts_with("noise level")));
     }
 
     #[test]

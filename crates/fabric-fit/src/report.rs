@@ -67,8 +67,8 @@ pub struct TextureRestartReport {
     /// Grid variants of the yarns' geometry judged (albedos solved on each one's basis
     /// images).
     pub variants: usize,
-    /// The points given short runs (the best grid variant, the density scan's point): name,
-    /// loss before, loss after the short run.
+    /// The points given short runs (the best grid variant, the density scan's point, each
+    /// other noise level): name, loss before, loss after the short run.
     pub runs: Vec<(String, f64, f64)>,
     /// The best short run, refined to the end: its name and final loss.
     pub continued: Option<(String, f64)>,

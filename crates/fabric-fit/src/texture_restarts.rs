@@ -3,18 +3,23 @@
 //! On the held-out photos of `scripts/eval-fit.sh` the fits that ended in a wrong basin
 //! were the ones whose texture term stayed far above the truth's (3–34×; the low-frequency
 //! terms were alike), while every fit that found the fabric ended with a texture term under
-//! [`TEXTURE_GATE`]. Two mechanisms left them there, and Gauss–Newton leaves neither:
+//! [`TEXTURE_GATE`]. Three mechanisms left them there, and Gauss–Newton leaves none:
 //! - the densities a few per cent off (a satin's warp 3.6 % low; a weft 2 % high): the
 //!   texture term's minimum in density is narrow, and from outside it the gradient points
 //!   anywhere;
 //! - the yarn geometry in another basin: roughness α, relief β and the specular albedo
 //!   trade against each other (Jin et al. 2022, §7; docs/fit.md "Known limits"), so from
 //!   FabricNet's α = 0.3 the fit does not reach a yarn of α = 0.02, and a relief off by 0.5
-//!   is a basin of its own once the albedos have adapted to it.
+//!   is a basin of its own once the albedos have adapted to it;
+//! - the noise level Q off (5 of 40 held-out photos, each a `search` failure with a loss
+//!   1.7–13× the truth's): relief and specular albedo adapt to the Q the refinement starts
+//!   at, so no other level judges better at the answer's parameters, and the tail's search
+//!   over Q at fixed parameters keeps it.
 //!
-//! So above the gate the fit also scans the densities (`fit::density_scan`) and tries the
+//! So above the gate the fit also scans the densities (`fit::density_scan`), tries the
 //! answer with each yarn's (α, β), or both yarns', moved to every point of a coarse grid,
-//! the albedos solved at each point's geometry (`albedo.rs`), and continues the best
+//! the albedos solved at each point's geometry (`albedo.rs`), gives every other noise level
+//! a short run of its own (`fit::noise_level_points`), and continues the best
 //! (`fit::texture_restarts`). Below the gate nothing is tried: a fit that matches the
 //! texture is left as it is, and costs no more.
 
@@ -26,6 +31,14 @@ use fabric_model::FabricParams;
 /// (render noise: the model's crop has fewer samples than the photo), the `agree` fits'
 /// 0.8–5.4 · 10⁻⁴, the `search` failures' 2.6 · 10⁻⁴ – 0.06 (docs/results.md).
 pub const TEXTURE_GATE: f64 = 4.5e-4;
+
+/// The texture term above which every other noise level also gets a short run
+/// (`fit::noise_level_points`): ten times [`TEXTURE_GATE`]. A wrong Q is another noise
+/// realisation and amplitude, which leaves the texture far off: on the 40 held-out photos
+/// the five fits with a wrong Q that the restarts reached ended at 0.0084–0.023 (40–100× the
+/// truth's), the fits with the right Q and a density or geometry a little off at
+/// 0.0005–0.0052 (docs/results.md, "The noise level restarted").
+pub const NOISE_LEVEL_GATE: f64 = 10.0 * TEXTURE_GATE;
 
 /// Roughness α of the grid (√α about evenly over Table 2's √α range, 0.1–1). A 4 × 3 grid
 /// (α 0.02, 0.12, 0.36, 0.72; β 0.35, 1, 1.65) found the same basins on held-out photos 2,
