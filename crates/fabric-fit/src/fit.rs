@@ -1484,11 +1484,23 @@ fn refine_head(
         })
         .collect();
     let t = Instant::now();
-    let runs = noise_level_runs(objective, layout, at_start, &others, opts.method, plan)?;
-    let mut tracks = vec![(TRACK_AS_THEY_CAME, runs)];
-    if let Some(solved) = &levels.solved {
-        let at = refine(objective, layout, solved, 1.0, opts.method, 0, None)?;
-        let runs = noise_level_runs(objective, layout, at, &[], opts.method, plan)?;
+    // The two tracks' short runs side by side: each is a chain of small renders that keeps
+    // two cores only partly busy.
+    let (runs, solved_runs) = rayon::join(
+        || noise_level_runs(objective, layout, at_start, &others, opts.method, plan),
+        || {
+            levels
+                .solved
+                .as_ref()
+                .map(|solved| {
+                    let at = refine(objective, layout, solved, 1.0, opts.method, 0, None)?;
+                    noise_level_runs(objective, layout, at, &[], opts.method, plan)
+                })
+                .transpose()
+        },
+    );
+    let mut tracks = vec![(TRACK_AS_THEY_CAME, runs?)];
+    if let Some(runs) = solved_runs? {
         tracks.push((TRACK_SOLVED, runs));
     }
     log.timings.noise_search_s += t.elapsed().as_secs_f64();
@@ -1522,7 +1534,7 @@ fn swap_restarts(
         (Some(b), true) => objective.basis_loss(b, q, 1.0),
         _ => loss_at(objective, layout, q),
     };
-    let mut scored: Vec<(f64, String, FabricParams)> = crate::swaps::variants(&head.params)
+    let variants: Vec<_> = crate::swaps::variants(&head.params)
         .into_iter()
         .map(|(s, mut q)| {
             for &(i, v) in hold {
@@ -1531,6 +1543,10 @@ fn swap_restarts(
             (s, q)
         })
         .filter(|(_, q)| *q != head.params)
+        .collect();
+    // Judged side by side (a full loss is two small renders), in the variants' order.
+    let mut scored: Vec<(f64, String, FabricParams)> = variants
+        .into_par_iter()
         .map(|(s, q)| (judge(&q, s.albedos_only()), s.name(), q))
         .collect();
     if let Some(b) = &basis {
@@ -1989,25 +2005,39 @@ fn search_start_noise_level(
     levels.push(p.noise_level);
     levels.sort_unstable();
     levels.dedup();
+    let at_level = |q: i64| FabricParams {
+        noise_level: q,
+        ..p.clone()
+    };
+    // Each level's bases and solve side by side (one small lobe pass of each view), judged
+    // in the levels' order below: (its loss as it came, solved, the solved point), or none
+    // where its bases fail.
+    let judged: Vec<Option<(f64, f64, FabricParams)>> = levels
+        .par_iter()
+        .map(|&q| {
+            let at_q = at_level(q);
+            let basis = objective.albedo_basis(&at_q).ok()?;
+            let l = if q == p.noise_level {
+                loss
+            } else {
+                objective.basis_loss(&basis, &at_q, 1.0)
+            };
+            let v = objective.solve_with(&basis, &at_q, 1.0, &held);
+            let lv = objective.basis_loss(&basis, &v, 1.0);
+            Some((l, lv, v))
+        })
+        .collect();
     let mut as_they_came = (loss, p.clone());
     let mut solved: Option<(f64, FabricParams)> = None;
-    for q in levels {
-        let mut at_q = p.clone();
-        at_q.noise_level = q;
-        let Ok(basis) = objective.albedo_basis(&at_q) else {
+    for (q, judged) in levels.into_iter().zip(judged) {
+        let at_q = at_level(q);
+        let Some((l, lv, v)) = judged else {
             let l = loss_at(objective, layout, &at_q);
             if l < as_they_came.0 {
                 as_they_came = (l, at_q);
             }
             continue;
         };
-        let l = if q == p.noise_level {
-            loss
-        } else {
-            objective.basis_loss(&basis, &at_q, 1.0)
-        };
-        let v = objective.solve_with(&basis, &at_q, 1.0, &held);
-        let lv = objective.basis_loss(&basis, &v, 1.0);
         log.say("noise level", Some("start"), q as usize, l.min(lv));
         if l < as_they_came.0 {
             as_they_came = (l, at_q);
