@@ -1611,8 +1611,8 @@ struct RestartPoint {
 }
 
 /// Stage 7a′: where the answer's texture term is above
-/// [`crate::texture_restarts::TEXTURE_GATE`] (the answer does not explain the photo's
-/// texture), restarts from three kinds of other basin: its yarns' roughness and relief
+/// [`crate::texture_restarts::TEXTURE_FLOOR_FACTOR`] times its floor
+/// ([`Objective::texture_floor`]: the answer does not explain the photo's texture), restarts from three kinds of other basin: its yarns' roughness and relief
 /// moved over a grid, one yarn or both ([`crate::texture_restarts::variants`]), the albedos
 /// solved at each variant's geometry and judged on its basis images; its densities scanned
 /// a few per cent each way ([`density_scan`]); and, where the texture term is above
@@ -1629,8 +1629,12 @@ fn texture_restarts(
     plan: &Plan,
     log: &mut Log,
 ) -> Result<(Refined, Option<TextureRestartReport>)> {
-    use crate::texture_restarts::{NOISE_LEVEL_GATE, TEXTURE_GATE};
-    if opts.no_refine || !plan.texture_restarts || !(chosen.terms.texture > TEXTURE_GATE) {
+    use crate::texture_restarts::{NOISE_LEVEL_GATE, TEXTURE_FLOOR_FACTOR};
+    if opts.no_refine || !plan.texture_restarts {
+        return Ok((chosen, None));
+    }
+    let floor = objective.texture_floor(&chosen.params, chosen.gain)?;
+    if !(chosen.terms.texture > TEXTURE_FLOOR_FACTOR * floor) {
         return Ok((chosen, None));
     }
     log.say("texture restarts", None, 0, chosen.terms.total);
@@ -1639,6 +1643,7 @@ fn texture_restarts(
     let (scored, variants) = grid_points(objective, &chosen, &held);
     let mut report = TextureRestartReport {
         texture_before: chosen.terms.texture,
+        texture_floor: floor,
         loss_before: chosen.terms.total,
         variants,
         runs: Vec::new(),
@@ -3208,7 +3213,13 @@ mod tests {
         off.warp.density *= 1.05;
         off.weft.roughness = 0.03;
         let at = refine(&obj, &layout, &off, 1.0, Method::GaussNewton, 0, None).unwrap();
-        assert!(at.terms.texture > crate::texture_restarts::TEXTURE_GATE);
+        let factor = crate::texture_restarts::TEXTURE_FLOOR_FACTOR;
+        let floor = obj.texture_floor(&at.params, at.gain).unwrap();
+        assert!(
+            at.terms.texture > factor * floor,
+            "{:?} floor {floor}",
+            at.terms
+        );
         let opts = options();
         let (r, report) =
             texture_restarts(&obj, &layout, at.clone(), &opts, &plan, &mut log).unwrap();
@@ -3218,8 +3229,14 @@ mod tests {
             "{report:?}"
         );
         assert!((r.params.warp.density / truth.warp.density - 1.0).abs() < 0.01);
-        // At the truth the texture is explained (3 · 10⁻⁴ here): nothing runs; nor in `fast`.
-        assert!(at_truth.terms.texture < crate::texture_restarts::TEXTURE_GATE);
+        // At the truth the texture is explained, its term near its floor: nothing runs; nor
+        // in `fast`.
+        let floor = obj.texture_floor(&truth, at_truth.gain).unwrap();
+        assert!(
+            floor > 0.0 && at_truth.terms.texture < 2.0 * floor,
+            "{:?} floor {floor}",
+            at_truth.terms
+        );
         let (r, report) =
             texture_restarts(&obj, &layout, at_truth.clone(), &opts, &plan, &mut log).unwrap();
         assert!(report.is_none() && r.params == at_truth.params);

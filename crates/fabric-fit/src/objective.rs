@@ -578,8 +578,52 @@ impl Objective {
         Some(round_trip(v, n, gain, phase, grid.quality, encoding))
     }
 
+    /// The texture term the answer `p` would leave against a photo of itself: its crop
+    /// rendered again as the held-out photos are (twice the crop's samples, another seed,
+    /// through the photo's JPEG where it is one) taken as the photo's crop. What the
+    /// model's sampling noise alone leaves at `p`: the texture term's floor there, which
+    /// varies with the fabric (the truths' own texture terms on 40 held-out photos were
+    /// 0.7 · 10⁻⁴ – 0.05; docs/results.md, "The restarts' gate against the answer's floor").
+    pub fn texture_floor(&self, p: &FabricParams, gain: f64) -> Result<f64> {
+        let st = self.clamped(&self.crop, gain, false);
+        let (model, _) = self.view(p, &st, false)?;
+        let again = RenderSettings {
+            spp: 2 * st.spp,
+            seed: st.seed ^ 0xf1002,
+            ..st
+        };
+        let (photo, _) = self.render_view(p, &again, false)?;
+        let photographed = self.as_photographed(&photo, gain);
+        let banded = photographed.as_deref().unwrap_or(&photo);
+        let g2 = gain * gain;
+        let target: [Vec<f64>; 3] = std::array::from_fn(|c| {
+            self.bands
+                .energies(&banded.iter().map(|q| q[c]).collect::<Vec<_>>())
+                .iter()
+                .map(|e| g2 * e)
+                .collect()
+        });
+        let stats = colour_stats(&photo);
+        let colours: [f64; 9] =
+            std::array::from_fn(|k| gain.powi(self.colour_weight(k).0) * stats[k]);
+        let r = self.texture_residuals_against(&model, gain, &target, &colours);
+        Ok(r.iter().map(|x| 0.5 * x * x).sum())
+    }
+
     /// The texture residuals of a crop rendered at `gain` with its clamp.
     fn texture_residuals_of(&self, v: &[[f64; 3]], gain: f64) -> Vec<f64> {
+        self.texture_residuals_against(v, gain, &self.crop_target, &self.colour_target)
+    }
+
+    /// As [`Objective::texture_residuals_of`], against the band energies and colour
+    /// statistics of another crop.
+    fn texture_residuals_against(
+        &self,
+        v: &[[f64; 3]],
+        gain: f64,
+        crop_target: &[Vec<f64>; 3],
+        colour_target: &[f64; 9],
+    ) -> Vec<f64> {
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         let mut out = Vec::with_capacity(3 * nb);
@@ -592,13 +636,13 @@ impl Objective {
             let eps = self.crop_eps[c];
             for b in 0..nb {
                 let model = gain * gain * e[b] + eps;
-                out.push((model.ln() - (self.crop_target[c][b] + eps).ln()) * wt);
+                out.push((model.ln() - (crop_target[c][b] + eps).ln()) * wt);
             }
         }
         let stats = colour_stats(v);
         for k in 0..9 {
             let (pow, w) = self.colour_weight(k);
-            out.push((gain.powi(pow) * stats[k] - self.colour_target[k]) * w);
+            out.push((gain.powi(pow) * stats[k] - colour_target[k]) * w);
         }
         out
     }

@@ -51,7 +51,8 @@ pub struct Plan {
     /// The model's texture crop lined up with the photo's pixels at the best head, before
     /// the tails, and again in a camera registered again (`fit::align_crop_at`).
     pub align_crop: bool,
-    /// Where the answer's texture term is above `texture_restarts::TEXTURE_GATE`, its
+    /// Where the answer's texture term is above `texture_restarts::TEXTURE_FLOOR_FACTOR`
+    /// times its floor (`Objective::texture_floor`), its
     /// densities scanned and its yarns' roughness and relief restarted from a grid
     /// (`fit::texture_restarts`): all but `fast`.
     pub texture_restarts: bool,
@@ -61,8 +62,10 @@ pub struct Plan {
 /// "Restarts where the texture is missed").
 #[derive(Clone, Debug, Serialize)]
 pub struct TextureRestartReport {
-    /// The answer's texture term, which opened the gate, and its total loss.
+    /// The answer's texture term, which opened the gate, its floor there
+    /// (`Objective::texture_floor`), and its total loss.
     pub texture_before: f64,
+    pub texture_floor: f64,
     pub loss_before: f64,
     /// Grid variants of the yarns' geometry judged (albedos solved on each one's basis
     /// images).

@@ -20,17 +20,33 @@
 //! answer with each yarn's (α, β), or both yarns', moved to every point of a coarse grid,
 //! the albedos solved at each point's geometry (`albedo.rs`), gives every other noise level
 //! a short run of its own (`fit::noise_level_points`), and continues the best
-//! (`fit::texture_restarts`). Below the gate nothing is tried: a fit that matches the
-//! texture is left as it is, and costs no more.
+//! (`fit::texture_restarts`). The gate is relative: the answer's texture term against its
+//! floor, the term the answer leaves against a render of itself
+//! (`Objective::texture_floor`; [`TEXTURE_FLOOR_FACTOR`]), since what render noise alone
+//! leaves varies a hundredfold between fabrics. Below the gate nothing is tried: a fit
+//! that matches the texture is left as it is, and costs no more.
 
 use fabric_model::param_table::{index_of, Quantity, System, CONTINUOUS};
 use fabric_model::FabricParams;
 
-/// The texture term (`Terms::texture`) above which the answer is taken not to explain the
-/// photo's texture. The truth's own texture term on the 20 held-out photos was 0.4–4.7 · 10⁻⁴
-/// (render noise: the model's crop has fewer samples than the photo), the `agree` fits'
-/// 0.8–5.4 · 10⁻⁴, the `search` failures' 2.6 · 10⁻⁴ – 0.06 (docs/results.md).
+/// A texture term (`Terms::texture`) that render noise alone leaves on few fabrics: the
+/// truth's own on the first 20 held-out photos was 0.4–4.7 · 10⁻⁴, the `agree` fits'
+/// 0.8–5.4 · 10⁻⁴, the `search` failures' 2.6 · 10⁻⁴ – 0.06 (docs/results.md). It was the
+/// restarts' gate until the floor-relative one ([`TEXTURE_FLOOR_FACTOR`]); ten times it is
+/// the noise level's ([`NOISE_LEVEL_GATE`]).
 pub const TEXTURE_GATE: f64 = 4.5e-4;
+
+/// The restarts run where the answer's texture term is above this many times its floor
+/// (`Objective::texture_floor`: the term the answer leaves against a render of itself).
+/// On the 40 held-out photos the truths' own texture terms were 0.4–2.7× the floor at
+/// the fit's answer (but where something else than render noise leaves the truth's texture
+/// off: JPEG, a clamp, photos 20, 31, 32, 37); the `agree` fits' 0.6–3.2× but for two the
+/// restarts mended (7.9×, 10.8×); the `search` failures' 2.1–79×. Against the fixed
+/// [`TEXTURE_GATE`] it opens on two `search` failures whose term was small in itself
+/// (photos 18, 22: 7.3× and 5.2× their floors) and stays shut on six fits whose term was
+/// large but at their floor, among them photo 24, which the restarts had turned from
+/// `agree` to `search` (docs/results.md, "The restarts' gate against the answer's floor").
+pub const TEXTURE_FLOOR_FACTOR: f64 = 5.0;
 
 /// The texture term above which every other noise level also gets a short run
 /// (`fit::noise_level_points`): ten times [`TEXTURE_GATE`]. A wrong Q is another noise
