@@ -3198,16 +3198,21 @@ mod tests {
         }
     }
 
+    /// A stage's log with no progress shown.
+    fn quiet_log() -> Log<'static> {
+        Log {
+            progress: None,
+            timings: Timings::default(),
+            warnings: Vec::new(),
+        }
+    }
+
     #[test]
     fn the_restarts_run_where_the_texture_is_missed_and_keep_only_a_lower_loss() {
         let (obj, truth) = resolved_twill();
         let layout = default_layout(true);
         let plan = Budget::Default.plan();
-        let mut log = Log {
-            progress: None,
-            timings: Timings::default(),
-            warnings: Vec::new(),
-        };
+        let mut log = quiet_log();
         let at_truth = refine(&obj, &layout, &truth, 1.0, Method::GaussNewton, 0, None).unwrap();
         let mut off = truth.clone();
         off.warp.density *= 1.05;
@@ -3255,11 +3260,7 @@ mod tests {
         let (obj, truth) = objective_of(8.0, truth);
         let layout = default_layout(true);
         let plan = Budget::Default.plan();
-        let mut log = Log {
-            progress: None,
-            timings: Timings::default(),
-            warnings: Vec::new(),
-        };
+        let mut log = quiet_log();
         let off = FabricParams {
             noise_level: 1,
             ..truth.clone()
