@@ -1612,8 +1612,9 @@ struct RestartPoint {
 
 /// Stage 7a′: where the answer's texture term is above
 /// [`crate::texture_restarts::TEXTURE_FLOOR_FACTOR`] times its floor
-/// ([`Objective::texture_floor`]: the answer does not explain the photo's texture), restarts from three kinds of other basin: its yarns' roughness and relief
-/// moved over a grid, one yarn or both ([`crate::texture_restarts::variants`]), the albedos
+/// ([`Objective::texture_floor`]: the answer does not explain the photo's texture),
+/// restarts from three kinds of other basin: its yarns' roughness and relief moved over a
+/// grid, one yarn or both ([`crate::texture_restarts::variants`]), the albedos
 /// solved at each variant's geometry and judged on its basis images; its densities scanned
 /// a few per cent each way ([`density_scan`]); and, where the texture term is above
 /// [`crate::texture_restarts::NOISE_LEVEL_GATE`] too, every other noise level, its albedos
@@ -1650,9 +1651,9 @@ fn texture_restarts(
         continued: None,
         adopted: false,
     };
-    // The best grid variant and the density scan's point each get a short run: their
-    // losses before it do not tell which basin is deeper (held-out photo 4: the grid's
-    // 0.060 ended at 0.030, the scan's 0.059 at 0.056).
+    // The best grid variant, the density scan's point and (below) every other noise level
+    // each get a short run: their losses before it do not tell which basin is deeper
+    // (held-out photo 4: the grid's 0.060 ended at 0.030, the scan's 0.059 at 0.056).
     let short = |(loss, name, params): (f64, String, FabricParams)| RestartPoint {
         loss,
         name,
@@ -1731,14 +1732,26 @@ fn grid_points(
     let mut scored: Vec<(f64, String, FabricParams)> = candidates
         .par_iter()
         .filter_map(|(name, q)| {
-            let basis = objective.albedo_basis(q).ok()?;
-            let solved = objective.solve_with(&basis, q, at.gain, held);
-            let l = objective.basis_loss(&basis, &solved, at.gain);
-            l.is_finite().then(|| (l, name.clone(), solved))
+            let (l, solved) = with_solved_albedos(objective, q, at.gain, held)?;
+            Some((l, name.clone(), solved))
         })
         .collect();
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
     (scored, candidates.len())
+}
+
+/// `q` with its albedos solved on its own basis images (held ones kept), and its loss
+/// judged there; none where the bases fail or the loss is not finite.
+fn with_solved_albedos(
+    objective: &Objective,
+    q: &FabricParams,
+    gain: f64,
+    held: &[usize],
+) -> Option<(f64, FabricParams)> {
+    let basis = objective.albedo_basis(q).ok()?;
+    let solved = objective.solve_with(&basis, q, gain, held);
+    let l = objective.basis_loss(&basis, &solved, gain);
+    l.is_finite().then_some((l, solved))
 }
 
 /// The answer at each other noise level of `grid`, its albedos solved on that level's
@@ -1752,13 +1765,12 @@ fn noise_level_points(
     grid.par_iter()
         .filter(|&&q| q as i64 != at.params.noise_level)
         .filter_map(|&q| {
-            let mut p = at.params.clone();
-            p.noise_level = q as i64;
-            let basis = objective.albedo_basis(&p).ok()?;
-            let solved = objective.solve_with(&basis, &p, at.gain, held);
-            let l = objective.basis_loss(&basis, &solved, at.gain);
-            l.is_finite()
-                .then(|| (l, format!("noise level {q}"), solved))
+            let p = FabricParams {
+                noise_level: q as i64,
+                ..at.params.clone()
+            };
+            let (l, solved) = with_solved_albedos(objective, &p, at.gain, held)?;
+            Some((l, format!("noise level {q}"), solved))
         })
         .collect()
 }

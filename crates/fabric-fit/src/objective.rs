@@ -583,7 +583,7 @@ impl Objective {
     /// through the photo's JPEG where it is one) taken as the photo's crop. What the
     /// model's sampling noise alone leaves at `p`: the texture term's floor there, which
     /// varies with the fabric (the truths' own texture terms on 40 held-out photos were
-    /// 0.7 · 10⁻⁴ – 0.05; docs/results.md, "The restarts' gate against the answer's floor").
+    /// 3.7 · 10⁻⁵ – 0.053; docs/results.md, "The restarts' gate against the answer's floor").
     pub fn texture_floor(&self, p: &FabricParams, gain: f64) -> Result<f64> {
         let st = self.clamped(&self.crop, gain, false);
         let (model, _) = self.view(p, &st, false)?;

@@ -38,10 +38,12 @@ pub const TEXTURE_GATE: f64 = 4.5e-4;
 
 /// The restarts run where the answer's texture term is above this many times its floor
 /// (`Objective::texture_floor`: the term the answer leaves against a render of itself).
-/// On the 40 held-out photos the truths' own texture terms were 0.4–2.7× the floor at
-/// the fit's answer (but where something else than render noise leaves the truth's texture
-/// off: JPEG, a clamp, photos 20, 31, 32, 37); the `agree` fits' 0.6–3.2× but for two the
-/// restarts mended (7.9×, 10.8×); the `search` failures' 2.1–79×. Against the fixed
+/// On the 40 held-out photos the truths' own texture terms were 0.4–3.1× the floor at
+/// the fit's answer on 36 (12–100× on photos 20, 31, 32 and 37, where something other
+/// than render noise leaves the truth's texture off, not found); the `agree` fits'
+/// 0.6–3.2× but for photo 5 (5.0×) and two the restarts mended (7.9×, 10.8×); the
+/// `search` failures' 2.1–79×. The factor was read off those 40; on 20 photos it was not
+/// chosen on it was neutral against the fixed gate. Against the fixed
 /// [`TEXTURE_GATE`] it opens on two `search` failures whose term was small in itself
 /// (photos 18, 22: 7.3× and 5.2× their floors) and stays shut on six fits whose term was
 /// large but at their floor, among them photo 24, which the restarts had turned from
