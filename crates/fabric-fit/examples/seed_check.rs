@@ -25,9 +25,14 @@ fn main() {
     let truth = FabricParams::from_json_str(&read(Path::new(&args[2]))).expect("the truth");
     let scene = Scene::from_json_str(&read(&dir.join("scene.json"))).expect("a scene");
     let photo = Photo::load(Path::new(&args[0]), scene.image.encoding).expect("the photo");
-    let ps = photo_scene(&scene, photo.side).prepare().expect("the scene");
+    let ps = photo_scene(&scene, photo.side)
+        .prepare()
+        .expect("the scene");
     let seeds: Vec<u64> = if args.len() > 3 {
-        args[3..].iter().map(|s| s.parse().expect("a seed")).collect()
+        args[3..]
+            .iter()
+            .map(|s| s.parse().expect("a seed"))
+            .collect()
     } else {
         vec![0, 1, 2, 3]
     };

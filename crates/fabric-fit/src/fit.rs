@@ -29,7 +29,7 @@ use crate::error::{FitError, Result};
 use crate::gaps::GapReport;
 use crate::metrics::{best_shift_ssim, spectrum_correlation, ssim};
 use crate::novel::novel_view_error;
-use crate::objective::{crop_window, Objective};
+use crate::objective::{crop_window, Evaluation, Objective};
 use crate::optimise::{refine, refine_gain, Method, Refined};
 use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{register, register_with, Registration};
@@ -2639,23 +2639,72 @@ fn display_crop(
 
 /// The Laplace uncertainty at `r` over `layout`.
 fn uncertainty_at(objective: &Objective, layout: &Layout, r: &Refined) -> Result<Uncertainty> {
+    Ok(laplace_at(objective, layout, r)?.0)
+}
+
+/// [`uncertainty_at`], and the exact evaluation it came from.
+fn laplace_at(
+    objective: &Objective,
+    layout: &Layout,
+    r: &Refined,
+) -> Result<(Uncertainty, Evaluation)> {
     let ev = objective.evaluate_exact(layout, &r.params, r.gain)?;
-    let v = r.params.continuous();
-    let mut values: Vec<f64> = layout.free.iter().map(|&i| v[i]).collect();
-    if layout.gain {
-        values.push(r.gain);
-    }
-    Ok(laplace(
+    let u = laplace(
         layout,
-        &values,
+        &layout_values(layout, &r.params, r.gain),
         &ev.residuals,
         ev.jacobian.as_deref().unwrap_or(&[]),
-    ))
+    );
+    Ok((u, ev))
+}
+
+/// The values of `layout`'s coordinates at `p` and `gain`.
+fn layout_values(layout: &Layout, p: &FabricParams, gain: f64) -> Vec<f64> {
+    let v = p.continuous();
+    let mut values: Vec<f64> = layout.free.iter().map(|&i| v[i]).collect();
+    if layout.gain {
+        values.push(gain);
+    }
+    values
+}
+
+/// The Laplace uncertainty over `free` (a part of `layout`) from an evaluation over
+/// `layout`: its Jacobian without the other columns.
+fn laplace_of_part(
+    layout: &Layout,
+    free: &Layout,
+    ev: &Evaluation,
+    p: &FabricParams,
+    gain: f64,
+) -> Uncertainty {
+    let keep: Vec<usize> = (0..layout.dim())
+        .filter(|&k| match layout.free.get(k) {
+            Some(i) => free.free.contains(i),
+            None => free.gain,
+        })
+        .collect();
+    let jacobian: Vec<Vec<f64>> = ev
+        .jacobian
+        .as_deref()
+        .unwrap_or(&[])
+        .iter()
+        .map(|row| keep.iter().map(|&k| row[k]).collect())
+        .collect();
+    laplace(
+        free,
+        &layout_values(free, p, gain),
+        &ev.residuals,
+        &jacobian,
+    )
 }
 
 /// Stage 8: what the photo can tell. Parameters the Laplace approximation finds unconstrained
 /// or degenerate are held and the rest polished; the holds stand only if the loss rises by
-/// at most [`HOLD_LOSS_TOLERANCE`]. The uncertainty reported is the final point's.
+/// at most [`HOLD_LOSS_TOLERANCE`]. The uncertainty reported is the final point's. Where
+/// every held parameter is one the render does not depend on (optical thickness on 25 of 40
+/// held-out photos), there is nothing for the others to polish: the held point is evaluated
+/// and its uncertainty is the first one's without those columns (docs/results.md, "The
+/// hold without a polish").
 fn hold_unconstrained(
     objective: &Objective,
     layout: &Layout,
@@ -2664,7 +2713,7 @@ fn hold_unconstrained(
     plan: &Plan,
     log: &mut Log,
 ) -> Result<(Refined, Vec<Held>, Option<Uncertainty>)> {
-    let u = uncertainty_at(objective, layout, &chosen)?;
+    let (u, ev) = laplace_at(objective, layout, &chosen)?;
     let hold = to_hold(&u);
     if hold.is_empty() {
         return Ok((chosen, Vec::new(), Some(u)));
@@ -2672,13 +2721,14 @@ fn hold_unconstrained(
     let mut p = chosen.params.clone();
     let mut gain = chosen.gain;
     let (free, held) = apply_holds(layout, &hold, &mut p, &mut gain);
+    let blind = hold.iter().all(|h| u.params[h.0].std_error.is_infinite());
     let polished = refine(
         objective,
         &free,
         &p,
         gain,
         opts.method,
-        plan.polish_iterations,
+        if blind { 0 } else { plan.polish_iterations },
         None,
     )?;
     if polished.terms.total > chosen.terms.total * (1.0 + HOLD_LOSS_TOLERANCE) {
@@ -2695,7 +2745,11 @@ fn hold_unconstrained(
     }
     // The held point, even where the polish's loss is a little higher: that was the deal.
     let merged = at_point(&chosen, &polished, polished.clone());
-    let u = uncertainty_at(objective, &free, &merged)?;
+    let u = if blind {
+        laplace_of_part(layout, &free, &ev, &merged.params, merged.gain)
+    } else {
+        uncertainty_at(objective, &free, &merged)?
+    };
     Ok((merged, held, Some(u)))
 }
 
@@ -3081,6 +3135,41 @@ fn residual_over_contrast(photo: &[[f32; 3]], render: &[[f32; 3]], mask: &[bool]
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The uncertainty of a part of a layout from the whole layout's evaluation is the
+    /// Laplace approximation of that part's columns alone, the gain's included.
+    #[test]
+    fn the_uncertainty_of_a_part_is_its_columns_alone() {
+        let layout = Layout {
+            free: vec![0, 3, 5],
+            gain: true,
+        };
+        let free = Layout {
+            free: vec![0, 5],
+            gain: true,
+        };
+        let row = |i: usize| -> Vec<f64> {
+            let x = i as f64;
+            vec![(0.3 * x).sin(), 0.0, (0.7 * x).cos(), 1.0 + 0.01 * x]
+        };
+        let ev = Evaluation {
+            residuals: (0..40).map(|i| 1e-2 * (1.3 * i as f64).sin()).collect(),
+            jacobian: Some((0..40).map(row).collect()),
+            terms: crate::objective::Terms::default(),
+        };
+        let p = FabricParams::example_twill();
+        let part = laplace_of_part(&layout, &free, &ev, &p, 1.2);
+        let alone: Vec<Vec<f64>> = (0..40)
+            .map(|i| {
+                let r = row(i);
+                vec![r[0], r[2], r[3]]
+            })
+            .collect();
+        let direct = laplace(&free, &layout_values(&free, &p, 1.2), &ev.residuals, &alone);
+        assert_eq!(format!("{part:?}"), format!("{direct:?}"));
+        assert_eq!(part.params.len(), 3);
+        assert_eq!(part.params[2].value, 1.2);
+    }
 
     #[test]
     fn densities_at_a_bound_are_named_unless_held() {

@@ -185,19 +185,24 @@ pub fn to_hold(u: &Uncertainty) -> Vec<(usize, String, bool)> {
     for (i, p) in u.params.iter().enumerate() {
         let frac = p.std_error / p.span;
         if frac.is_nan() || frac > UNCONSTRAINED_FRACTION {
+            // A parameter the render does not depend on here stays where it is: at its
+            // default the render may depend on it again (optical thickness, saturated at
+            // 7 on a held-out photo, raised the loss 25 % at 2), and the others would then
+            // be moved to make up for it.
+            let blind = !p.std_error.is_finite();
             out.push((
                 i,
-                if p.std_error.is_finite() {
+                if blind {
+                    "not constrained by the photo: the render does not depend on it here; held at its fitted value".into()
+                } else {
                     format!(
                         "not constrained by the photo: standard error {:.3} is {:.0} % of its span {:.3}",
                         p.std_error,
                         frac * 100.0,
                         p.span
                     )
-                } else {
-                    "not constrained by the photo: the render does not depend on it here".into()
                 },
-                true,
+                !blind,
             ));
         }
     }
@@ -306,7 +311,8 @@ mod tests {
         let res: Vec<f64> = (0..50).map(|i| 1e-3 * (i as f64 * 1.7).sin()).collect();
         let u = laplace(&layout, &[1.0, 2.0, 3.0], &res, &jac);
         let hold = to_hold(&u);
-        assert!(hold.iter().any(|h| h.0 == 1 && h.2), "{hold:?}");
+        // The blind one stays at its fitted value.
+        assert!(hold.iter().any(|h| h.0 == 1 && !h.2), "{hold:?}");
         assert!(!u.degenerate.is_empty(), "{u:?}");
     }
 
