@@ -758,9 +758,9 @@ fn register_again(
         };
         *crop_alignment = align_crop_at(&mut objective, &lined_up, log)?.or(*crop_alignment);
     }
-    // Evaluated there, not refined: the draft's lattice and the holds' polish follow; four
-    // more steps here moved the held-out results by nothing the 20 photos can tell
-    // (docs/results.md) and cost 0.5 s.
+    // Evaluated there, not refined: the restarts, the draft's lattice and the holds' polish
+    // (where a hold moves the point) follow; four more steps here moved the held-out
+    // results by nothing the 20 photos can tell (docs/results.md) and cost 0.5 s.
     let at = refine(
         &objective,
         layout,
