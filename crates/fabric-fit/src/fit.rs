@@ -2721,7 +2721,7 @@ fn hold_unconstrained(
     let mut p = chosen.params.clone();
     let mut gain = chosen.gain;
     let (free, held) = apply_holds(layout, &hold, &mut p, &mut gain);
-    let blind = hold.iter().all(|h| u.params[h.0].std_error.is_infinite());
+    let blind = hold.iter().all(|h| u.params[h.0].unseen());
     let polished = refine(
         objective,
         &free,

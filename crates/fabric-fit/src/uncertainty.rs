@@ -25,6 +25,14 @@ pub struct ParamUncertainty {
     pub span: f64,
 }
 
+impl ParamUncertainty {
+    /// Whether the render does not depend on the parameter here (J has no information on
+    /// it): [`to_hold`] holds such a parameter at its fitted value.
+    pub fn unseen(&self) -> bool {
+        !self.std_error.is_finite()
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct Held {
     pub name: String,
@@ -189,7 +197,7 @@ pub fn to_hold(u: &Uncertainty) -> Vec<(usize, String, bool)> {
             // default the render may depend on it again (optical thickness, saturated at
             // 7 on a held-out photo, raised the loss 25 % at 2), and the others would then
             // be moved to make up for it.
-            let blind = !p.std_error.is_finite();
+            let blind = p.unseen();
             out.push((
                 i,
                 if blind {
