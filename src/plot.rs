@@ -3,6 +3,7 @@
 //! dependency).
 
 use image::{Rgb, RgbImage};
+use rayon::prelude::*;
 
 const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
 const GREY: Rgb<u8> = Rgb([200, 200, 200]);
@@ -126,6 +127,7 @@ pub fn lattice_overlay(
     let step = crop as f64 / n as f64;
     // Cell coordinates at every output pixel's centre (None off the fabric).
     let cells: Vec<Option<(i64, i64)>> = (0..n * n)
+        .into_par_iter()
         .map(|k| {
             let (i, j) = ((k % n) as f64, (k / n) as f64);
             let (px, py) = (c0 + (i + 0.5) * step, c0 + (j + 0.5) * step);
@@ -138,36 +140,41 @@ pub fn lattice_overlay(
         .collect();
     let to8 = |v: f32| (fabric_data::image_io::encode(v, enc) * 255.0).round() as u8;
     let mut img = RgbImage::new(n, n);
-    for j in 0..n {
-        for i in 0..n {
-            let (x, y) = (
-                (c0 + (i as f64 + 0.5) * step) as u32,
-                (c0 + (j as f64 + 0.5) * step) as u32,
-            );
-            let mut c = photo
-                .at(x.min(photo.side - 1), y.min(photo.side - 1))
-                .map(to8);
-            let here = cells[(j * n + i) as usize];
-            let right = (i + 1 < n)
-                .then(|| cells[(j * n + i + 1) as usize])
-                .flatten();
-            let below = (j + 1 < n)
-                .then(|| cells[((j + 1) * n + i) as usize])
-                .flatten();
-            if let Some((u, v)) = here {
-                let warp_edge = [right, below].iter().flatten().any(|&(u2, _)| u2 != u);
-                let weft_edge = [right, below].iter().flatten().any(|&(_, v2)| v2 != v);
-                let mark = match (warp_edge, weft_edge) {
-                    (true, _) => Some([255u8, 220, 0]),
-                    (false, true) => Some([0u8, 220, 255]),
-                    _ => None,
-                };
-                if let Some(m) = mark {
-                    c = [0, 1, 2].map(|k| ((c[k] as u16 * 2 + m[k] as u16 * 3) / 5) as u8);
+    // Rows in parallel: the display encoding of 768² pixels took 0.1 s on one thread.
+    let row_bytes = 3 * n as usize;
+    img.par_chunks_mut(row_bytes)
+        .enumerate()
+        .for_each(|(j, row)| {
+            let j = j as u32;
+            for i in 0..n {
+                let (x, y) = (
+                    (c0 + (i as f64 + 0.5) * step) as u32,
+                    (c0 + (j as f64 + 0.5) * step) as u32,
+                );
+                let mut c = photo
+                    .at(x.min(photo.side - 1), y.min(photo.side - 1))
+                    .map(to8);
+                let here = cells[(j * n + i) as usize];
+                let right = (i + 1 < n)
+                    .then(|| cells[(j * n + i + 1) as usize])
+                    .flatten();
+                let below = (j + 1 < n)
+                    .then(|| cells[((j + 1) * n + i) as usize])
+                    .flatten();
+                if let Some((u, v)) = here {
+                    let warp_edge = [right, below].iter().flatten().any(|&(u2, _)| u2 != u);
+                    let weft_edge = [right, below].iter().flatten().any(|&(_, v2)| v2 != v);
+                    let mark = match (warp_edge, weft_edge) {
+                        (true, _) => Some([255u8, 220, 0]),
+                        (false, true) => Some([0u8, 220, 255]),
+                        _ => None,
+                    };
+                    if let Some(m) = mark {
+                        c = [0, 1, 2].map(|k| ((c[k] as u16 * 2 + m[k] as u16 * 3) / 5) as u8);
+                    }
                 }
+                row[3 * i as usize..3 * i as usize + 3].copy_from_slice(&c);
             }
-            img.put_pixel(i, j, Rgb(c));
-        }
-    }
+        });
     img
 }

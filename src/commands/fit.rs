@@ -17,6 +17,7 @@ use fabric_model::param_table::CONTINUOUS;
 use fabric_model::params::PatternSpec;
 use fabric_model::{BuiltinPattern, FabricParams, Scene};
 use fabric_net::Predictor;
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -395,8 +396,12 @@ fn comparison(
     let ps = preview.width as f64;
     let render_small = Photo::from_linear(preview.width, preview.rgb.clone())
         .area_resample([0.0, 0.0, ps, ps], CELL);
-    for row in 0..2u32 {
-        for j in 0..CELL {
+    // Output rows in parallel: the display encoding is a powf per channel.
+    let line = 3 * 3 * CELL as usize;
+    out.par_chunks_mut(line)
+        .enumerate()
+        .for_each(|(y, pixels)| {
+            let (row, j) = (y as u32 / CELL, y as u32 % CELL);
             for i in 0..CELL {
                 let (p, r) = if row == 0 {
                     let k = (j * CELL + i) as usize;
@@ -413,11 +418,11 @@ fn comparison(
                     } else {
                         v.map(to8)
                     };
-                    out.put_pixel(k as u32 * CELL + i, row * CELL + j, image::Rgb(rgb));
+                    let at = 3 * (k * CELL as usize + i as usize);
+                    pixels[at..at + 3].copy_from_slice(&rgb);
                 }
             }
-        }
-    }
+        });
     out
 }
 

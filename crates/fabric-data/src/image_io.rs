@@ -4,6 +4,7 @@
 use crate::error::DataError;
 use fabric_model::scene::Encoding;
 use fabric_model::Image;
+use rayon::prelude::*;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -49,16 +50,16 @@ pub fn png_bytes(img: &Image, enc: Encoding, sixteen_bit: bool) -> Result<Vec<u8
         // The encoder takes 16-bit samples as native-endian bytes (it writes PNG's big-endian).
         let data: Vec<u8> = img
             .rgb
-            .iter()
-            .flat_map(|p| p.map(|v| (encode(v, enc) * 65535.0).round() as u16))
-            .flat_map(|v| v.to_ne_bytes())
+            .par_iter()
+            .flat_map_iter(|p| p.map(|v| (encode(v, enc) * 65535.0).round() as u16))
+            .flat_map_iter(|v| v.to_ne_bytes())
             .collect();
         enc_png.write_image(&data, w, h, image::ExtendedColorType::Rgb16)
     } else {
         let data: Vec<u8> = img
             .rgb
-            .iter()
-            .flat_map(|p| p.map(|v| (encode(v, enc) * 255.0).round() as u8))
+            .par_iter()
+            .flat_map_iter(|p| p.map(|v| (encode(v, enc) * 255.0).round() as u8))
             .collect();
         enc_png.write_image(&data, w, h, image::ExtendedColorType::Rgb8)
     };

@@ -89,34 +89,35 @@ impl Photo {
                 quality,
                 origin: [((w - side) / 2) % 8, ((h - side) / 2) % 8],
             });
-        let img = img.crop_imm((w - side) / 2, (h - side) / 2, side, side);
-        let img = if side > MAX_IMAGE_SIDE {
-            img.resize_exact(
+        // The centred square is read in place (a copy of a 3072² photo took 60 ms); only a
+        // photo larger than the renderer's limit is cropped and resized first.
+        let (img, x0, y0) = if side > MAX_IMAGE_SIDE {
+            let square = img.crop_imm((w - side) / 2, (h - side) / 2, side, side);
+            let small = square.resize_exact(
                 MAX_IMAGE_SIDE,
                 MAX_IMAGE_SIDE,
                 image::imageops::FilterType::Triangle,
-            )
+            );
+            (small, 0, 0)
         } else {
-            img
+            (img, (w - side) / 2, (h - side) / 2)
         };
-        let side = img.width();
+        let side = side.min(MAX_IMAGE_SIDE);
         let eight_bit = img.color().bytes_per_pixel() / img.color().channel_count() == 1;
-        let rgb: Vec<[f32; 3]> = if eight_bit {
-            // 8-bit: decode through a table, straight from the bytes, in parallel.
+        let rgb = if eight_bit {
+            // 8-bit: decode through a table, straight from the bytes.
             let lut: Vec<f32> = (0..256)
                 .map(|v| decode(v as f32 / 255.0, encoding))
                 .collect();
-            img.into_rgb8()
-                .as_raw()
-                .par_chunks_exact(3)
-                .map(|p| [lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize]])
-                .collect()
+            let raw = img.into_rgb8();
+            square_rows(raw.as_raw(), raw.width(), [x0, y0], side, |p: &[u8]| {
+                [lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize]]
+            })
         } else {
-            img.to_rgb32f()
-                .as_raw()
-                .par_chunks_exact(3)
-                .map(|p| [0, 1, 2].map(|c| decode(p[c], encoding)))
-                .collect()
+            let raw = img.into_rgb32f();
+            square_rows(raw.as_raw(), raw.width(), [x0, y0], side, |p: &[f32]| {
+                [0, 1, 2].map(|c| decode(p[c], encoding))
+            })
         };
         Ok(Self {
             side,
@@ -258,6 +259,28 @@ fn io_words(e: &std::io::Error) -> String {
     }
 }
 
+/// The `side`² square at `origin` of an interleaved RGB buffer `width` pixels wide, each
+/// pixel mapped by `linear`, rows in parallel.
+fn square_rows<T: Sync>(
+    raw: &[T],
+    width: u32,
+    origin: [u32; 2],
+    side: u32,
+    linear: impl Fn(&[T]) -> [f32; 3] + Sync,
+) -> Vec<[f32; 3]> {
+    let (stride, side) = (width as usize * 3, side as usize);
+    let [x0, y0] = origin.map(|v| v as usize);
+    let mut rgb = vec![[0.0f32; 3]; side * side];
+    rgb.par_chunks_mut(side).enumerate().for_each(|(j, row)| {
+        let start = (y0 + j) * stride + x0 * 3;
+        let src = &raw[start..start + side * 3];
+        for (px, p) in row.iter_mut().zip(src.chunks_exact(3)) {
+            *px = linear(p);
+        }
+    });
+    rgb
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -298,6 +321,26 @@ mod tests {
             // Column 50 of the square is column 100 of the file: value 100/255, linearised.
             let want = decode(100.0 / 255.0, Encoding::Srgb);
             assert!((p.at(50, 10)[1] - want).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn a_portrait_photo_gives_its_centred_square() {
+        let dir = tempfile::tempdir().unwrap();
+        let rows =
+            image::RgbImage::from_fn(300, 400, |x, y| image::Rgb([(y % 256) as u8, x as u8, 7]));
+        let wide = image::DynamicImage::ImageRgb8(rows.clone()).to_rgb16();
+        for img in [
+            image::DynamicImage::ImageRgb8(rows),
+            image::DynamicImage::ImageRgb16(wide),
+        ] {
+            let p = Photo::load(&write(dir.path(), "p.png", img), Encoding::Linear).unwrap();
+            assert_eq!(p.side, 300);
+            // Row 10 of the square is row 60 of the file; columns are not shifted.
+            let v = p.at(20, 10);
+            assert!((v[0] - 60.0 / 255.0).abs() < 1e-6, "{v:?}");
+            assert!((v[1] - 20.0 / 255.0).abs() < 1e-6, "{v:?}");
+            assert!((v[2] - 7.0 / 255.0).abs() < 1e-6, "{v:?}");
         }
     }
 
