@@ -32,12 +32,12 @@ use crate::novel::novel_view_error;
 use crate::objective::{crop_window, Evaluation, Objective};
 use crate::optimise::{refine, refine_gain, Method, Refined};
 use crate::photo::{luminance, photo_scene, Photo};
-use crate::register::{register, register_with, Registration};
+use crate::register::{moved_camera, register, register_with, Registration};
 use crate::reparam::Layout;
 pub use crate::report::{
-    Budget, CandidateReport, ColourOrderReport, CropAlignment, DraftReport, Plan, Quality,
-    ReadLattice, Report, RotationInfo, StartInfo, TextureRestartReport, Timings, TruthCheck,
-    Verdict,
+    Budget, CandidateReport, ColourOrderReport, CropAlignment, DraftReport, LatticePhaseReport,
+    Plan, Quality, ReadLattice, Report, RotationInfo, StartInfo, TextureRestartReport, Timings,
+    TruthCheck, Verdict,
 };
 use crate::spectrum::{
     estimate_rotation_within, fit_densities, measure, patch_geometry, ModelPatch,
@@ -82,6 +82,7 @@ impl Budget {
                 reregister: false,
                 align_crop: true,
                 texture_restarts: false,
+                lattice_phase: false,
             },
             Budget::Default => Plan {
                 loss: base,
@@ -98,6 +99,7 @@ impl Budget {
                 reregister: true,
                 align_crop: true,
                 texture_restarts: true,
+                lattice_phase: true,
             },
             Budget::Best => Plan {
                 loss: LossSettings {
@@ -120,6 +122,7 @@ impl Budget {
                 reregister: true,
                 align_crop: true,
                 texture_restarts: true,
+                lattice_phase: true,
             },
         }
     }
@@ -545,6 +548,29 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         (c, Some(d))
     };
 
+    let (fit_scene, objective, chosen, lattice_phase) = if opts.no_refine || !plan.lattice_phase {
+        (fit_scene, objective, chosen, None)
+    } else {
+        let (s, o, c, r) = timed(
+            &mut log,
+            |t| &mut t.lattice_phase_s,
+            |log| {
+                lattice_phase_stage(
+                    photo,
+                    fit_scene,
+                    objective,
+                    &layout,
+                    chosen,
+                    opts,
+                    &plan,
+                    &mut crop_alignment,
+                    log,
+                )
+            },
+        )?;
+        (s, o, c, Some(r))
+    };
+
     let held_given: Vec<Held> = opts
         .hold
         .iter()
@@ -648,6 +674,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             candidates,
             draft,
             texture_restarts: restarts,
+            lattice_phase,
             colour_orders,
             gaps,
             pattern: params.pattern.name().to_string(),
@@ -782,6 +809,106 @@ fn register_again(
         chosen: refined,
         registration: Some(again),
     })
+}
+
+/// The answer's loss may rise by at most this fraction at the densities and camera of the
+/// lattice's phase: the loss hardly sees a density's last tenths of a percent, so a rise
+/// beyond its noise means the phase's crops lined up on something else.
+pub const LATTICE_PHASE_LOSS_TOLERANCE: f64 = 0.02;
+
+/// Gauss–Newton iterations of the other parameters at the lattice phase's densities.
+const LATTICE_PHASE_POLISH_ITERATIONS: u64 = 4;
+
+/// Stage 7c: the densities and the camera's distance from the yarn lattice's phase across
+/// the photo (`lattice_phase.rs`, docs/fit.md §5f). Neither term of the loss sees where a
+/// yarn lies, so a density was pinned to a few tenths of a percent, and a camera off by a
+/// tenth of a millimetre took every density with it; in a view other than the capture's
+/// that moved the yarns far from the centre (docs/results.md, "where the novel-view error
+/// comes from"). Where the crops line up and the loss does not rise by more than
+/// [`LATTICE_PHASE_LOSS_TOLERANCE`], the fit goes on in the moved camera with those
+/// densities; a density given by `--hold` keeps the stage out.
+#[allow(clippy::too_many_arguments)]
+fn lattice_phase_stage(
+    photo: &Photo,
+    fit_scene: Scene,
+    objective: Objective,
+    layout: &Layout,
+    chosen: Refined,
+    opts: &FitOptions,
+    plan: &Plan,
+    crop_alignment: &mut Option<CropAlignment>,
+    log: &mut Log,
+) -> Result<(Scene, Objective, Refined, LatticePhaseReport)> {
+    log.say("lattice phase", None, 0, f64::NAN);
+    let p = &chosen.params;
+    let mut report = LatticePhaseReport {
+        found: None,
+        densities_before: [p.warp.density, p.weft.density],
+        loss_before: chosen.terms.total,
+        loss_after: f64::NAN,
+        adopted: false,
+    };
+    let holds_density = opts
+        .hold
+        .iter()
+        .any(|h| matches!(CONTINUOUS[h.0].quantity, Quantity::Density));
+    if holds_density {
+        return Ok((fit_scene, objective, chosen, report));
+    }
+    let mut bare = fit_scene.clone();
+    let clamp = bare.image.clamp.take();
+    report.found = crate::lattice_phase::phase_fit(photo, &bare, clamp, p, chosen.gain, opts.seed)?;
+    let Some(found) = report.found.clone() else {
+        return Ok((fit_scene, objective, chosen, report));
+    };
+    let scene = moved_camera(&fit_scene, found.distance_change_mm, 0.0, 0.0);
+    let ps = scene.prepare()?;
+    let start = with_free_densities(p, found.densities, &opts.hold);
+    let mut moved = Objective::new(photo, &ps, plan.loss, &start, opts.seed)?;
+    let mut alignment = *crop_alignment;
+    if plan.align_crop {
+        let lined_up = Refined {
+            params: start.clone(),
+            ..chosen.clone()
+        };
+        alignment = align_crop_at(&mut moved, &lined_up, log)?.or(alignment);
+    }
+    // The other parameters had made up for the old densities: a short polish with the
+    // densities held lets them go back. The gain is held too: albedos and gain trade
+    // freely, and with it free the gain drifted to 0.89 on a held-out render of gain 1,
+    // every albedo 11 % too bright (docs/results.md).
+    let without_densities = Layout {
+        free: layout
+            .free
+            .iter()
+            .copied()
+            .filter(|&i| !matches!(CONTINUOUS[i].quantity, Quantity::Density))
+            .collect(),
+        gain: false,
+    };
+    let at = refine(
+        &moved,
+        &without_densities,
+        &start,
+        chosen.gain,
+        opts.method,
+        LATTICE_PHASE_POLISH_ITERATIONS,
+        None,
+    )?;
+    report.loss_after = at.terms.total;
+    if !(at.terms.total <= chosen.terms.total * (1.0 + LATTICE_PHASE_LOSS_TOLERANCE)) {
+        return Ok((fit_scene, objective, chosen, report));
+    }
+    report.adopted = true;
+    *crop_alignment = alignment;
+    let refined = Refined {
+        iterations: chosen.iterations,
+        evaluations: chosen.evaluations + at.evaluations,
+        warnings: [chosen.warnings.clone(), at.warnings].concat(),
+        ..at
+    };
+    drop(objective);
+    Ok((scene, moved, refined, report))
 }
 
 /// The model's texture crop lined up with the photo's pixels at `at` ([`crate::crop_align`]):

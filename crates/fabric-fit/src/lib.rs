@@ -26,6 +26,7 @@ pub mod fit;
 pub mod flat;
 pub mod gaps;
 pub mod jpeg;
+pub mod lattice_phase;
 pub mod metrics;
 pub mod novel;
 pub mod objective;

@@ -56,6 +56,24 @@ pub struct Plan {
     /// densities scanned and its yarns' roughness and relief restarted from a grid
     /// (`fit::texture_restarts`): all but `fast`.
     pub texture_restarts: bool,
+    /// Stage 7c, the densities and the camera's distance from the yarn lattice's phase
+    /// across the photo (`fit::lattice_phase_stage`, `lattice_phase.rs`): all but `fast`.
+    pub lattice_phase: bool,
+}
+
+/// The densities and the camera's distance read from the yarn lattice's phase across the
+/// photo (docs/fit.md §5f): what was found, and whether the answer took it.
+#[derive(Clone, Debug, Serialize)]
+pub struct LatticePhaseReport {
+    /// What the crops gave; `None` where not even the nearest ones lined up.
+    pub found: Option<crate::lattice_phase::PhaseFit>,
+    /// The densities before (yarns per inch).
+    pub densities_before: [f64; 2],
+    /// The loss before and at the phase's densities and camera (the gain refined).
+    pub loss_before: f64,
+    pub loss_after: f64,
+    /// Whether the answer took them.
+    pub adopted: bool,
 }
 
 /// The restarts where the answer's texture term was above the gate (docs/fit.md §5,
@@ -177,6 +195,8 @@ pub struct Timings {
     pub gaps_s: f64,
     /// The restarts where the texture was missed, where they ran (§5).
     pub texture_restarts_s: f64,
+    /// The densities and camera from the lattice's phase (§5f).
+    pub lattice_phase_s: f64,
     pub truth_s: f64,
     pub quality_s: f64,
     pub total_s: f64,
@@ -303,6 +323,9 @@ pub struct Report {
     /// The restarts where the answer missed the texture, where they ran (docs/fit.md §5).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub texture_restarts: Option<TextureRestartReport>,
+    /// Stage 7c, where it ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lattice_phase: Option<LatticePhaseReport>,
     /// The yarns' colour orders, where the residual showed stripes (docs/fit.md §5d).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub colour_orders: Option<ColourOrderReport>,
