@@ -32,11 +32,11 @@ use serde::Serialize;
 /// Distances of the crops from the photo's centre, as fractions of its side, one round each.
 pub const REACHES: [f64; 4] = [0.0625, 0.167, 0.29, 0.4];
 
-/// Side of each crop, as a fraction of the photo's side (128 pixels at 3072²).
-const CROP_FRACTION: f64 = 1.0 / 24.0;
+/// Side of each crop, as a fraction of the photo's side (96 pixels at 3072²).
+const CROP_FRACTION: f64 = 1.0 / 32.0;
 
 /// Samples per pixel of each crop's renders.
-const CROP_SPP: u32 = 4;
+const CROP_SPP: u32 = 2;
 
 /// The camera's distance is solved only where the crops reach this far from the centre
 /// across the cylinder (a fraction of the side): nearer, its foreshortening is a density.
