@@ -59,13 +59,7 @@ fn main() {
                     per_sample: false,
                 }),
             };
-            let target: Vec<[f64; 3]> = (0..n * n)
-                .map(|k| {
-                    photo
-                        .at(x0 as u32 + k % n, y0 as u32 + k / n)
-                        .map(|v| v as f64)
-                })
-                .collect();
+            let target = fabric_fit::lattice_phase::photo_crop(&photo, [x0 as u32, y0 as u32], n);
             let hit = ps.hit(ps.ray(c + dx, c + dy));
             let st_mm = hit
                 .map(|h| (h.s_mm, h.t_mm))

@@ -187,13 +187,7 @@ fn observe(
                 per_sample: false,
             }),
         };
-        let target: Vec<[f64; 3]> = (0..n * n)
-            .map(|k| {
-                photo
-                    .at(x0 as u32 + k % n, y0 as u32 + k / n)
-                    .map(|v| v as f64)
-            })
-            .collect();
+        let target = photo_crop(photo, [x0 as u32, y0 as u32], n);
         let Some(o) = crop_offset(p, ps, &st, &target)? else {
             continue;
         };
@@ -208,6 +202,17 @@ fn observe(
         }
     }
     Ok(out)
+}
+
+/// The photo's `n`² pixels from `origin`, linear RGB in f64, row-major.
+pub fn photo_crop(photo: &Photo, origin: [u32; 2], n: u32) -> Vec<[f64; 3]> {
+    (0..n * n)
+        .map(|k| {
+            photo
+                .at(origin[0] + k % n, origin[1] + k / n)
+                .map(|v| v as f64)
+        })
+        .collect()
 }
 
 /// The model's lattice coordinates (u, v) seen at a pixel.
