@@ -16,7 +16,8 @@
 //!    camera registered again with the answer as the silhouette's fabric (and the crop lined
 //!    up there again); [`draft_candidate`]:
 //!    the draft read from the photo, where it is another weave and fits better for its size,
-//!    else its lattice's densities ([`adopt_read_lattice`]);
+//!    else its lattice's densities ([`adopt_read_lattice`]); [`lattice_phase_stage`]: the
+//!    densities and the camera's distance from the yarn lattice's phase across the photo;
 //! 8. [`hold_unconstrained`]: hold what the photo cannot tell, if that costs no fit;
 //! 10. [`quality`]: how the answer compares with the photo; where its residual shows
 //!     stripes, 9a. [`colour_orders_stage`]: the yarns' colour orders (`colour_order.rs`),
