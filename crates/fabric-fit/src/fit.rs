@@ -770,8 +770,6 @@ fn register_again(
         Some(d) => with_rotation(&registered, d),
         None => registered,
     };
-    let ps = fit_scene.prepare()?;
-    let mut objective = Objective::new(photo, &ps, plan.loss, &chosen.params, opts.seed)?;
     let ratio = first.distance_mm / again.distance_mm;
     let p = &chosen.params;
     let start = with_free_densities(
@@ -779,13 +777,18 @@ fn register_again(
         [p.warp.density * ratio, p.weft.density * ratio],
         &opts.hold,
     );
-    if plan.align_crop {
-        let lined_up = Refined {
-            params: start.clone(),
-            ..chosen.clone()
-        };
-        *crop_alignment = align_crop_at(&mut objective, &lined_up, log)?.or(*crop_alignment);
-    }
+    let (objective, alignment) = objective_in(
+        photo,
+        &fit_scene,
+        p,
+        &start,
+        &chosen,
+        plan,
+        opts.seed,
+        *crop_alignment,
+        log,
+    )?;
+    *crop_alignment = alignment;
     // Evaluated there, not refined: the restarts, the draft's lattice and the holds' polish
     // (where a hold moves the point) follow; four more steps here moved the held-out
     // results by nothing the 20 photos can tell (docs/results.md) and cost 0.5 s.
@@ -798,12 +801,7 @@ fn register_again(
         0,
         None,
     )?;
-    let refined = Refined {
-        iterations: chosen.iterations,
-        evaluations: chosen.evaluations + at.evaluations,
-        warnings: [chosen.warnings.clone(), at.warnings].concat(),
-        ..at
-    };
+    let refined = continued(&chosen, at);
     Ok(FitState {
         scene: fit_scene,
         objective,
@@ -863,17 +861,21 @@ fn lattice_phase_stage(
         return Ok((fit_scene, objective, chosen, report));
     };
     let scene = moved_camera(&fit_scene, found.distance_change_mm, 0.0, 0.0);
-    let ps = scene.prepare()?;
     let start = with_free_densities(p, found.densities, &opts.hold);
-    let mut moved = Objective::new(photo, &ps, plan.loss, &start, opts.seed)?;
-    let mut alignment = *crop_alignment;
-    if plan.align_crop {
-        let lined_up = Refined {
-            params: start.clone(),
-            ..chosen.clone()
-        };
-        alignment = align_crop_at(&mut moved, &lined_up, log)?.or(alignment);
-    }
+    // Unlike the registration's, this stage may not be taken, so the old objective stays
+    // until it is decided: two objectives at once, 284 MB peak on held-out photo 2 against
+    // 269 MB before (docs/results.md).
+    let (moved, alignment) = objective_in(
+        photo,
+        &scene,
+        &start,
+        &start,
+        &chosen,
+        plan,
+        opts.seed,
+        *crop_alignment,
+        log,
+    )?;
     // The other parameters had made up for the old densities: a short polish with the
     // densities held lets them go back. The gain is held too: albedos and gain trade
     // freely, and with it free the gain drifted to 0.89 on a held-out render of gain 1,
@@ -902,14 +904,47 @@ fn lattice_phase_stage(
     }
     report.adopted = true;
     *crop_alignment = alignment;
-    let refined = Refined {
+    drop(objective);
+    Ok((scene, moved, continued(&chosen, at), report))
+}
+
+/// The objective in `scene` (`probe` its coverage render's fabric), its crop lined up at
+/// `start` where the plan lines crops up: what a stage that moves the camera goes on with,
+/// and the crop alignment to report then (`alignment` where the crop did not move).
+#[allow(clippy::too_many_arguments)]
+fn objective_in(
+    photo: &Photo,
+    scene: &Scene,
+    probe: &FabricParams,
+    start: &FabricParams,
+    chosen: &Refined,
+    plan: &Plan,
+    seed: u64,
+    alignment: Option<CropAlignment>,
+    log: &mut Log,
+) -> Result<(Objective, Option<CropAlignment>)> {
+    let ps = scene.prepare()?;
+    let mut objective = Objective::new(photo, &ps, plan.loss, probe, seed)?;
+    let mut alignment = alignment;
+    if plan.align_crop {
+        let lined_up = Refined {
+            params: start.clone(),
+            ..chosen.clone()
+        };
+        alignment = align_crop_at(&mut objective, &lined_up, log)?.or(alignment);
+    }
+    Ok((objective, alignment))
+}
+
+/// `at`, a run that went on from `chosen`, with `chosen`'s iterations, both runs'
+/// evaluations and both runs' warnings.
+fn continued(chosen: &Refined, at: Refined) -> Refined {
+    Refined {
         iterations: chosen.iterations,
         evaluations: chosen.evaluations + at.evaluations,
         warnings: [chosen.warnings.clone(), at.warnings].concat(),
         ..at
-    };
-    drop(objective);
-    Ok((scene, moved, refined, report))
+    }
 }
 
 /// The model's texture crop lined up with the photo's pixels at `at` ([`crate::crop_align`]):

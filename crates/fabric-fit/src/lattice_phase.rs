@@ -249,19 +249,17 @@ fn solve(
     // Residuals (yarns) and their Jacobian rows at `x`.
     let linearise = |x: &Solution| -> Result<Option<(Vec<f64>, Vec<Vec<f64>>)>> {
         let h = 0.01;
-        let (Some(st0), st1) = (
-            coords(x.dz_mm)?,
-            if with_distance {
-                coords(x.dz_mm + h)?
-            } else {
-                None
-            },
-        ) else {
+        let Some(st0) = coords(x.dz_mm)? else {
             return Ok(None);
         };
-        if with_distance && st1.is_none() {
-            return Ok(None);
-        }
+        let st1 = if with_distance {
+            match coords(x.dz_mm + h)? {
+                Some(v) => Some(v),
+                None => return Ok(None),
+            }
+        } else {
+            None
+        };
         let (mut res, mut rows) = (Vec::new(), Vec::new());
         for (k, o) in obs.iter().enumerate() {
             for a in 0..2 {
@@ -283,16 +281,7 @@ fn solve(
         let Some((res, rows)) = linearise(&x)? else {
             return Ok(None);
         };
-        let mut jtj = vec![vec![0.0; unknowns]; unknowns];
-        let mut jtr = vec![0.0; unknowns];
-        for (r, row) in res.iter().zip(&rows) {
-            for i in 0..unknowns {
-                jtr[i] += row[i] * r;
-                for j in 0..unknowns {
-                    jtj[i][j] += row[i] * row[j];
-                }
-            }
-        }
+        let (jtj, jtr) = normal_equations(&res, &rows);
         let Some(step) = solve_linear(jtj, jtr) else {
             return Ok(None);
         };
@@ -317,14 +306,7 @@ fn solve(
     // The camera's standard error: the residuals' variance times its diagonal entry of
     // (JᵀJ)⁻¹.
     let distance_se_mm = if with_distance && res.len() > unknowns {
-        let mut jtj = vec![vec![0.0; unknowns]; unknowns];
-        for row in &rows {
-            for i in 0..unknowns {
-                for j in 0..unknowns {
-                    jtj[i][j] += row[i] * row[j];
-                }
-            }
-        }
+        let (jtj, _) = normal_equations(&res, &rows);
         let mut e = vec![0.0; unknowns];
         e[4] = 1.0;
         let variance = res.iter().map(|r| r * r).sum::<f64>() / (res.len() - unknowns) as f64;
@@ -340,6 +322,22 @@ fn solve(
             distance_se_mm,
         },
     )))
+}
+
+/// JᵀJ and Jᵀr of residuals `res` with Jacobian rows `rows`.
+fn normal_equations(res: &[f64], rows: &[Vec<f64>]) -> (Vec<Vec<f64>>, Vec<f64>) {
+    let n = rows.first().map_or(0, Vec::len);
+    let mut jtj = vec![vec![0.0; n]; n];
+    let mut jtr = vec![0.0; n];
+    for (r, row) in res.iter().zip(rows) {
+        for i in 0..n {
+            jtr[i] += row[i] * r;
+            for j in 0..n {
+                jtj[i][j] += row[i] * row[j];
+            }
+        }
+    }
+    (jtj, jtr)
 }
 
 /// How well a solution explains the observations (yarns), and the camera's standard error.
