@@ -86,6 +86,20 @@ fn main() {
 pub fn phase_fit_report(photo: &Photo, scene: &Scene, answer: &FabricParams, truth: &FabricParams) {
     let mut s = scene.clone();
     let clamp = s.image.clamp.take();
+    let passes: usize = std::env::var("PASSES").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    let mut answer = answer.clone();
+    let mut total = [0.0f64; 2];
+    for _ in 1..passes {
+        let f = fabric_fit::lattice_phase::phase_fit(photo, &s, clamp, &answer, 1.0, 0).unwrap();
+        let Some(f) = f else { break };
+        answer.warp.density = f.densities[0];
+        answer.weft.density = f.densities[1];
+        s = fabric_fit::register::moved_camera(&s, f.distance_change_mm, f.sideways_change_mm, 0.0);
+        total[0] += f.distance_change_mm;
+        total[1] += f.sideways_change_mm;
+        println!("pass: camera {:+.3} {:+.3} so far {:+.3} {:+.3}, warp {:+.3} % weft {:+.3} %", f.distance_change_mm, f.sideways_change_mm, total[0], total[1], (f.densities[0] / truth.warp.density - 1.0) * 100.0, (f.densities[1] / truth.weft.density - 1.0) * 100.0);
+    }
+    let answer = &answer;
     let t = std::time::Instant::now();
     let fit = fabric_fit::lattice_phase::phase_fit(photo, &s, clamp, answer, 1.0, 0).unwrap();
     let rel = |a: f64, b: f64| (a / b - 1.0) * 100.0;
@@ -96,12 +110,13 @@ pub fn phase_fit_report(photo: &Photo, scene: &Scene, answer: &FabricParams, tru
     );
     match fit {
         Some(f) => println!(
-            "phase fit ({:.2} s): warp {:+.3} % weft {:+.3} %, camera {:+.3} mm (se {:.3}), {} rounds, {} crops, rms {:.3} yarns",
+            "phase fit ({:.2} s): warp {:+.3} % weft {:+.3} %, camera {:+.3} mm (se {:.3}) sideways {:+.3} mm, {} rounds, {} crops, rms {:.3} yarns",
             t.elapsed().as_secs_f64(),
             rel(f.densities[0], truth.warp.density),
             rel(f.densities[1], truth.weft.density),
             f.distance_change_mm,
             f.distance_se_mm,
+            f.sideways_change_mm,
             f.rounds,
             f.crops,
             f.rms_yarns

@@ -38,8 +38,14 @@ fn main() {
     }
     for (name, s) in cameras {
         let ps = s.prepare().expect("the scene");
-        let mut objective =
-            Objective::new(&photo, &ps, LossSettings::default(), &truth, 0).unwrap();
+        // CROP_SPP and SEED (environment) vary the crop's samples and the render seed.
+        let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse().ok());
+        let mut settings = LossSettings::default();
+        if let Some(spp) = env("CROP_SPP") {
+            settings.crop_spp = spp;
+        }
+        let seed: u64 = std::env::var("SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
+        let mut objective = Objective::new(&photo, &ps, settings, &truth, seed).unwrap();
         for aligned in [false, true] {
             let label = if aligned {
                 "crop lined up"

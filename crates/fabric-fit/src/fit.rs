@@ -811,9 +811,12 @@ fn register_again(
 }
 
 /// The answer's loss may rise by at most this fraction at the densities and camera of the
-/// lattice's phase: the loss hardly sees a density's last tenths of a percent, so a rise
-/// beyond its noise means the phase's crops lined up on something else.
-pub const LATTICE_PHASE_LOSS_TOLERANCE: f64 = 0.02;
+/// lattice's phase: a larger rise means the crops lined up on something else. The loss
+/// hardly sees a density's last tenths of a percent and its texture term moves with a
+/// fifth of a pixel of camera (docs/results.md): at 2 % it turned away the phase's
+/// densities on 7 of 60 held-out photos, each within 0.04 % of the truth (the loss rose by
+/// 2–20 %; the answer's were 0.1–1.7 % off).
+pub const LATTICE_PHASE_LOSS_TOLERANCE: f64 = 0.25;
 
 /// Gauss–Newton iterations of the other parameters at the lattice phase's densities.
 const LATTICE_PHASE_POLISH_ITERATIONS: u64 = 4;
@@ -860,7 +863,12 @@ fn lattice_phase_stage(
     let Some(found) = report.found.clone() else {
         return Ok((fit_scene, objective, chosen, report));
     };
-    let scene = moved_camera(&fit_scene, found.distance_change_mm, 0.0, 0.0);
+    let scene = moved_camera(
+        &fit_scene,
+        found.distance_change_mm,
+        found.sideways_change_mm,
+        0.0,
+    );
     let start = with_free_densities(p, found.densities, &opts.hold);
     // Unlike the registration's, this stage may not be taken, so the old objective stays
     // until it is decided: two objectives at once, 284 MB peak on held-out photo 2 against

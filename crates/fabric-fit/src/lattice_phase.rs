@@ -42,6 +42,12 @@ const CROP_SPP: u32 = 2;
 /// across the cylinder (a fraction of the side): nearer, its foreshortening is a density.
 const DISTANCE_REACH: f64 = 0.25;
 
+/// The camera's moves stand only where the crops give its distance this well (mm): the
+/// silhouette gives it to 0.1–0.6 mm, and on the held-out renders the phase's densities
+/// came out worse than the registration's wherever the error was above this (photos 6 and
+/// 29: 0.57 and 1.1 mm, the limbs' crops lost; docs/results.md).
+pub const MAX_DISTANCE_SE_MM: f64 = 0.2;
+
 /// A crop's lattice coordinates may disagree with the solution by at most this (yarns)
 /// for a round to stand: more is a crop lined up a yarn or a repeat away.
 const MAX_RESIDUAL_YARNS: f64 = 0.15;
@@ -52,11 +58,15 @@ pub struct PhaseFit {
     /// Warp and weft densities, yarns per inch.
     pub densities: [f64; 2],
     /// The camera moved back along its view by this much (mm), and that move's standard
-    /// error from the crops' scatter (NaN where no round solved it). On the held-out renders
-    /// the move's error was up to 4 of these: the crops' offsets share errors the scatter
-    /// does not show (docs/results.md).
+    /// error from the crops' scatter (NaN where no round tried). Where the error is above
+    /// [`MAX_DISTANCE_SE_MM`] the camera stays (`distance_solved` false).
     pub distance_change_mm: f64,
     pub distance_se_mm: f64,
+    pub distance_solved: bool,
+    /// The camera moved right (mm, along the image's x) where the distance was solved: a
+    /// sideways error the silhouette leaves looks, across a cylinder, much like a distance
+    /// (docs/results.md).
+    pub sideways_change_mm: f64,
     /// Crops lined up in the last round that stood, and their RMS disagreement (yarns).
     pub crops: usize,
     pub rms_yarns: f64,
@@ -85,6 +95,7 @@ pub fn phase_fit(
     let mut state = Solution {
         densities: [p.warp.density, p.weft.density],
         dz_mm: 0.0,
+        dx_mm: 0.0,
         phase: [0.0; 2],
     };
     let mut best: Option<PhaseFit> = None;
@@ -92,7 +103,7 @@ pub fn phase_fit(
     // the model that found it.
     let mut obs: Vec<Observation> = Vec::new();
     for (round, reach) in REACHES.iter().enumerate() {
-        let moved = moved_camera(scene, state.dz_mm, 0.0, 0.0);
+        let moved = moved_camera(scene, state.dz_mm, state.dx_mm, 0.0);
         let ps = moved.prepare()?;
         let mut q = p.clone();
         q.warp.density = state.densities[0];
@@ -102,8 +113,17 @@ pub fn phase_fit(
         // The centre is seen once.
         let centre = obs.first().map(|o| o.pixel);
         obs.extend(seen.into_iter().filter(|o| Some(o.pixel) != centre));
-        let with_distance = cylinder && *reach >= DISTANCE_REACH;
-        let solved = solve_robust(scene, &mut obs, kept, &state, with_distance)?;
+        let mut with_distance = cylinder && *reach >= DISTANCE_REACH;
+        let mut solved = solve_robust(scene, &mut obs, kept, &state, with_distance)?;
+        let mut attempted_se = f64::NAN;
+        if let Some((_, fit)) = solved.as_ref().filter(|_| with_distance) {
+            attempted_se = fit.distance_se_mm;
+            if !(attempted_se <= MAX_DISTANCE_SE_MM) {
+                // The limbs' crops did not pin the camera: the registration's stands.
+                with_distance = false;
+                solved = solve_robust(scene, &mut obs, kept, &state, false)?;
+            }
+        }
         let Some((next, fit)) = solved else {
             break;
         };
@@ -115,11 +135,14 @@ pub fn phase_fit(
         best = Some(PhaseFit {
             densities: state.densities,
             distance_change_mm: state.dz_mm,
-            distance_se_mm: if with_distance {
-                fit.distance_se_mm
-            } else {
+            sideways_change_mm: state.dx_mm,
+            distance_se_mm: if attempted_se.is_nan() {
                 best.as_ref().map_or(f64::NAN, |b| b.distance_se_mm)
+            } else {
+                attempted_se
             },
+            distance_solved: with_distance
+                || best.as_ref().is_some_and(|b| b.distance_solved),
             crops: obs.len(),
             rms_yarns: fit.rms,
             rounds: round + 1,
@@ -128,11 +151,13 @@ pub fn phase_fit(
     Ok(best)
 }
 
-/// The unknowns: densities, the camera's move, and the lattice's phase at the origin.
+/// The unknowns: densities, the camera's move back and right, and the lattice's phase at
+/// the origin.
 #[derive(Clone, Copy, Debug)]
 struct Solution {
     densities: [f64; 2],
     dz_mm: f64,
+    dx_mm: f64,
     phase: [f64; 2],
 }
 
@@ -224,6 +249,13 @@ fn lattice_at(ps: &PreparedScene, warp: f64, weft: f64, px: [f64; 2]) -> Option<
 /// Gauss–Newton on the observations: the lattice coordinates `state` predicts at each crop
 /// centre against those observed. Returns the solution, the RMS and the largest residual
 /// (yarns); `None` where the crops do not determine it.
+///
+/// With `with_distance`, the camera's move back and its move sideways are unknowns too. A
+/// sideways move is, about the cylinder's axis, a turn of the lattice (its phase) and a pan
+/// of the view; the pan shifts the lattice coordinates by an amount that grows toward both
+/// limbs alike, where the distance's foreshortening grows with opposite signs. Left out, the
+/// silhouette's sideways error of 0.05–0.1 mm went into the distance: 0.2–0.4 mm, and as
+/// much in the densities (held-out photos 20, 21, 34; docs/results.md).
 fn solve(
     scene: &Scene,
     obs: &[Observation],
@@ -231,8 +263,8 @@ fn solve(
     with_distance: bool,
 ) -> Result<Option<(Solution, Fit)>> {
     // Sample coordinates (mm) of each crop centre, in the scene with the camera moved.
-    let coords = |dz: f64| -> Result<Option<Vec<[f64; 2]>>> {
-        let ps = moved_camera(scene, dz, 0.0, 0.0).prepare()?;
+    let coords = |dz: f64, dx: f64| -> Result<Option<Vec<[f64; 2]>>> {
+        let ps = moved_camera(scene, dz, dx, 0.0).prepare()?;
         Ok(obs
             .iter()
             .map(|o| {
@@ -241,35 +273,37 @@ fn solve(
             })
             .collect())
     };
-    // Unknowns: ln of each density's scale, the two phases, the camera's move (mm).
-    let unknowns = if with_distance { 5 } else { 4 };
-    if obs.len() < 3 {
+    // Unknowns: ln of each density's scale, the two phases, the camera's moves (mm).
+    let unknowns = if with_distance { 6 } else { 4 };
+    if obs.len() * 2 < unknowns + 2 {
         return Ok(None);
     }
     // Residuals (yarns) and their Jacobian rows at `x`.
     let linearise = |x: &Solution| -> Result<Option<(Vec<f64>, Vec<Vec<f64>>)>> {
         let h = 0.01;
-        let Some(st0) = coords(x.dz_mm)? else {
+        let Some(st0) = coords(x.dz_mm, x.dx_mm)? else {
             return Ok(None);
         };
-        let st1 = if with_distance {
-            match coords(x.dz_mm + h)? {
-                Some(v) => Some(v),
-                None => return Ok(None),
+        let mut moves = Vec::new();
+        if with_distance {
+            for (dz, dx) in [(x.dz_mm + h, x.dx_mm), (x.dz_mm, x.dx_mm + h)] {
+                match coords(dz, dx)? {
+                    Some(v) => moves.push(v),
+                    None => return Ok(None),
+                }
             }
-        } else {
-            None
-        };
+        }
         let (mut res, mut rows) = (Vec::new(), Vec::new());
         for (k, o) in obs.iter().enumerate() {
             for a in 0..2 {
-                let u = st0[k][a] * x.densities[a] / MM_PER_INCH;
+                let scale = x.densities[a] / MM_PER_INCH;
+                let u = st0[k][a] * scale;
                 res.push(u + x.phase[a] - o.uv[a]);
                 let mut row = vec![0.0; unknowns];
                 row[a] = u;
                 row[2 + a] = 1.0;
-                if let Some(st1) = &st1 {
-                    row[4] = (st1[k][a] - st0[k][a]) / h * x.densities[a] / MM_PER_INCH;
+                for (m, st1) in moves.iter().enumerate() {
+                    row[4 + m] = (st1[k][a] - st0[k][a]) / h * scale;
                 }
                 rows.push(row);
             }
@@ -291,11 +325,8 @@ fn solve(
                 x.densities[1] * (-step[1]).exp(),
             ],
             phase: [x.phase[0] - step[2], x.phase[1] - step[3]],
-            dz_mm: if with_distance {
-                x.dz_mm - step[4]
-            } else {
-                x.dz_mm
-            },
+            dz_mm: if with_distance { x.dz_mm - step[4] } else { x.dz_mm },
+            dx_mm: if with_distance { x.dx_mm - step[5] } else { x.dx_mm },
         };
     }
     let Some((res, rows)) = linearise(&x)? else {
@@ -371,7 +402,7 @@ fn solve_robust(
 
 /// The observation farthest from solution `x`, by its larger axis' residual.
 fn worst_observation(scene: &Scene, obs: &[Observation], x: &Solution) -> Result<usize> {
-    let ps = moved_camera(scene, x.dz_mm, 0.0, 0.0).prepare()?;
+    let ps = moved_camera(scene, x.dz_mm, x.dx_mm, 0.0).prepare()?;
     let miss = |o: &Observation| -> f64 {
         match lattice_at(&ps, x.densities[0], x.densities[1], o.pixel) {
             Some(uv) => (0..2)
@@ -417,9 +448,10 @@ mod tests {
     use super::*;
     use fabric_model::{render, Scene};
 
-    /// A render taken as the photo, its camera 0.3 mm farther than the fit's scene says:
-    /// from densities off by +0.4 % and −0.3 %, both densities come back within 0.05 % and
-    /// the camera's move within a tenth of a millimetre. A photo with no yarns gives nothing.
+    /// A render taken as the photo, its camera 0.3 mm farther and 0.08 mm to the right of
+    /// where the fit's scene says: from densities off by +0.4 % and −0.3 %, both densities
+    /// come back within 0.05 % and the camera's moves within a few hundredths of a
+    /// millimetre. A photo with no yarns gives nothing.
     #[test]
     fn densities_and_the_camera_come_back_from_the_phase() {
         let side = 3072u32;
@@ -427,7 +459,7 @@ mod tests {
         scene.camera.width = side;
         scene.camera.height = side;
         scene.image.clamp = None;
-        let truth_scene = moved_camera(&scene, 0.3, 0.0, 0.0).prepare().unwrap();
+        let truth_scene = moved_camera(&scene, 0.3, 0.08, 0.0).prepare().unwrap();
         let p = FabricParams::example_twill();
         let st = RenderSettings::full(&truth_scene, 1, 5);
         let photo = Photo::from_linear(side, render(&p, &truth_scene, &st, None).unwrap().rgb);
@@ -445,7 +477,8 @@ mod tests {
                 "{found:?}"
             );
         }
-        assert!((found.distance_change_mm - 0.3).abs() < 0.1, "{found:?}");
+        assert!((found.distance_change_mm - 0.3).abs() < 0.05, "{found:?}");
+        assert!((found.sideways_change_mm - 0.08).abs() < 0.03, "{found:?}");
         assert_eq!(found.rounds, REACHES.len());
 
         let flat = Photo::from_linear(side, vec![[0.2, 0.2, 0.2]; (side * side) as usize]);
