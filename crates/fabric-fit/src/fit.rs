@@ -623,6 +623,15 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
         &plan,
         &mut log,
     )?;
+    let (chosen, gain_moved) = if opts.no_refine || holds_an_albedo(&opts.hold) {
+        (chosen, None)
+    } else {
+        gain_at_prior(&objective, &layout, chosen, &mut log)?
+    };
+    let uncertainty = match (uncertainty, gain_moved) {
+        (Some(u), Some([from, to])) => Some(crate::exposure::rescaled(u, from / to)),
+        (u, _) => u,
+    };
     let out_scene = output_scene(&fit_scene, chosen.gain);
 
     let truth = match opts.truth {
@@ -676,6 +685,7 @@ pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult>
             draft,
             texture_restarts: restarts,
             lattice_phase,
+            gain_at_prior: gain_moved,
             colour_orders,
             gaps,
             pattern: params.pattern.name().to_string(),
@@ -3154,6 +3164,26 @@ fn adopt(
             (b, q)
         }
         None => (chosen, measured),
+    })
+}
+
+/// Stage 11: the answer moved along the gain–albedo line, which the photo cannot see, to
+/// the gain nearest the prior's centre (`exposure.rs`, docs/fit.md §5g); the gain before
+/// and after where it moved. Last, because every stage that fits the gain (the holds'
+/// polish, the colour orders, the gaps) leaves it where its path put it.
+fn gain_at_prior(
+    objective: &Objective,
+    layout: &Layout,
+    chosen: Refined,
+    log: &mut Log,
+) -> Result<(Refined, Option<[f64; 2]>)> {
+    Ok(match crate::exposure::at_prior(objective, layout, &chosen)? {
+        Some(moved) => {
+            log.say("gain at its prior", None, 0, moved.terms.total);
+            let gains = [chosen.gain, moved.gain];
+            (moved, Some(gains))
+        }
+        None => (chosen, None),
     })
 }
 

@@ -21,6 +21,7 @@ pub mod crop_align;
 pub mod draft;
 pub mod error;
 pub mod exif;
+pub mod exposure;
 pub mod fft;
 pub mod fit;
 pub mod flat;

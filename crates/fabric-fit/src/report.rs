@@ -326,6 +326,10 @@ pub struct Report {
     /// Stage 7c, where it ran.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lattice_phase: Option<LatticePhaseReport>,
+    /// Stage 11: the gain before and after the answer moved along the gain–albedo line to
+    /// the prior's centre (`exposure.rs`, docs/fit.md §5g), where it moved.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gain_at_prior: Option<[f64; 2]>,
     /// The yarns' colour orders, where the residual showed stripes (docs/fit.md §5d).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub colour_orders: Option<ColourOrderReport>,
