@@ -378,7 +378,8 @@ fn write_results(
 /// it, the camera's further move; where it did not, why.
 fn lattice_phase_line(phase: &fabric_fit::report::LatticePhaseReport) -> String {
     let Some(f) = &phase.found else {
-        return "\n  yarn lattice's phase: the model's crops did not line up with the photo's".into();
+        return "\n  yarn lattice's phase: the model's crops did not line up with the photo's"
+            .into();
     };
     if !phase.adopted {
         return format!(

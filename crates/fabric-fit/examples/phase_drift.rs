@@ -86,7 +86,10 @@ fn main() {
 pub fn phase_fit_report(photo: &Photo, scene: &Scene, answer: &FabricParams, truth: &FabricParams) {
     let mut s = scene.clone();
     let clamp = s.image.clamp.take();
-    let passes: usize = std::env::var("PASSES").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    let passes: usize = std::env::var("PASSES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1);
     let mut answer = answer.clone();
     let mut total = [0.0f64; 2];
     for _ in 1..passes {
@@ -97,7 +100,15 @@ pub fn phase_fit_report(photo: &Photo, scene: &Scene, answer: &FabricParams, tru
         s = fabric_fit::register::moved_camera(&s, f.distance_change_mm, f.sideways_change_mm, 0.0);
         total[0] += f.distance_change_mm;
         total[1] += f.sideways_change_mm;
-        println!("pass: camera {:+.3} {:+.3} so far {:+.3} {:+.3}, warp {:+.3} % weft {:+.3} %", f.distance_change_mm, f.sideways_change_mm, total[0], total[1], (f.densities[0] / truth.warp.density - 1.0) * 100.0, (f.densities[1] / truth.weft.density - 1.0) * 100.0);
+        println!(
+            "pass: camera {:+.3} {:+.3} so far {:+.3} {:+.3}, warp {:+.3} % weft {:+.3} %",
+            f.distance_change_mm,
+            f.sideways_change_mm,
+            total[0],
+            total[1],
+            (f.densities[0] / truth.warp.density - 1.0) * 100.0,
+            (f.densities[1] / truth.weft.density - 1.0) * 100.0
+        );
     }
     let answer = &answer;
     let t = std::time::Instant::now();

@@ -44,7 +44,10 @@ fn main() {
         if let Some(spp) = env("CROP_SPP") {
             settings.crop_spp = spp;
         }
-        let seed: u64 = std::env::var("SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
+        let seed: u64 = std::env::var("SEED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0);
         let mut objective = Objective::new(&photo, &ps, settings, &truth, seed).unwrap();
         for aligned in [false, true] {
             let label = if aligned {

@@ -51,7 +51,11 @@ fn max_albedo(p: &FabricParams) -> f64 {
                 .iter()
                 .chain(&y.specular)
                 .copied()
-                .chain(y.colours.iter().flat_map(|c| c.diffuse.into_iter().chain(c.specular)))
+                .chain(
+                    y.colours
+                        .iter()
+                        .flat_map(|c| c.diffuse.into_iter().chain(c.specular)),
+                )
                 .collect::<Vec<_>>()
         })
         .fold(0.0, f64::max)
@@ -61,14 +65,20 @@ fn max_albedo(p: &FabricParams) -> f64 {
 /// gain `gain`, within its bound.
 pub fn gain_nearest_prior(p: &FabricParams, gain: f64) -> f64 {
     // Albedos scale by gain / g: for g below `gain` they grow, up to the bound.
-    1.0f64.max(gain * max_albedo(p) / ALBEDO_MAX).min(gain.max(1.0))
+    1.0f64
+        .max(gain * max_albedo(p) / ALBEDO_MAX)
+        .min(gain.max(1.0))
 }
 
 /// `answer` moved along the gain–albedo line to the gain nearest the prior's centre, with
 /// its loss there; `None` where it is there already, the layout does not fit the gain, or
 /// the data terms are not the same at both ends (the render does not scale with the
 /// albedos alone).
-pub fn at_prior(objective: &Objective, layout: &Layout, answer: &Refined) -> Result<Option<Refined>> {
+pub fn at_prior(
+    objective: &Objective,
+    layout: &Layout,
+    answer: &Refined,
+) -> Result<Option<Refined>> {
     if !layout.gain || !(answer.gain > 0.0) {
         return Ok(None);
     }
@@ -77,7 +87,9 @@ pub fn at_prior(objective: &Objective, layout: &Layout, answer: &Refined) -> Res
         return Ok(None);
     }
     let params = scaled_albedos(&answer.params, answer.gain / gain);
-    let before = objective.evaluate(layout, &answer.params, answer.gain, false)?.terms;
+    let before = objective
+        .evaluate(layout, &answer.params, answer.gain, false)?
+        .terms;
     let after = objective.evaluate(layout, &params, gain, false)?.terms;
     let data = |t: &crate::objective::Terms| t.low_frequency + t.texture;
     if !((data(&after) - data(&before)).abs() <= MAX_DATA_CHANGE * data(&before)) {
@@ -146,7 +158,10 @@ mod tests {
         let obj = Objective::new(&photo, &ps, settings, &truth, 1).unwrap();
         let layout = crate::fit::default_layout(true);
         let bright = scaled_albedos(&truth, 1.05);
-        let terms = obj.evaluate(&layout, &bright, 1.0 / 1.05, false).unwrap().terms;
+        let terms = obj
+            .evaluate(&layout, &bright, 1.0 / 1.05, false)
+            .unwrap()
+            .terms;
         let answer = Refined {
             params: bright,
             gain: 1.0 / 1.05,

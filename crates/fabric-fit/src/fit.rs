@@ -3177,14 +3177,16 @@ fn gain_at_prior(
     chosen: Refined,
     log: &mut Log,
 ) -> Result<(Refined, Option<[f64; 2]>)> {
-    Ok(match crate::exposure::at_prior(objective, layout, &chosen)? {
-        Some(moved) => {
-            log.say("gain at its prior", None, 0, moved.terms.total);
-            let gains = [chosen.gain, moved.gain];
-            (moved, Some(gains))
-        }
-        None => (chosen, None),
-    })
+    Ok(
+        match crate::exposure::at_prior(objective, layout, &chosen)? {
+            Some(moved) => {
+                log.say("gain at its prior", None, 0, moved.terms.total);
+                let gains = [chosen.gain, moved.gain];
+                (moved, Some(gains))
+            }
+            None => (chosen, None),
+        },
+    )
 }
 
 /// The fit's scene with the answer's gain in its exposure: the scene the answer renders

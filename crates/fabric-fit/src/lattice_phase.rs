@@ -141,8 +141,7 @@ pub fn phase_fit(
             } else {
                 attempted_se
             },
-            distance_solved: with_distance
-                || best.as_ref().is_some_and(|b| b.distance_solved),
+            distance_solved: with_distance || best.as_ref().is_some_and(|b| b.distance_solved),
             crops: obs.len(),
             rms_yarns: fit.rms,
             rounds: round + 1,
@@ -325,8 +324,16 @@ fn solve(
                 x.densities[1] * (-step[1]).exp(),
             ],
             phase: [x.phase[0] - step[2], x.phase[1] - step[3]],
-            dz_mm: if with_distance { x.dz_mm - step[4] } else { x.dz_mm },
-            dx_mm: if with_distance { x.dx_mm - step[5] } else { x.dx_mm },
+            dz_mm: if with_distance {
+                x.dz_mm - step[4]
+            } else {
+                x.dz_mm
+            },
+            dx_mm: if with_distance {
+                x.dx_mm - step[5]
+            } else {
+                x.dx_mm
+            },
         };
     }
     let Some((res, rows)) = linearise(&x)? else {
