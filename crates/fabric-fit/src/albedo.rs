@@ -396,7 +396,6 @@ mod tests {
     use crate::objective::LossSettings;
     use crate::photo::Photo;
     use crate::reparam::Layout;
-    use fabric_model::render::{render, Window};
     use fabric_model::Scene;
 
     fn scene() -> fabric_model::PreparedScene {
@@ -409,16 +408,7 @@ mod tests {
     }
 
     fn photo_of(p: &FabricParams, ps: &fabric_model::PreparedScene) -> Photo {
-        let st = RenderSettings {
-            window: Window::full(ps),
-            width: 256,
-            height: 256,
-            spp: 16,
-            seed: 3,
-            clamp: None,
-        };
-        let img = render(p, ps, &st, None).unwrap();
-        Photo::from_linear(256, img.rgb)
+        crate::photo::rendered(p, ps)
     }
 
     fn settings() -> LossSettings {

@@ -770,7 +770,6 @@ mod tests {
     #[test]
     fn the_solve_gives_each_colour_its_albedos() {
         use crate::objective::LossSettings;
-        use fabric_model::render::{render, RenderSettings, Window};
         let mut scene = fabric_model::Scene::default_cylinder();
         scene.camera.width = 256;
         scene.camera.height = 256;
@@ -787,15 +786,7 @@ mod tests {
             &[(0, 6), (1, 6)],
         );
         t.validate().unwrap();
-        let st = RenderSettings {
-            window: Window::full(&ps),
-            width: 256,
-            height: 256,
-            spp: 16,
-            seed: 3,
-            clamp: None,
-        };
-        let photo = Photo::from_linear(256, render(&t, &ps, &st, None).unwrap().rgb);
+        let photo = crate::photo::rendered(&t, &ps);
         let settings = LossSettings {
             lf_size: 64,
             lf_spp: 16,

@@ -125,9 +125,7 @@ pub fn rescaled(mut u: Uncertainty, s: f64) -> Uncertainty {
 mod tests {
     use super::*;
     use crate::objective::LossSettings;
-    use crate::photo::Photo;
-    use fabric_model::render::{RenderSettings, Window};
-    use fabric_model::{render, Scene};
+    use fabric_model::Scene;
 
     /// A render at exposure 1 taken as the photo, the answer its fabric with every albedo
     /// 5 % brighter at gain 1/1.05: the data terms are the same, and the answer comes back
@@ -139,15 +137,7 @@ mod tests {
         s.camera.height = 256;
         let ps = s.prepare().unwrap();
         let truth = FabricParams::example_twill();
-        let st = RenderSettings {
-            window: Window::full(&ps),
-            width: 256,
-            height: 256,
-            spp: 16,
-            seed: 3,
-            clamp: None,
-        };
-        let photo = Photo::from_linear(256, render(&truth, &ps, &st, None).unwrap().rgb);
+        let photo = crate::photo::rendered(&truth, &ps);
         let settings = LossSettings {
             lf_size: 16,
             lf_spp: 64,

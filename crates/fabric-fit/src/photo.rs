@@ -281,6 +281,23 @@ fn square_rows<T: Sync>(
     rgb
 }
 
+/// `p` rendered over the whole of `ps`'s square view at 16 samples (seed 3), as a photo:
+/// the synthetic photo of the crate's unit tests.
+#[cfg(test)]
+pub(crate) fn rendered(p: &fabric_model::FabricParams, ps: &fabric_model::PreparedScene) -> Photo {
+    use fabric_model::render::{RenderSettings, Window};
+    let side = ps.width();
+    let st = RenderSettings {
+        window: Window::full(ps),
+        width: side,
+        height: side,
+        spp: 16,
+        seed: 3,
+        clamp: None,
+    };
+    Photo::from_linear(side, fabric_model::render(p, ps, &st, None).unwrap().rgb)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
