@@ -374,38 +374,6 @@ fn write_results(
     a.and(b).and(c)
 }
 
-/// The summary's line for the yarn lattice's phase (docs/fit.md §5f): where the answer took
-/// it, the camera's further move; where it did not, why.
-fn lattice_phase_line(phase: &fabric_fit::report::LatticePhaseReport) -> String {
-    let Some(f) = &phase.found else {
-        return "\n  yarn lattice's phase: the model's crops did not line up with the photo's"
-            .into();
-    };
-    if !phase.adopted {
-        return format!(
-            "\n  yarn lattice's phase: not taken (the loss rose from {:.5} to {:.5})",
-            phase.loss_before, phase.loss_after
-        );
-    }
-    let camera = if f.distance_solved {
-        let way = |v: f64, neg: &str, pos: &str| if v < 0.0 { neg } else { pos }.to_string();
-        format!(
-            "the camera {:.3} mm {} (± {:.3}) and {:.3} mm to the {}",
-            f.distance_change_mm.abs(),
-            way(f.distance_change_mm, "closer", "farther"),
-            f.distance_se_mm,
-            f.sideways_change_mm.abs(),
-            way(f.sideways_change_mm, "left", "right")
-        )
-    } else {
-        "the camera kept (the crops do not pin its distance)".to_string()
-    };
-    format!(
-        "\n  yarn lattice's phase: densities from {} crops, within {:.3} yarn; {camera}",
-        f.crops, f.rms_yarns
-    )
-}
-
 /// Photo | render | difference (×4), for the whole image (top row) and the centre crop at
 /// full resolution, magnified (bottom row). `preview` is the whole view at any resolution,
 /// `crop` the centre crop at the photo's.
@@ -585,4 +553,36 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
         );
     }
     s
+}
+
+/// The summary's line for the yarn lattice's phase (docs/fit.md §5f): where the answer took
+/// it, the camera's further move; where it did not, why.
+fn lattice_phase_line(phase: &fabric_fit::report::LatticePhaseReport) -> String {
+    let Some(f) = &phase.found else {
+        return "\n  yarn lattice's phase: the model's crops did not line up with the photo's"
+            .into();
+    };
+    if !phase.adopted {
+        return format!(
+            "\n  yarn lattice's phase: not taken (the loss rose from {:.5} to {:.5})",
+            phase.loss_before, phase.loss_after
+        );
+    }
+    let camera = if f.distance_solved {
+        let way = |v: f64, neg: &str, pos: &str| if v < 0.0 { neg } else { pos }.to_string();
+        format!(
+            "the camera {:.3} mm {} (± {:.3}) and {:.3} mm to the {}",
+            f.distance_change_mm.abs(),
+            way(f.distance_change_mm, "closer", "farther"),
+            f.distance_se_mm,
+            f.sideways_change_mm.abs(),
+            way(f.sideways_change_mm, "left", "right")
+        )
+    } else {
+        "the camera kept (the crops do not pin its distance)".to_string()
+    };
+    format!(
+        "\n  yarn lattice's phase: densities from {} crops, within {:.3} yarn; {camera}",
+        f.crops, f.rms_yarns
+    )
 }

@@ -17,15 +17,13 @@ use crate::optimise::Refined;
 use crate::reparam::Layout;
 use crate::uncertainty::Uncertainty;
 use fabric_model::param_table::{Quantity, CONTINUOUS};
+use fabric_model::params::ALBEDO_RANGE;
 use fabric_model::FabricParams;
-
-/// The albedos' upper bound (`ALBEDO_RANGE`).
-const ALBEDO_MAX: f64 = 1.0;
 
 /// The loss's data terms may differ by at most this fraction between the two ends of the
 /// line (f32 renders round the scaled albedos' products differently); more means
-/// something in the render does not scale with the albedos (a background seen through gaps,
-/// a held albedo), and the answer stays.
+/// something in the render does not scale with the albedos (a background seen through
+/// gaps), and the answer stays.
 const MAX_DATA_CHANGE: f64 = 1e-4;
 
 /// Every albedo of `p` (each system's colours too) times `s`.
@@ -44,21 +42,15 @@ pub fn scaled_albedos(p: &FabricParams, s: f64) -> FabricParams {
 
 /// The largest albedo of `p`.
 fn max_albedo(p: &FabricParams) -> f64 {
-    [&p.warp, &p.weft]
-        .iter()
-        .flat_map(|y| {
-            y.diffuse
-                .iter()
-                .chain(&y.specular)
-                .copied()
-                .chain(
-                    y.colours
-                        .iter()
-                        .flat_map(|c| c.diffuse.into_iter().chain(c.specular)),
-                )
-                .collect::<Vec<_>>()
-        })
-        .fold(0.0, f64::max)
+    let mut max = 0.0f64;
+    for y in [&p.warp, &p.weft] {
+        let colours = std::iter::once((&y.diffuse, &y.specular))
+            .chain(y.colours.iter().map(|c| (&c.diffuse, &c.specular)));
+        for (kd, ks) in colours {
+            max = kd.iter().chain(ks).fold(max, |m, &v| m.max(v));
+        }
+    }
+    max
 }
 
 /// The gain nearest 1 (the prior's centre) that keeps every albedo of `p`, rescaled from
@@ -66,7 +58,7 @@ fn max_albedo(p: &FabricParams) -> f64 {
 pub fn gain_nearest_prior(p: &FabricParams, gain: f64) -> f64 {
     // Albedos scale by gain / g: for g below `gain` they grow, up to the bound.
     1.0f64
-        .max(gain * max_albedo(p) / ALBEDO_MAX)
+        .max(gain * max_albedo(p) / ALBEDO_RANGE.max)
         .min(gain.max(1.0))
 }
 
@@ -105,18 +97,23 @@ pub fn at_prior(
     }))
 }
 
-/// The uncertainty of an answer whose albedos were all scaled by `s` (their values and
-/// standard errors with them; the rest is the same point).
+/// The uncertainty of an answer whose albedos were all scaled by `s` and its gain by 1/`s`
+/// (their values and standard errors with them; the rest is the same point).
 pub fn rescaled(mut u: Uncertainty, s: f64) -> Uncertainty {
     for p in &mut u.params {
         let albedo = CONTINUOUS.iter().any(|spec| {
             spec.name == p.name
                 && matches!(spec.quantity, Quantity::Diffuse(_) | Quantity::Specular(_))
         });
-        if albedo {
-            p.value *= s;
-            p.std_error *= s;
-        }
+        let k = if albedo {
+            s
+        } else if p.name == "gain" {
+            1.0 / s
+        } else {
+            continue;
+        };
+        p.value *= k;
+        p.std_error *= k;
     }
     u
 }
@@ -174,6 +171,38 @@ mod tests {
         assert!(at_prior(&obj, &fixed, &answer).unwrap().is_none());
     }
 
+    /// The albedos' entries scale with the albedos, the gain's the other way, the rest stay.
+    #[test]
+    fn the_uncertainty_follows_the_move() {
+        use crate::uncertainty::ParamUncertainty;
+        let entry = |name: &str, value: f64| ParamUncertainty {
+            name: name.into(),
+            value,
+            std_error: 0.1 * value,
+            span: 1.0,
+        };
+        let u = Uncertainty {
+            residual_sigma: 1.0,
+            params: vec![
+                entry("warp.diffuse[0]", 0.5),
+                entry("warp.roughness", 0.3),
+                entry("gain", 0.96),
+            ],
+            degenerate: Vec::new(),
+        };
+        let r = rescaled(u, 0.96);
+        let v: Vec<(f64, f64)> = r.params.iter().map(|p| (p.value, p.std_error)).collect();
+        assert!(
+            (v[0].0 - 0.48).abs() < 1e-12 && (v[0].1 - 0.048).abs() < 1e-12,
+            "{v:?}"
+        );
+        assert_eq!(v[1], (0.3, 0.1 * 0.3));
+        assert!(
+            (v[2].0 - 1.0).abs() < 1e-12 && (v[2].1 - 0.1).abs() < 1e-12,
+            "{v:?}"
+        );
+    }
+
     /// Where the albedos would pass their bound, the gain stops short of 1.
     #[test]
     fn the_albedos_bound_the_move() {
@@ -181,7 +210,7 @@ mod tests {
         p.warp.diffuse = [0.9, 0.5, 0.5];
         let g = gain_nearest_prior(&p, 1.2);
         assert!((g - 1.08).abs() < 1e-12, "{g}");
-        assert!(max_albedo(&scaled_albedos(&p, 1.2 / g)) <= ALBEDO_MAX + 1e-12);
+        assert!(max_albedo(&scaled_albedos(&p, 1.2 / g)) <= ALBEDO_RANGE.max + 1e-12);
         assert_eq!(gain_nearest_prior(&p, 0.9), 1.0);
     }
 }
