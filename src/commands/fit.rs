@@ -490,6 +490,9 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
             reg.distance_mm, reg.distance_change_mm, reg.sideways_mm, reg.roll_deg
         );
     }
+    if let Some(rot) = &r.rotation {
+        s += &turn_line(rot);
+    }
     if let Some(phase) = &r.lattice_phase {
         s += &lattice_phase_line(phase);
     }
@@ -553,6 +556,26 @@ fn summary(res: &FitResult, truth: Option<&FabricParams>, photo: &Path, out: &Pa
         );
     }
     s
+}
+
+/// The summary's line for the sample's turn, where one was applied or checked (docs/fit.md
+/// §2); nothing where the sample stayed as the scene has it.
+fn turn_line(rot: &fabric_fit::report::RotationInfo) -> String {
+    match &rot.checked {
+        Some(c) => format!(
+            "\n  sample turned {:+.1}° by the spectrum, checked unturned: {} (loss {:.5} turned, {:.5} unturned)",
+            rot.estimated_deg,
+            if c.kept { "the turn stands" } else { "fitted unturned" },
+            c.turned_loss,
+            c.unturned_loss
+        ),
+        None if rot.applied => format!(
+            "\n  sample turned {:+.1}°{}",
+            rot.estimated_deg,
+            if rot.given { " (given)" } else { " by the spectrum" }
+        ),
+        None => String::new(),
+    }
 }
 
 /// The summary's line for the yarn lattice's phase (docs/fit.md §5f): where the answer took

@@ -390,8 +390,85 @@ struct Start {
     spectrum: Option<DensityEstimate>,
 }
 
-/// Fit one photo under `scene` (the scene as the user gave it).
+/// Estimated turns of more than this many degrees are checked by fitting the sample
+/// unturned as well ([`fit`]). The spectrum's rotation estimate lines the strongest peaks
+/// up in rows and columns, and a sheared lattice lines up too: on the 60 held-out renders
+/// (none turned) it turned three by 15–40°, a satin and a twill of unequal densities, each
+/// a failed fit, while every turn of the real development photos whose yarn lattice was
+/// found is within [`LATTICE_ROTATION_LIMIT_DEG`] (docs/results.md, "A turn checked").
+pub const TURN_CHECK_MIN_DEG: f64 = LATTICE_ROTATION_LIMIT_DEG;
+
+/// Fit one photo under `scene` (the scene as the user gave it). Where the spectrum
+/// estimates a turn of the sample beyond [`TURN_CHECK_MIN_DEG`], the sample is fitted
+/// unturned too, and the lower final loss decides; the report's `rotation.checked` has
+/// both losses.
 pub fn fit(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult> {
+    let t_all = Instant::now();
+    let turned = fit_at_turn(photo, scene, opts)?;
+    let Some(rotation) = turned
+        .report
+        .rotation
+        .clone()
+        .filter(|r| r.applied && !r.given && r.estimated_deg.abs() > TURN_CHECK_MIN_DEG)
+    else {
+        return Ok(turned);
+    };
+    // The second fit's progress says which it is.
+    let outer = opts.progress;
+    let unturned_progress = move |p: &Progress| {
+        if let Some(f) = outer {
+            let candidate = match &p.candidate {
+                Some(c) => format!("unturned, {c}"),
+                None => "unturned".to_string(),
+            };
+            f(&Progress {
+                candidate: Some(candidate),
+                ..p.clone()
+            });
+        }
+    };
+    let unturned_opts = FitOptions {
+        rotation_deg: Some(0.0),
+        progress: Some(&unturned_progress),
+        hold: opts.hold.clone(),
+        pattern: opts.pattern.clone(),
+        weave_draft: opts.weave_draft.clone(),
+        ..*opts
+    };
+    let unturned = match fit_at_turn(photo, scene, &unturned_opts) {
+        Ok(u) => u,
+        Err(e) => {
+            let mut turned = turned;
+            turned.report.warnings.push(format!(
+                "the estimated turn of {:.1}° could not be checked unturned: {e}",
+                rotation.estimated_deg
+            ));
+            return Ok(turned);
+        }
+    };
+    let (turned_loss, unturned_loss) = (turned.report.loss.total, unturned.report.loss.total);
+    let kept = turned_loss <= unturned_loss;
+    let (mut out, other) = if kept {
+        (turned, unturned)
+    } else {
+        (unturned, turned)
+    };
+    out.report.rotation = Some(RotationInfo {
+        applied: kept,
+        checked: Some(crate::report::TurnCheck {
+            turned_loss,
+            unturned_loss,
+            kept,
+        }),
+        ..rotation
+    });
+    out.report.timings.turn_check_s = other.report.timings.total_s;
+    out.report.timings.total_s = t_all.elapsed().as_secs_f64();
+    Ok(out)
+}
+
+/// [`fit`] at the turn given in `opts` or estimated from the photo, unchecked.
+fn fit_at_turn(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitResult> {
     let t_all = Instant::now();
     let mut plan = opts.budget.plan();
     if let Some(i) = opts.iterations {
@@ -1006,6 +1083,7 @@ fn sample_rotation(
             score_ratio: None,
             applied: deg != 0.0,
             given: true,
+            checked: None,
         };
         return Ok((with_rotation(registered, deg), Some(info), None));
     }
@@ -1026,6 +1104,7 @@ fn sample_rotation(
         score_ratio: Some(ratio),
         applied,
         given: false,
+        checked: None,
     };
     Ok((scene, Some(info), m))
 }
@@ -3690,6 +3769,59 @@ mod tests {
         assert!((back - info.estimated_deg).abs() < 1e-9, "{back}");
         let (_, info, _) = sample_rotation(&photo_of(0.0), &scene, None, 45.0).unwrap();
         assert!(!info.unwrap().applied);
+    }
+
+    /// A twill of very unequal densities (64 × 236 yarns/inch; a held-out render's
+    /// parameters), upright: its peaks also line up turned by −12°, which the estimate takes
+    /// for the sample's turn. The check fits it upright too, and the lower loss wins (at
+    /// this size and budget, without FabricNet, both fits are poor and the turned one is
+    /// lower; at 3072² with the default budget the upright one wins, docs/results.md).
+    #[test]
+    fn a_large_turn_the_estimate_takes_is_checked_against_the_upright_sample() {
+        let p = FabricParams::from_json_str(
+            r#"{"schema_version": 3, "pattern": "twill",
+            "warp": {"density": 64.5578, "roughness": 0.6623, "diffuse": [0.0471, 0.7528, 0.6363],
+                     "specular": [0.0969, 0.8050, 0.7080], "heightfield_scale": 1.0520, "max_inclination": 30.0},
+            "weft": {"density": 236.1774, "roughness": 0.6238, "diffuse": [0.8431, 0.3978, 0.5324],
+                     "specular": [0.9665, 0.8318, 0.8817], "heightfield_scale": 0.1074, "max_inclination": 30.0},
+            "diffuse_blend": 0.2303, "noise_level": 2, "optical_thickness": 2.0}"#,
+        )
+        .unwrap();
+        let side = 1024u32;
+        let scene = Scene::default_cylinder();
+        let ps = crate::photo::photo_scene(&scene, side).prepare().unwrap();
+        let photo = crate::photo::rendered(&p, &ps);
+        let opts = FitOptions {
+            budget: Budget::Fast,
+            ..options()
+        };
+        let r = fit(&photo, &scene, &opts).unwrap().report;
+        let rot = r.rotation.expect("an estimate");
+        let check = rot
+            .checked
+            .as_ref()
+            .expect("a turn beyond the check's bound");
+        assert!(rot.estimated_deg.abs() > TURN_CHECK_MIN_DEG, "{rot:?}");
+        assert_eq!(
+            check.kept,
+            check.turned_loss <= check.unturned_loss,
+            "{rot:?}"
+        );
+        assert_eq!(rot.applied, check.kept, "{rot:?}");
+        assert_eq!(r.loss.total, check.turned_loss.min(check.unturned_loss));
+        assert!(
+            check.turned_loss != check.unturned_loss,
+            "two different fits: {rot:?}"
+        );
+        assert!(r.timings.turn_check_s > 0.0);
+        // A turn the user gives is not checked.
+        let given = FitOptions {
+            rotation_deg: Some(-12.0),
+            no_refine: true,
+            ..opts
+        };
+        let r = fit(&photo, &scene, &given).unwrap().report;
+        assert!(r.rotation.unwrap().checked.is_none());
     }
 
     #[test]

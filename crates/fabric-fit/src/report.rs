@@ -128,6 +128,20 @@ pub struct RotationInfo {
     pub applied: bool,
     /// The rotation was given, not estimated.
     pub given: bool,
+    /// Where a turn beyond [`crate::fit::TURN_CHECK_MIN_DEG`] was estimated: the fit
+    /// turned and unturned, and which the loss kept.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub checked: Option<TurnCheck>,
+}
+
+/// A large estimated turn checked against the sample as the scene has it: both fits'
+/// final losses (docs/fit.md §2).
+#[derive(Clone, Debug, Serialize)]
+pub struct TurnCheck {
+    pub turned_loss: f64,
+    pub unturned_loss: f64,
+    /// The turn stood: the turned fit's loss was the lower.
+    pub kept: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -199,6 +213,8 @@ pub struct Timings {
     pub lattice_phase_s: f64,
     pub truth_s: f64,
     pub quality_s: f64,
+    /// The other fit of a checked turn (turned or unturned, the one not kept).
+    pub turn_check_s: f64,
     pub total_s: f64,
 }
 
