@@ -28,6 +28,7 @@ use fabric_model::{
     render, render_cached, render_jacobian, render_jacobian_cached, render_lobes_cached,
     FabricParams, PreparedScene, SampleGeometry, SensorClamp, CONTINUOUS_COUNT,
 };
+use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Mutex;
 
@@ -629,10 +630,14 @@ impl Objective {
         let mut out = Vec::with_capacity(3 * nb);
         let photographed = self.as_photographed(v, gain);
         let banded = photographed.as_deref().unwrap_or(v);
-        for c in 0..3 {
-            let e = self
-                .bands
-                .energies(&banded.iter().map(|q| q[c]).collect::<Vec<_>>());
+        let energies: Vec<Vec<f64>> = (0..3)
+            .into_par_iter()
+            .map(|c| {
+                self.bands
+                    .energies(&banded.iter().map(|q| q[c]).collect::<Vec<_>>())
+            })
+            .collect();
+        for (c, e) in energies.into_iter().enumerate() {
             let eps = self.crop_eps[c];
             for b in 0..nb {
                 let model = gain * gain * e[b] + eps;
@@ -736,31 +741,38 @@ impl Objective {
         let nb = self.bands.count();
         let wt = (self.settings.texture_weight / (3 * nb) as f64).sqrt();
         let photographed = self.as_photographed(&v, gain);
-        for c in 0..3 {
-            let img: Vec<f64> = v.iter().map(|q| q[c]).collect();
-            let g2 = gain * gain;
-            let (e, de) = match &d {
-                Some(d) => {
-                    // The densities' texture columns are finite differences (below): their
-                    // forward-mode images are left empty, and their spectra not computed.
-                    let dimg: Vec<Vec<f64>> = layout
-                        .free
-                        .iter()
-                        .map(|&pi| match CONTINUOUS[pi].quantity {
-                            Quantity::Density => Vec::new(),
-                            _ => d.iter().map(|q| q[c][pi]).collect(),
-                        })
-                        .collect();
-                    let (e, de) = self.bands.energies_with_jacobian(&img, &dimg);
-                    (e, Some(de))
-                }
-                None => (self.bands.energies(&img), None),
-            };
+        let g2 = gain * gain;
+        // The three channels' band energies side by side (each a chain of FFTs).
+        let banded: Vec<(Vec<f64>, Option<Vec<Vec<f64>>>, Option<Vec<f64>>)> = (0..3)
+            .into_par_iter()
+            .map(|c| {
+                let img: Vec<f64> = v.iter().map(|q| q[c]).collect();
+                let (e, de) = match &d {
+                    Some(d) => {
+                        // The densities' texture columns are finite differences (below): their
+                        // forward-mode images are left empty, and their spectra not computed.
+                        let dimg: Vec<Vec<f64>> = layout
+                            .free
+                            .iter()
+                            .map(|&pi| match CONTINUOUS[pi].quantity {
+                                Quantity::Density => Vec::new(),
+                                _ => d.iter().map(|q| q[c][pi]).collect(),
+                            })
+                            .collect();
+                        let (e, de) = self.bands.energies_with_jacobian(&img, &dimg);
+                        (e, Some(de))
+                    }
+                    None => (self.bands.energies(&img), None),
+                };
+                let compressed = photographed.as_ref().map(|p| {
+                    self.bands
+                        .energies(&p.iter().map(|q| q[c]).collect::<Vec<_>>())
+                });
+                (e, de, compressed)
+            })
+            .collect();
+        for (c, (e, de, compressed)) in banded.into_iter().enumerate() {
             let eps = self.crop_eps[c];
-            let compressed = photographed.as_ref().map(|p| {
-                self.bands
-                    .energies(&p.iter().map(|q| q[c]).collect::<Vec<_>>())
-            });
             for b in 0..nb {
                 let model = g2 * e[b] + eps;
                 let seen = compressed.as_ref().map_or(model, |ej| g2 * ej[b] + eps);
@@ -826,19 +838,32 @@ impl Objective {
         if jac {
             let v0 = p.continuous();
             let tex0 = self.lf_mask.len() * 3;
-            for (k, &pi) in layout.free.iter().enumerate() {
-                if CONTINUOUS[pi].quantity != Quantity::Density {
-                    continue;
-                }
-                let h = DENSITY_STEP * v0[pi];
-                let at = |x: f64| -> Result<Vec<f64>> {
+            // Every density's two renders side by side: each is a small render whose band
+            // energies run on one thread.
+            let columns: Vec<(usize, f64, f64)> = layout
+                .free
+                .iter()
+                .enumerate()
+                .filter(|(_, &pi)| CONTINUOUS[pi].quantity == Quantity::Density)
+                .flat_map(|(k, &pi)| {
+                    let h = DENSITY_STEP * v0[pi];
+                    [(k, v0[pi] + h, h), (k, v0[pi] - h, h)]
+                })
+                .collect();
+            let residuals: Vec<Result<Vec<f64>>> = columns
+                .par_iter()
+                .map(|&(k, x, _)| {
                     let mut v = v0;
-                    v[pi] = x;
+                    v[layout.free[k]] = x;
                     let mut q = p.clone();
                     q.set_continuous(&v);
                     self.texture_residuals(&q, gain)
-                };
-                let (rp, rm) = (at(v0[pi] + h)?, at(v0[pi] - h)?);
+                })
+                .collect();
+            let mut residuals = residuals.into_iter();
+            for pair in columns.chunks_exact(2) {
+                let (k, h) = (pair[0].0, pair[0].2);
+                let (rp, rm) = (residuals.next().unwrap()?, residuals.next().unwrap()?);
                 for (i, (a, b)) in rp.iter().zip(&rm).enumerate() {
                     rows[tex0 + i][k] = (a - b) / (2.0 * h);
                 }
