@@ -28,13 +28,16 @@ const MAX_DATA_CHANGE: f64 = 1e-4;
 
 /// Every albedo of `p` (each system's colours too) times `s`.
 pub fn scaled_albedos(p: &FabricParams, s: f64) -> FabricParams {
+    // Within the range: the move that brings the largest albedo to the bound lands there
+    // only up to rounding (1.0000000000000002 failed a held-out fit's last render).
+    let scale = |v: f64| (v * s).clamp(ALBEDO_RANGE.min, ALBEDO_RANGE.max);
     let mut q = p.clone();
     for y in [&mut q.warp, &mut q.weft] {
-        y.diffuse = y.diffuse.map(|v| v * s);
-        y.specular = y.specular.map(|v| v * s);
+        y.diffuse = y.diffuse.map(scale);
+        y.specular = y.specular.map(scale);
         for c in &mut y.colours {
-            c.diffuse = c.diffuse.map(|v| v * s);
-            c.specular = c.specular.map(|v| v * s);
+            c.diffuse = c.diffuse.map(scale);
+            c.specular = c.specular.map(scale);
         }
     }
     q
@@ -123,6 +126,21 @@ mod tests {
     use super::*;
     use crate::objective::LossSettings;
     use fabric_model::Scene;
+
+    /// The move to the gain that brings the largest albedo to the bound stays in the
+    /// range, whatever the rounding: at gain g the scale is g / (g · max), which for this
+    /// albedo and gain takes it to 1.0000000000000002 in f64.
+    #[test]
+    fn the_albedos_scaled_to_the_bound_stay_in_range() {
+        let (top, g) = (0.9962717060880326, 1.1439786115181159);
+        let mut p = FabricParams::example_twill();
+        p.warp.specular = [0.2, 0.5, top];
+        let gain = gain_nearest_prior(&p, g);
+        assert!(top * (g / gain) > 1.0, "the case rounds past the bound");
+        let q = scaled_albedos(&p, g / gain);
+        assert!(q.validate().is_ok());
+        assert_eq!(q.warp.specular[2], ALBEDO_RANGE.max);
+    }
 
     /// A render at exposure 1 taken as the photo, the answer its fabric with every albedo
     /// 5 % brighter at gain 1/1.05: the data terms are the same, and the answer comes back
