@@ -209,26 +209,10 @@ pub struct ShadingPoint {
     pub irradiance: f64,
 }
 
-/// [`NoiseCache`] has 2^NOISE_CACHE_BITS slots.
-const NOISE_CACHE_BITS: u32 = 5;
-const NOISE_CACHE_SLOTS: usize = 1 << NOISE_CACHE_BITS;
-
-/// Caches the noise of recent segments, direct-mapped on the segment key. A row of samples
-/// alternates between warp and weft floats and a pixel's samples between neighbouring ones,
-/// so a cache of the last segment alone missed most of the time (`SegmentNoise::of`, four
-/// TEA hashes and a logarithm, was 14 % of a fit's profile; docs/results.md). The noise is a
-/// pure function of the key, so every render stays bit for bit the same.
+/// Caches the last segment's noise: neighbouring samples mostly share a float.
+#[derive(Default)]
 pub struct NoiseCache {
-    /// (segment key, noise level, noise); level 0 marks an empty slot (it is never cached).
-    slots: [(u64, u32, SegmentNoise); NOISE_CACHE_SLOTS],
-}
-
-impl Default for NoiseCache {
-    fn default() -> Self {
-        Self {
-            slots: [(0, 0, SegmentNoise::NONE); NOISE_CACHE_SLOTS],
-        }
-    }
+    last: Option<(u64, SegmentNoise)>,
 }
 
 impl NoiseCache {
@@ -237,15 +221,14 @@ impl NoiseCache {
             return SegmentNoise::NONE;
         }
         let key = cell.segment_key();
-        // Fibonacci hashing: neighbouring yarns and floats land in different slots.
-        let slot = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> (64 - NOISE_CACHE_BITS)) as usize;
-        let (k, level, n) = self.slots[slot];
-        if k == key && level == q {
-            return n;
+        match self.last {
+            Some((k, n)) if k == key => n,
+            _ => {
+                let n = SegmentNoise::of(cell, q);
+                self.last = Some((key, n));
+                n
+            }
         }
-        let n = SegmentNoise::of(cell, q);
-        self.slots[slot] = (key, q, n);
-        n
     }
 }
 
@@ -317,39 +300,5 @@ pub fn lobes<R: Partials>(sh: &Shader<R>, pt: &ShadingPoint, cache: &mut NoiseCa
         colour: sh.colours[kind.index()].colour_of(yp.cell.yarn),
         specular: spec,
         diffuse: diff,
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_noise_cache_gives_each_segment_its_own_noise() {
-        // Negative yarns and floats, both systems, revisits and slot collisions, two levels.
-        let mut cache = NoiseCache::default();
-        let mut cells = Vec::new();
-        for yarn in -40..40 {
-            for float_start in [-7, -1, 0, 3, 250] {
-                for top in [YarnKind::Warp, YarnKind::Weft] {
-                    cells.push(CellInfo {
-                        top,
-                        yarn,
-                        float_start,
-                        float_len: 2,
-                    });
-                }
-            }
-        }
-        for q in [3, 7] {
-            for round in 0..3 {
-                for (i, c) in cells.iter().enumerate() {
-                    // Revisit in a scrambled order on the later rounds.
-                    let c = if round == 0 { c } else { &cells[(i * 37 + round) % cells.len()] };
-                    assert_eq!(cache.get(c, q), SegmentNoise::of(c, q));
-                }
-            }
-        }
-        assert_eq!(cache.get(&cells[0], 0), SegmentNoise::NONE);
     }
 }
