@@ -840,30 +840,30 @@ impl Objective {
             let tex0 = self.lf_mask.len() * 3;
             // Every density's two renders side by side: each is a small render whose band
             // energies run on one thread.
-            let columns: Vec<(usize, f64, f64)> = layout
+            let densities: Vec<(usize, f64)> = layout
                 .free
                 .iter()
                 .enumerate()
                 .filter(|(_, &pi)| CONTINUOUS[pi].quantity == Quantity::Density)
-                .flat_map(|(k, &pi)| {
-                    let h = DENSITY_STEP * v0[pi];
-                    [(k, v0[pi] + h, h), (k, v0[pi] - h, h)]
-                })
+                .map(|(k, &pi)| (k, DENSITY_STEP * v0[pi]))
                 .collect();
-            let residuals: Vec<Result<Vec<f64>>> = columns
+            let at = |k: usize, x: f64| -> Result<Vec<f64>> {
+                let mut v = v0;
+                v[layout.free[k]] = x;
+                let mut q = p.clone();
+                q.set_continuous(&v);
+                self.texture_residuals(&q, gain)
+            };
+            let columns: Vec<Result<(Vec<f64>, Vec<f64>)>> = densities
                 .par_iter()
-                .map(|&(k, x, _)| {
-                    let mut v = v0;
-                    v[layout.free[k]] = x;
-                    let mut q = p.clone();
-                    q.set_continuous(&v);
-                    self.texture_residuals(&q, gain)
+                .map(|&(k, h)| {
+                    let x = v0[layout.free[k]];
+                    let (rp, rm) = rayon::join(|| at(k, x + h), || at(k, x - h));
+                    Ok((rp?, rm?))
                 })
                 .collect();
-            let mut residuals = residuals.into_iter();
-            for pair in columns.chunks_exact(2) {
-                let (k, h) = (pair[0].0, pair[0].2);
-                let (rp, rm) = (residuals.next().unwrap()?, residuals.next().unwrap()?);
+            for (&(k, h), column) in densities.iter().zip(columns) {
+                let (rp, rm) = column?;
                 for (i, (a, b)) in rp.iter().zip(&rm).enumerate() {
                     rows[tex0 + i][k] = (a - b) / (2.0 * h);
                 }
