@@ -38,11 +38,14 @@ fn main() {
     }
     for (name, s) in cameras {
         let ps = s.prepare().expect("the scene");
-        // CROP_SPP and SEED (environment) vary the crop's samples and the render seed.
+        // CROP_SPP, LF_SPP and SEED (environment) vary the views' samples and the render seed.
         let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse().ok());
         let mut settings = LossSettings::default();
         if let Some(spp) = env("CROP_SPP") {
             settings.crop_spp = spp;
+        }
+        if let Some(spp) = env("LF_SPP") {
+            settings.lf_spp = spp;
         }
         let seed: u64 = std::env::var("SEED")
             .ok()
