@@ -240,10 +240,21 @@ impl Objective {
                 .lf_samples
                 .chunks(spp)
                 .map(|px| {
+                    // Each cluster of samples (a photo pixel) clamps on its mean.
+                    let k = self.lf_cluster.max(1) as usize;
                     let mut sum = [0.0; 3];
-                    for q in px {
-                        let v = value(q.map(|v| v as f64));
-                        (0..3).for_each(|c| sum[c] += v[c]);
+                    for run in px.chunks(k) {
+                        let mut m = [0.0; 3];
+                        for q in run {
+                            let v: [f64; 3] = std::array::from_fn(|c| {
+                                (0..4).map(|j| a[c][j] * q[j] as f64).sum()
+                            });
+                            (0..3).for_each(|c| m[c] += v[c]);
+                        }
+                        for c in 0..3 {
+                            let mean = m[c] / run.len() as f64;
+                            sum[c] += level.map_or(mean, |cl| mean.min(cl)) * run.len() as f64;
+                        }
                     }
                     sum.map(|s| s / spp as f64)
                 })

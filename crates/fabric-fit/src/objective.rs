@@ -49,7 +49,17 @@ pub(crate) type PixelJacobians = Vec<[[f64; CONTINUOUS_COUNT]; 3]>;
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct LossSettings {
     pub lf_size: u32,
+    /// Samples per low-frequency pixel, counting each cluster's (below).
     pub lf_spp: u32,
+    /// The low-frequency view's samples come in clusters of this many (a square number),
+    /// each one photo pixel wide, and its sensor clamp acts on each cluster's mean: a photo
+    /// pixel saturates on the mean of its footprint, not sample by sample. With each sample
+    /// clamped on its own, the truth of sharp-highlight held-out photos rendered 3–12 %
+    /// darker than its photo (the truth's refitted gain 1.03–1.12; 1.00 with the photo's
+    /// pixels mirrored: docs/results.md, "The views' own noise and the sensor clamp at the
+    /// truth"). 1 (the default, or a count that does not divide `lf_spp`) clamps every
+    /// sample on its own.
+    pub lf_cluster: u32,
     pub crop_size: u32,
     pub crop_spp: u32,
     pub texture_weight: f64,
@@ -72,12 +82,16 @@ pub struct LossSettings {
 /// their footprint puts aliasing energy into the texture bands the photo lacks; both moved
 /// the profiles' minima off the truth. At 32² × 64 spp a roughness profile was still off
 /// on `tests/profile.rs` (the variance bias, smaller); 32² × 128 spp centres it. The crop
-/// takes 8 spp. The Jacobian takes a quarter of those samples.
+/// takes 8 spp. The Jacobian takes a quarter of those samples. Each low-frequency sample
+/// is clamped on its own (`lf_cluster` 1): clusters of 4 per photo pixel (512 spp) remove the
+/// clamp's bias at the truth but left the verdicts as they were at 1.35–1.75× the time
+/// (docs/results.md, "The views' own noise and the sensor clamp at the truth").
 impl Default for LossSettings {
     fn default() -> Self {
         Self {
             lf_size: 32,
             lf_spp: 128,
+            lf_cluster: 1,
             crop_size: 128,
             crop_spp: 8,
             texture_weight: 0.3,
@@ -129,6 +143,9 @@ pub struct Objective {
     /// Normalisers of the colour statistics: the mean level, then the total variance.
     pub(crate) colour_scale: [f64; 2],
     pub render_seed: u64,
+    /// The low-frequency view's samples per photo pixel: its per-sample clamp acts on each
+    /// such cluster's mean.
+    pub(crate) lf_cluster: u32,
     /// The shading points of the views' samples (all spp and Jacobian spp), made once.
     geometry: Vec<SampleGeometry>,
     /// The views of the last value-only evaluation: Gauss–Newton evaluates the loss at a
@@ -280,6 +297,16 @@ impl Objective {
             .filter(|_| settings.mirror_jpeg)
             .map(|g| (g, encoding));
         let div = settings.jacobian_spp_divisor.max(1);
+        // A cluster count that does not divide a view's samples clamps them one by one.
+        let cluster_of = |spp: u32| {
+            let k = settings.lf_cluster.max(1);
+            if spp % k == 0 {
+                k
+            } else {
+                1
+            }
+        };
+        let lf_cluster = cluster_of(lf.spp);
         let mut geometry = Vec::new();
         for view in [lf, crop] {
             for spp in [view.spp, (view.spp / div).max(1)] {
@@ -288,10 +315,14 @@ impl Objective {
                 }) {
                     continue;
                 }
-                geometry.push(SampleGeometry::new(
-                    &scene,
-                    &RenderSettings { spp, ..view },
-                )?);
+                let st = RenderSettings { spp, ..view };
+                geometry.push(if view == lf && cluster_of(spp) > 1 {
+                    // One cluster per photo pixel: the photo's pixels clamp on their mean.
+                    let footprint = settings.lf_size as f64 / side as f64;
+                    SampleGeometry::clustered(&scene, &st, cluster_of(spp), footprint)?
+                } else {
+                    SampleGeometry::new(&scene, &st)?
+                });
             }
         }
         Ok(Self {
@@ -312,6 +343,7 @@ impl Objective {
             colour_target,
             colour_scale,
             render_seed: seed,
+            lf_cluster,
             geometry,
             last_views: Mutex::new(None),
         })

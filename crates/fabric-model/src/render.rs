@@ -132,11 +132,23 @@ fn sample_point(
     iy: u32,
     i: u32,
 ) -> Option<ShadingPoint> {
+    let (u, v) = sampler.sample(i);
+    point_at(scene, st, ix, iy, (u, v))
+}
+
+/// The shading point at position `(u, v)` (in pixel units, 0..1 inside the pixel; a little
+/// outside is allowed) of output pixel (ix, iy).
+fn point_at(
+    scene: &PreparedScene,
+    st: &RenderSettings,
+    ix: u32,
+    iy: u32,
+    (u, v): (f64, f64),
+) -> Option<ShadingPoint> {
     let w = &st.window;
     let sx = (w.x1 - w.x0) / st.width as f64;
     let sy = (w.y1 - w.y0) / st.height as f64;
     let im = &scene.scene.image;
-    let (u, v) = sampler.sample(i);
     let px = w.x0 + (ix as f64 + u) * sx;
     let py = w.y0 + (iy as f64 + v) * sy;
     let hit = scene.hit(scene.ray(px, py))?;
@@ -165,6 +177,42 @@ pub struct SampleGeometry {
     settings: RenderSettings,
     /// `settings.spp` points per pixel, pixels row-major; `None` for a sample that misses.
     points: Vec<Option<ShadingPoint>>,
+    /// Each run of this many consecutive samples of a pixel stands for one sensor pixel
+    /// ([`SampleGeometry::clustered`]): a per-sample clamp acts on their mean.
+    cluster: u32,
+}
+
+/// The shading points of view `st` as `st.spp / cluster` clusters per pixel, each
+/// `cluster` points stratified over a square `footprint` output pixels wide around a
+/// centre; the centres are the pixel's stratified set of that many samples.
+fn clustered_points(
+    scene: &PreparedScene,
+    st: &RenderSettings,
+    cluster: u32,
+    footprint: f64,
+) -> Vec<Option<ShadingPoint>> {
+    let centres = st.spp / cluster;
+    let side = (cluster as f64).sqrt().round().max(1.0) as u32;
+    (0..st.height)
+        .into_par_iter()
+        .flat_map_iter(|iy| {
+            (0..st.width).flat_map(move |ix| {
+                let sampler = PixelSampler::new(st.seed, ix, iy, centres);
+                let jitter = PixelSampler::new(st.seed ^ 0xc1a5_7e55, ix, iy, cluster);
+                (0..centres).flat_map(move |c| {
+                    let (cu, cv) = sampler.sample(c);
+                    (0..cluster).map(move |j| {
+                        // A side × side grid of strata, jittered by the second set.
+                        let (ju, jv) = jitter.sample((j + c) % cluster);
+                        let (gx, gy) = ((j % side) as f64, (j / side) as f64);
+                        let du = ((gx + ju) / side as f64 - 0.5) * footprint;
+                        let dv = ((gy + jv) / side as f64 - 0.5) * footprint;
+                        point_at(scene, st, ix, iy, (cu + du, cv + dv))
+                    })
+                })
+            })
+        })
+        .collect()
 }
 
 /// The shading points of the pixels `x0..x1` × `y0..y1` of the view `st`, `st.spp` per
@@ -192,7 +240,38 @@ impl SampleGeometry {
         Ok(Self {
             settings: RenderSettings { clamp: None, ..*st },
             points: sample_points(scene, st, (0, 0, st.width, st.height)),
+            cluster: 1,
         })
+    }
+
+    /// The view `st` sampled as clusters of `cluster` points (a square number), each over a
+    /// square `footprint` output pixels wide: a downsampled view of a photo whose sensor
+    /// pixels clamp on their own mean, with each cluster standing for one sensor pixel
+    /// (`footprint` is then the sensor pixel's width in output pixels). `st.spp` counts
+    /// every point and must be a multiple of `cluster`.
+    pub fn clustered(
+        scene: &PreparedScene,
+        st: &RenderSettings,
+        cluster: u32,
+        footprint: f64,
+    ) -> Result<Self, ModelError> {
+        st.validate()?;
+        if cluster == 0 || st.spp % cluster != 0 {
+            return Err(ModelError::Render(format!(
+                "{} samples per pixel do not make clusters of {cluster}",
+                st.spp
+            )));
+        }
+        Ok(Self {
+            settings: RenderSettings { clamp: None, ..*st },
+            points: clustered_points(scene, st, cluster, footprint),
+            cluster,
+        })
+    }
+
+    /// The samples a per-sample clamp averages before it clamps (1 unless clustered).
+    pub fn cluster(&self) -> u32 {
+        self.cluster
     }
 
     /// The pixels `x0..x1` × `y0..y1` of the view `st` alone, each sampled exactly as
@@ -232,6 +311,7 @@ impl SampleGeometry {
                 ..*st
             },
             points,
+            cluster: 1,
         })
     }
 
@@ -307,6 +387,12 @@ fn render_pixel<R: Partials>(
                 }
             }
         }
+        Samples::Cached(g) if g.cluster > 1 && sample_clamp.is_some() => {
+            let cl = sample_clamp.unwrap_or(f64::INFINITY);
+            for run in g.pixel(ix, iy).chunks(g.cluster as usize) {
+                add_cluster(sh, run, cl, &mut out, &mut hits, cache);
+            }
+        }
         Samples::Cached(g) => g.pixel(ix, iy).iter().flatten().for_each(&mut add),
     }
     let inv = 1.0 / n as f64;
@@ -331,6 +417,50 @@ fn render_pixel<R: Partials>(
         }
     }
     out
+}
+
+/// One cluster of samples (a sensor pixel) into `out`: each channel of the cluster's mean
+/// over its hits clamped at `cl`, a clamped channel with no derivatives.
+fn add_cluster<R: Partials>(
+    sh: &Shader<R>,
+    run: &[Option<ShadingPoint>],
+    cl: f64,
+    out: &mut PixelOut,
+    hits: &mut u32,
+    cache: &mut NoiseCache,
+) {
+    let mut value = [0.0; 3];
+    let mut d = [[0.0; CONTINUOUS_COUNT]; 3];
+    let mut h = 0u32;
+    for pt in run.iter().flatten() {
+        h += 1;
+        let (kind, rgb) = shade(sh, pt, cache);
+        let map = (R::COUNT > 0).then(|| local_to_global(kind));
+        for c in 0..3 {
+            value[c] += rgb[c].value();
+            if let Some(map) = &map {
+                for (l, &g) in map.iter().enumerate() {
+                    d[c][g] += rgb[c].partial(l);
+                }
+            }
+        }
+    }
+    if h == 0 {
+        return;
+    }
+    *hits += h;
+    for c in 0..3 {
+        if value[c] > cl * h as f64 {
+            out.value[c] += cl * h as f64;
+            continue;
+        }
+        out.value[c] += value[c];
+        if R::COUNT > 0 {
+            for g in 0..CONTINUOUS_COUNT {
+                out.d[c][g] += d[c][g];
+            }
+        }
+    }
 }
 
 /// Progress callback: called with the number of rows just finished.
@@ -632,6 +762,48 @@ mod tests {
             assert_eq!(a.image, b.image);
             assert_eq!(a.jacobian, b.jacobian);
         }
+    }
+
+    /// A clustered geometry's per-sample clamp acts on each cluster's mean: between the
+    /// per-sample clamp's value and the unclamped one, channel by channel, never above the
+    /// level per cluster; without a clamp its pixels estimate the same means as the plain
+    /// geometry's; a cluster that does not divide the samples is refused; a saturated
+    /// cluster carries no derivative.
+    #[test]
+    fn clusters_clamp_on_their_mean() {
+        let mut p = FabricParams::example_twill();
+        p.warp.roughness = 0.03;
+        p.weft.roughness = 0.03;
+        let sc = Scene::default_cylinder().prepare().unwrap();
+        let st = part_of_the_view(&sc, 64);
+        let plain = SampleGeometry::new(&sc, &st).unwrap();
+        let clustered = SampleGeometry::clustered(&sc, &st, 4, 0.05).unwrap();
+        assert_eq!(clustered.cluster(), 4);
+        assert!(SampleGeometry::clustered(&sc, &st, 3, 0.05).is_err());
+        let free = render_cached(&p, &sc, &clustered, None).unwrap();
+        let free_plain = render_cached(&p, &sc, &plain, None).unwrap();
+        let mean = |img: &Image| img.rgb.iter().map(|q| q[1] as f64).sum::<f64>() / img.rgb.len() as f64;
+        let ratio = mean(&free) / mean(&free_plain);
+        assert!((ratio - 1.0).abs() < 0.05, "{ratio}");
+        // A level that cuts the highlights.
+        let level = 0.8 * free_plain.rgb.iter().map(|q| q[1]).fold(0.0f32, f32::max) as f64;
+        let clamp = Some(SensorClamp { level, per_sample: true });
+        let per_cluster = render_cached(&p, &sc, &clustered, clamp).unwrap();
+        // The same points, each its own cluster.
+        let single = SampleGeometry { cluster: 1, points: clustered.points.clone(), settings: clustered.settings };
+        let per_sample = render_cached(&p, &sc, &single, clamp).unwrap();
+        let mut strictly = 0;
+        for i in 0..free.rgb.len() {
+            for c in 0..3 {
+                let (a, b, f) = (per_sample.rgb[i][c], per_cluster.rgb[i][c], free.rgb[i][c]);
+                assert!(a <= b + 1e-6 && b <= f + 1e-6, "{a} {b} {f}");
+                assert!(b as f64 <= level + 1e-6);
+                strictly += (b > a + 1e-6) as usize;
+            }
+        }
+        assert!(strictly > 0, "no cluster kept a highlight a sample clamp cut");
+        let jac = render_jacobian_cached(&p, &sc, &clustered, Some(SensorClamp { level: 1e-6, per_sample: true })).unwrap();
+        assert!(jac.jacobian.iter().all(|d| d.iter().all(|r| r.iter().all(|&x| x == 0.0))));
     }
 
     /// A part of a view rendered through [`SampleGeometry::of_pixels`] is that part of the
