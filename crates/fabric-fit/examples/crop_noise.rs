@@ -43,7 +43,8 @@ fn main() {
         let mut t = 0.0;
         for c in 0..3 {
             for b in 0..nb {
-                let r = ((e[c][b].max(0.0) + eps[c]).ln() - (target[c][b] + eps[c]).ln()) * wt2.sqrt();
+                let r =
+                    ((e[c][b].max(0.0) + eps[c]).ln() - (target[c][b] + eps[c]).ln()) * wt2.sqrt();
                 t += 0.5 * r * r;
             }
         }
@@ -63,7 +64,14 @@ fn main() {
     };
     let base_seed = 0x5eedu64;
     let rend = |spp: u32, seed: u64| -> Vec<[f64; 3]> {
-        let st = RenderSettings { window: w, width: n, height: n, spp, seed, clamp: None };
+        let st = RenderSettings {
+            window: w,
+            width: n,
+            height: n,
+            spp,
+            seed,
+            clamp: None,
+        };
         render(&truth, &ps, &st, None)
             .unwrap()
             .rgb
@@ -71,21 +79,40 @@ fn main() {
             .map(|v| v.map(|x| x as f64))
             .collect()
     };
-    let cl = |v: &[[f64; 3]]| -> Vec<[f64; 3]> { v.iter().map(|q| q.map(|x| x.min(clamp))).collect() };
+    let cl =
+        |v: &[[f64; 3]]| -> Vec<[f64; 3]> { v.iter().map(|q| q.map(|x| x.min(clamp))).collect() };
     for spp in [8u32, 16, 64] {
         let e = energies(&cl(&rend(spp, base_seed)));
-        println!("single {spp:>3} spp: term {:.6}  high-band log ratio {:+.3}", term(&e), high(&e));
+        println!(
+            "single {spp:>3} spp: term {:.6}  high-band log ratio {:+.3}",
+            term(&e),
+            high(&e)
+        );
     }
     for half in [4u32, 8] {
         let a = rend(half, base_seed);
         let b = rend(half, base_seed ^ 0x4a1f);
-        let m: Vec<[f64; 3]> = a.iter().zip(&b).map(|(x, y)| std::array::from_fn(|c| 0.5 * (x[c] + y[c]))).collect();
-        let d: Vec<[f64; 3]> = a.iter().zip(&b).map(|(x, y)| std::array::from_fn(|c| 0.5 * (x[c] - y[c]))).collect();
+        let m: Vec<[f64; 3]> = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| std::array::from_fn(|c| 0.5 * (x[c] + y[c])))
+            .collect();
+        let d: Vec<[f64; 3]> = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| std::array::from_fn(|c| 0.5 * (x[c] - y[c])))
+            .collect();
         let em = energies(&cl(&m));
         let ed = energies(&d);
         for cfac in [0.0, 0.5, 0.75, 1.0] {
-            let e: Vec<Vec<f64>> = (0..3).map(|c| (0..nb).map(|k| em[c][k] - cfac * ed[c][k]).collect()).collect();
-            println!("halves {half}+{half} c {cfac:.2}: term {:.6}  high-band log ratio {:+.3}", term(&e), high(&e));
+            let e: Vec<Vec<f64>> = (0..3)
+                .map(|c| (0..nb).map(|k| em[c][k] - cfac * ed[c][k]).collect())
+                .collect();
+            println!(
+                "halves {half}+{half} c {cfac:.2}: term {:.6}  high-band log ratio {:+.3}",
+                term(&e),
+                high(&e)
+            );
         }
     }
 }

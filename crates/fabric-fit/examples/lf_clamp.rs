@@ -7,8 +7,8 @@
 
 use fabric_fit::photo::photo_scene;
 use fabric_fit::Photo;
-use fabric_model::{SensorClamp, Window};
 use fabric_model::{render, FabricParams, RenderSettings, Scene};
+use fabric_model::{SensorClamp, Window};
 use std::path::Path;
 
 fn main() {
@@ -24,7 +24,12 @@ fn main() {
     let side = photo.side as f64;
     let target: Vec<[f32; 3]> = photo.area_resample([0.0, 0.0, side, side], n);
     let st = RenderSettings {
-        window: Window { x0: 0.0, y0: 0.0, x1: side, y1: side },
+        window: Window {
+            x0: 0.0,
+            y0: 0.0,
+            x1: side,
+            y1: side,
+        },
         width: n,
         height: n,
         spp,
@@ -46,10 +51,31 @@ fn main() {
         let g = mp / mm;
         (g, ((pp - 2.0 * g * mp + g * g * mm) / pp).sqrt())
     };
-    let per_sample = render(&truth, &ps, &RenderSettings { clamp: Some(SensorClamp { level, per_sample: true }), ..st }, None).unwrap().rgb;
+    let per_sample = render(
+        &truth,
+        &ps,
+        &RenderSettings {
+            clamp: Some(SensorClamp {
+                level,
+                per_sample: true,
+            }),
+            ..st
+        },
+        None,
+    )
+    .unwrap()
+    .rgb;
     let none = render(&truth, &ps, &st, None).unwrap().rgb;
-    println!("clamp per sample: gain {:.4}  relative rms {:.4}", gain_of(&per_sample).0, gain_of(&per_sample).1);
-    println!("no clamp:         gain {:.4}  relative rms {:.4}", gain_of(&none).0, gain_of(&none).1);
+    println!(
+        "clamp per sample: gain {:.4}  relative rms {:.4}",
+        gain_of(&per_sample).0,
+        gain_of(&per_sample).1
+    );
+    println!(
+        "no clamp:         gain {:.4}  relative rms {:.4}",
+        gain_of(&none).0,
+        gain_of(&none).1
+    );
     // Photo pixels clamped on their own mean: a 32-photo-pixel-square patch per LF pixel at
     // 16 spp, clamped per pixel, averaged (a sub-sampled mirror of the photo's own making).
     let k = 32u32;
@@ -59,8 +85,23 @@ fn main() {
         let (ix, iy) = ((i as u32 % n) as f64, (i as u32 / n) as f64);
         let (cx, cy) = ((ix + 0.5) * step, (iy + 0.5) * step);
         let h = k as f64 * 0.5;
-        let w = Window { x0: (cx - h).floor(), y0: (cy - h).floor(), x1: (cx - h).floor() + k as f64, y1: (cy - h).floor() + k as f64 };
-        let sub = RenderSettings { window: w, width: k, height: k, spp: 16, seed: 5 + i as u64, clamp: Some(SensorClamp { level, per_sample: false }) };
+        let w = Window {
+            x0: (cx - h).floor(),
+            y0: (cy - h).floor(),
+            x1: (cx - h).floor() + k as f64,
+            y1: (cy - h).floor() + k as f64,
+        };
+        let sub = RenderSettings {
+            window: w,
+            width: k,
+            height: k,
+            spp: 16,
+            seed: 5 + i as u64,
+            clamp: Some(SensorClamp {
+                level,
+                per_sample: false,
+            }),
+        };
         let img = render(&truth, &ps, &sub, None).unwrap().rgb;
         let mut m = [0f64; 3];
         for q in &img {

@@ -782,15 +782,23 @@ mod tests {
         assert!(SampleGeometry::clustered(&sc, &st, 3, 0.05).is_err());
         let free = render_cached(&p, &sc, &clustered, None).unwrap();
         let free_plain = render_cached(&p, &sc, &plain, None).unwrap();
-        let mean = |img: &Image| img.rgb.iter().map(|q| q[1] as f64).sum::<f64>() / img.rgb.len() as f64;
+        let mean =
+            |img: &Image| img.rgb.iter().map(|q| q[1] as f64).sum::<f64>() / img.rgb.len() as f64;
         let ratio = mean(&free) / mean(&free_plain);
         assert!((ratio - 1.0).abs() < 0.05, "{ratio}");
         // A level that cuts the highlights.
         let level = 0.8 * free_plain.rgb.iter().map(|q| q[1]).fold(0.0f32, f32::max) as f64;
-        let clamp = Some(SensorClamp { level, per_sample: true });
+        let clamp = Some(SensorClamp {
+            level,
+            per_sample: true,
+        });
         let per_cluster = render_cached(&p, &sc, &clustered, clamp).unwrap();
         // The same points, each its own cluster.
-        let single = SampleGeometry { cluster: 1, points: clustered.points.clone(), settings: clustered.settings };
+        let single = SampleGeometry {
+            cluster: 1,
+            points: clustered.points.clone(),
+            settings: clustered.settings,
+        };
         let per_sample = render_cached(&p, &sc, &single, clamp).unwrap();
         let mut strictly = 0;
         for i in 0..free.rgb.len() {
@@ -801,9 +809,24 @@ mod tests {
                 strictly += (b > a + 1e-6) as usize;
             }
         }
-        assert!(strictly > 0, "no cluster kept a highlight a sample clamp cut");
-        let jac = render_jacobian_cached(&p, &sc, &clustered, Some(SensorClamp { level: 1e-6, per_sample: true })).unwrap();
-        assert!(jac.jacobian.iter().all(|d| d.iter().all(|r| r.iter().all(|&x| x == 0.0))));
+        assert!(
+            strictly > 0,
+            "no cluster kept a highlight a sample clamp cut"
+        );
+        let jac = render_jacobian_cached(
+            &p,
+            &sc,
+            &clustered,
+            Some(SensorClamp {
+                level: 1e-6,
+                per_sample: true,
+            }),
+        )
+        .unwrap();
+        assert!(jac
+            .jacobian
+            .iter()
+            .all(|d| d.iter().all(|r| r.iter().all(|&x| x == 0.0))));
     }
 
     /// A part of a view rendered through [`SampleGeometry::of_pixels`] is that part of the
