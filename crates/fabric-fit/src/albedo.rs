@@ -233,6 +233,8 @@ impl Objective {
             })
         };
         let spp = self.lf.spp as usize;
+        // Each cluster of samples (a photo pixel) clamps on its mean.
+        let k = self.lf_cluster() as usize;
         let lf: Vec<[f64; 3]> = match level {
             None => b.basis.lf.iter().map(|&x| value(x)).collect(),
             Some(_) => b
@@ -240,8 +242,6 @@ impl Objective {
                 .lf_samples
                 .chunks(spp)
                 .map(|px| {
-                    // Each cluster of samples (a photo pixel) clamps on its mean.
-                    let k = self.lf_cluster.max(1) as usize;
                     let mut sum = [0.0; 3];
                     for run in px.chunks(k) {
                         let mut m = [0.0; 3];

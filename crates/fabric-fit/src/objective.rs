@@ -143,9 +143,6 @@ pub struct Objective {
     /// Normalisers of the colour statistics: the mean level, then the total variance.
     pub(crate) colour_scale: [f64; 2],
     pub render_seed: u64,
-    /// The low-frequency view's samples per photo pixel: its per-sample clamp acts on each
-    /// such cluster's mean.
-    pub(crate) lf_cluster: u32,
     /// The shading points of the views' samples (all spp and Jacobian spp), made once.
     geometry: Vec<SampleGeometry>,
     /// The views of the last value-only evaluation: Gauss–Newton evaluates the loss at a
@@ -306,7 +303,6 @@ impl Objective {
                 1
             }
         };
-        let lf_cluster = cluster_of(lf.spp);
         let mut geometry = Vec::new();
         for view in [lf, crop] {
             for spp in [view.spp, (view.spp / div).max(1)] {
@@ -316,10 +312,11 @@ impl Objective {
                     continue;
                 }
                 let st = RenderSettings { spp, ..view };
-                geometry.push(if view == lf && cluster_of(spp) > 1 {
+                let k = cluster_of(spp);
+                geometry.push(if view == lf && k > 1 {
                     // One cluster per photo pixel: the photo's pixels clamp on their mean.
                     let footprint = settings.lf_size as f64 / side as f64;
-                    SampleGeometry::clustered(&scene, &st, cluster_of(spp), footprint)?
+                    SampleGeometry::clustered(&scene, &st, k, footprint)?
                 } else {
                     SampleGeometry::new(&scene, &st)?
                 });
@@ -343,7 +340,6 @@ impl Objective {
             colour_target,
             colour_scale,
             render_seed: seed,
-            lf_cluster,
             geometry,
             last_views: Mutex::new(None),
         })
@@ -393,6 +389,13 @@ impl Objective {
         }
         *self.last_views.lock().unwrap() = None;
         Ok(())
+    }
+
+    /// The low-frequency view's samples per photo pixel, as its geometry was made: its
+    /// per-sample clamp acts on each such cluster's mean.
+    pub(crate) fn lf_cluster(&self) -> u32 {
+        self.geometry_of(&self.lf)
+            .map_or(1, SampleGeometry::cluster)
     }
 
     /// Pixels of the fabric in the low-frequency view.
