@@ -115,7 +115,9 @@ pub fn crop_offset(
             o[axis] += by;
             o
         };
-        let (mut cm, mut cp) = (at(moved(offset, -step))?, at(moved(offset, step))?);
+        // Both sides at once: two small renders that keep two cores only partly busy alone.
+        let (cm, cp) = rayon::join(|| at(moved(offset, -step)), || at(moved(offset, step)));
+        let (mut cm, mut cp) = (cm?, cp?);
         for _ in 0..2 * ALIGN_RANGE_PX {
             if cm > c0 && cm >= cp {
                 offset = moved(offset, -step);

@@ -27,6 +27,7 @@ use crate::register::moved_camera;
 use fabric_model::render::{RenderSettings, Window};
 use fabric_model::yarn::MM_PER_INCH;
 use fabric_model::{FabricParams, PreparedScene, Scene, SensorClamp};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// Distances of the crops from the photo's centre, as fractions of its side, one round each.
@@ -176,56 +177,59 @@ fn observe(
     let c = side / 2.0;
     let d = (reach * side).round();
     let centres = [[0.0, 0.0], [d, 0.0], [-d, 0.0], [0.0, d], [0.0, -d]];
-    let mut out = Vec::new();
-    for [dx, dy] in centres {
-        let (x0, y0) = (
-            (c + dx - n as f64 / 2.0).round(),
-            (c + dy - n as f64 / 2.0).round(),
-        );
-        if x0 < 0.0 || y0 < 0.0 || x0 + n as f64 > side || y0 + n as f64 > side {
-            continue;
-        }
-        let window = Window {
-            x0,
-            y0,
-            x1: x0 + n as f64,
-            y1: y0 + n as f64,
-        };
-        let corners = [
-            [x0, y0],
-            [window.x1, y0],
-            [x0, window.y1],
-            [window.x1, window.y1],
-        ];
-        if corners.iter().any(|&[x, y]| ps.hit(ps.ray(x, y)).is_none()) {
-            continue;
-        }
-        let st = RenderSettings {
-            window,
-            width: n,
-            height: n,
-            spp: CROP_SPP,
-            seed: seed ^ 0x1a77,
-            clamp: clamp.map(|level| SensorClamp {
-                level: level / gain.max(1e-12),
-                per_sample: false,
-            }),
-        };
-        let target = photo_crop(photo, [x0 as u32, y0 as u32], n);
-        let Some(o) = crop_offset(p, ps, &st, &target)? else {
-            continue;
-        };
-        let centre = [x0 + n as f64 / 2.0, y0 + n as f64 / 2.0];
-        if let Some(uv) = lattice_at(
-            ps,
-            p.warp.density,
-            p.weft.density,
-            [centre[0] + o.offset[0], centre[1] + o.offset[1]],
-        ) {
-            out.push(Observation { pixel: centre, uv });
-        }
-    }
-    Ok(out)
+    // The crops side by side: each is a few renders of 96² pixels, too small to keep two
+    // cores busy alone; each is lined up as it would be alone, and they are kept in order.
+    let seen: Vec<Option<Observation>> = centres
+        .par_iter()
+        .map(|&[dx, dy]| {
+            let (x0, y0) = (
+                (c + dx - n as f64 / 2.0).round(),
+                (c + dy - n as f64 / 2.0).round(),
+            );
+            if x0 < 0.0 || y0 < 0.0 || x0 + n as f64 > side || y0 + n as f64 > side {
+                return Ok(None);
+            }
+            let window = Window {
+                x0,
+                y0,
+                x1: x0 + n as f64,
+                y1: y0 + n as f64,
+            };
+            let corners = [
+                [x0, y0],
+                [window.x1, y0],
+                [x0, window.y1],
+                [window.x1, window.y1],
+            ];
+            if corners.iter().any(|&[x, y]| ps.hit(ps.ray(x, y)).is_none()) {
+                return Ok(None);
+            }
+            let st = RenderSettings {
+                window,
+                width: n,
+                height: n,
+                spp: CROP_SPP,
+                seed: seed ^ 0x1a77,
+                clamp: clamp.map(|level| SensorClamp {
+                    level: level / gain.max(1e-12),
+                    per_sample: false,
+                }),
+            };
+            let target = photo_crop(photo, [x0 as u32, y0 as u32], n);
+            let Some(o) = crop_offset(p, ps, &st, &target)? else {
+                return Ok(None);
+            };
+            let centre = [x0 + n as f64 / 2.0, y0 + n as f64 / 2.0];
+            Ok(lattice_at(
+                ps,
+                p.warp.density,
+                p.weft.density,
+                [centre[0] + o.offset[0], centre[1] + o.offset[1]],
+            )
+            .map(|uv| Observation { pixel: centre, uv }))
+        })
+        .collect::<Result<_>>()?;
+    Ok(seen.into_iter().flatten().collect())
 }
 
 /// The photo's `n`² pixels from `origin`, linear RGB in f64, row-major.

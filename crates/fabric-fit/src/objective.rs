@@ -42,8 +42,40 @@ pub const DENSITY_STEP: f64 = 2e-3;
 /// cells in each view, so the sampled loss is smooth at its scale.
 pub const WIDTH_STEP: f64 = 0.01;
 
-/// ∂pixel/∂θ of a view, per pixel and channel.
-pub(crate) type PixelJacobians = Vec<[[f64; CONTINUOUS_COUNT]; 3]>;
+/// ∂pixel/∂θ of a view, per pixel and channel, as the renderer gave it: f32 from the
+/// dual-number renders, f64 from the precise ones. Read through [`PixelJacobians::at`], so
+/// that a Jacobian's 10 MB crop is not copied into f64 first (every value the same: an f32
+/// widens to f64 exactly).
+pub(crate) enum PixelJacobians {
+    F32(Vec<[[f32; CONTINUOUS_COUNT]; 3]>),
+    F64(Vec<[[f64; CONTINUOUS_COUNT]; 3]>),
+}
+
+impl PixelJacobians {
+    /// ∂(pixel `i`, channel `c`)/∂θ_`pi`.
+    #[inline]
+    pub(crate) fn at(&self, i: usize, c: usize, pi: usize) -> f64 {
+        match self {
+            Self::F32(d) => d[i][c][pi] as f64,
+            Self::F64(d) => d[i][c][pi],
+        }
+    }
+
+    /// Channel `c`'s derivative image along θ_`pi`.
+    pub(crate) fn image(&self, c: usize, pi: usize) -> Vec<f64> {
+        match self {
+            Self::F32(d) => d.iter().map(|q| q[c][pi] as f64).collect(),
+            Self::F64(d) => d.iter().map(|q| q[c][pi]).collect(),
+        }
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        match self {
+            Self::F32(d) => d.len(),
+            Self::F64(d) => d.len(),
+        }
+    }
+}
 
 /// How the loss is sampled: view sizes and samples per pixel.
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -183,25 +215,21 @@ fn colour_stats(v: &[[f64; 3]]) -> [f64; 9] {
 const COV_PAIRS: [(usize, usize); 6] = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
 
 /// ∂colour_stats/∂θ_p for each parameter column `pi`.
-fn colour_stats_jacobian(
-    v: &[[f64; 3]],
-    d: &[[[f64; CONTINUOUS_COUNT]; 3]],
-    cols: &[usize],
-) -> Vec<[f64; 9]> {
+fn colour_stats_jacobian(v: &[[f64; 3]], d: &PixelJacobians, cols: &[usize]) -> Vec<[f64; 9]> {
     let n = v.len() as f64;
     let st = colour_stats(v);
     cols.iter()
         .map(|&pi| {
             let mut dm = [0.0; 3];
-            for q in d {
+            for i in 0..d.len() {
                 for c in 0..3 {
-                    dm[c] += q[c][pi] / n;
+                    dm[c] += d.at(i, c, pi) / n;
                 }
             }
             let mut out = [dm[0], dm[1], dm[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-            for (q, dq) in v.iter().zip(d) {
+            for (i, q) in v.iter().enumerate().take(d.len()) {
                 let x = [q[0] - st[0], q[1] - st[1], q[2] - st[2]];
-                let dx = [dq[0][pi] - dm[0], dq[1][pi] - dm[1], dq[2][pi] - dm[2]];
+                let dx = [0, 1, 2].map(|c| d.at(i, c, pi) - dm[c]);
                 for (k, (a, b)) in COV_PAIRS.iter().enumerate() {
                     out[3 + k] += (dx[*a] * x[*b] + x[*a] * dx[*b]) / n;
                 }
@@ -504,18 +532,16 @@ impl Objective {
                 };
                 (
                     img.image.rgb.iter().map(|v| v.map(|x| x as f64)).collect(),
-                    Some(
-                        img.jacobian
-                            .iter()
-                            .map(|d| d.map(|r| r.map(|x| x as f64)))
-                            .collect(),
-                    ),
+                    Some(PixelJacobians::F32(img.jacobian)),
                 )
             }
             (_, true) => {
                 let px = render_jacobian_f64(p, &self.scene, st)?;
                 let v = px.iter().map(|q| q.0).collect();
-                (v, jac.then(|| px.iter().map(|q| q.1).collect()))
+                (
+                    v,
+                    jac.then(|| PixelJacobians::F64(px.iter().map(|q| q.1).collect())),
+                )
             }
         })
     }
@@ -759,7 +785,7 @@ impl Objective {
                 if let Some(d) = &d {
                     let mut row = vec![0.0; cols];
                     for (k, &pi) in layout.free.iter().enumerate() {
-                        row[k] = gain * d[i][c][pi] / self.lf_scale;
+                        row[k] = gain * d.at(i, c, pi) / self.lf_scale;
                     }
                     if let Some(g) = gcol {
                         row[g] = v[i][c] / self.lf_scale;
@@ -791,7 +817,7 @@ impl Objective {
                             .iter()
                             .map(|&pi| match CONTINUOUS[pi].quantity {
                                 Quantity::Density => Vec::new(),
-                                _ => d.iter().map(|q| q[c][pi]).collect(),
+                                _ => d.image(c, pi),
                             })
                             .collect();
                         let (e, de) = self.bands.energies_with_jacobian(&img, &dimg);

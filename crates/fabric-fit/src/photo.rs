@@ -177,27 +177,35 @@ impl Photo {
                 .collect()
         };
         let xs: Vec<_> = (0..n).map(|i| spans(x0, sx, i)).collect();
+        let side = self.side as usize;
         let mut out = vec![[0.0f32; 3]; (n * n) as usize];
-        // Rows in parallel: a whole 3072² photo is read several times per fit.
+        // Rows in parallel: a whole 3072² photo is read several times per fit. Within an
+        // output row the photo's rows stream by in order, each adding its stretch to every
+        // output pixel: each pixel still sums its footprint row by row, left to right, so
+        // the result is that of the pixel-by-pixel loop bit for bit, at a fraction of its
+        // cache misses (`area_resample_sums_each_footprint_in_order`).
         out.par_chunks_mut(n as usize)
             .enumerate()
             .for_each(|(j, row)| {
                 let ys = spans(y0, sy, j as u32);
-                for (i, px) in row.iter_mut().enumerate() {
-                    let mut acc = [0.0f64; 3];
-                    let mut wsum = 0.0;
-                    for &(y, wy) in &ys {
-                        for &(x, wx) in &xs[i] {
-                            let v = self.at(x, y);
+                let mut acc = vec![[0.0f64; 3]; row.len()];
+                let mut wsum = vec![0.0f64; row.len()];
+                for &(y, wy) in &ys {
+                    let line = &self.rgb[y as usize * side..(y as usize + 1) * side];
+                    for ((a, ws), xi) in acc.iter_mut().zip(&mut wsum).zip(&xs) {
+                        for &(x, wx) in xi {
+                            let v = line[x as usize];
                             let w = wx * wy;
-                            wsum += w;
+                            *ws += w;
                             for c in 0..3 {
-                                acc[c] += v[c] as f64 * w;
+                                a[c] += v[c] as f64 * w;
                             }
                         }
                     }
-                    if wsum > 0.0 {
-                        *px = acc.map(|a| (a / wsum) as f32);
+                }
+                for ((px, a), &ws) in row.iter_mut().zip(&acc).zip(&wsum) {
+                    if ws > 0.0 {
+                        *px = a.map(|a| (a / ws) as f32);
                     }
                 }
             });
@@ -380,6 +388,63 @@ mod tests {
         );
         let e = Photo::load(&small, Encoding::Srgb).unwrap_err().to_string();
         assert!(e.contains("at least 256"), "{e}");
+    }
+
+    /// The footprint mean of one output pixel, pixel by pixel: the order of additions
+    /// `area_resample` must keep.
+    fn footprint_mean(p: &Photo, window: [f64; 4], n: u32, i: u32, j: u32) -> [f32; 3] {
+        let [x0, y0, x1, y1] = window;
+        let (sx, sy) = ((x1 - x0) / n as f64, (y1 - y0) / n as f64);
+        let span = |lo: f64, step: f64, i: u32| {
+            let (a, b) = (lo + i as f64 * step, lo + (i + 1) as f64 * step);
+            (a.floor().max(0.0) as i64..(b.ceil() as i64).min(p.side as i64))
+                .filter_map(move |q| {
+                    let w = (b.min(q as f64 + 1.0) - a.max(q as f64)).max(0.0);
+                    (w > 0.0).then_some((q as u32, w))
+                })
+                .collect::<Vec<_>>()
+        };
+        let (mut acc, mut wsum) = ([0.0f64; 3], 0.0);
+        for (y, wy) in span(y0, sy, j) {
+            for (x, wx) in span(x0, sx, i) {
+                let (v, w) = (p.at(x, y), wx * wy);
+                wsum += w;
+                for c in 0..3 {
+                    acc[c] += v[c] as f64 * w;
+                }
+            }
+        }
+        if wsum > 0.0 {
+            acc.map(|a| (a / wsum) as f32)
+        } else {
+            [0.0; 3]
+        }
+    }
+
+    #[test]
+    fn area_resample_sums_each_footprint_in_order() {
+        let side = 97;
+        let rgb: Vec<[f32; 3]> = (0..side * side)
+            .map(|i| {
+                let h = (i as u32).wrapping_mul(2_654_435_761);
+                [h as f32 / 4e9, (h >> 7) as f32 / 3e7, 0.1 + (i % 13) as f32]
+            })
+            .collect();
+        let p = Photo::from_linear(side, rgb);
+        for (window, n) in [
+            ([0.0, 0.0, 97.0, 97.0], 8),
+            ([0.0, 0.0, 97.0, 97.0], 97),
+            ([3.25, 10.5, 60.75, 90.0], 13),
+            ([-4.0, 90.0, 20.0, 101.0], 5),
+        ] {
+            let got = p.area_resample(window, n);
+            for j in 0..n {
+                for i in 0..n {
+                    let want = footprint_mean(&p, window, n, i, j);
+                    assert_eq!(got[(j * n + i) as usize], want, "{window:?} {n} ({i}, {j})");
+                }
+            }
+        }
     }
 
     #[test]
