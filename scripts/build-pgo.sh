@@ -14,7 +14,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WORK=${1:-target/pgo-work}
+# The script empties parts of WORK on every run: only a folder it made itself, or a new one.
+if [ -d "$WORK" ] && [ -n "$(ls -A "$WORK")" ] && [ ! -f "$WORK/.build-pgo" ]; then
+  echo "build-pgo: $WORK holds files this script did not make; give a new folder" >&2
+  exit 2
+fi
 mkdir -p "$WORK"
+touch "$WORK/.build-pgo"
 WORK=$(cd "$WORK" && pwd)
 PROFDATA=$(find "$(rustc --print sysroot)" -name llvm-profdata -type f 2>/dev/null | head -1)
 if [ -z "$PROFDATA" ]; then

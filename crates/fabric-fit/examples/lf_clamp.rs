@@ -36,7 +36,8 @@ fn main() {
         seed: 3,
         clamp: None,
     };
-    let cov = render(&truth, &ps, &st, None).unwrap().coverage;
+    let unclamped = render(&truth, &ps, &st, None).unwrap();
+    let cov = unclamped.coverage;
     let mask: Vec<usize> = (0..cov.len()).filter(|&i| cov[i] >= 1.0).collect();
     let gain_of = |img: &[[f32; 3]]| -> (f64, f64) {
         let (mut mp, mut mm, mut pp) = (0.0, 0.0, 0.0);
@@ -65,7 +66,7 @@ fn main() {
     )
     .unwrap()
     .rgb;
-    let none = render(&truth, &ps, &st, None).unwrap().rgb;
+    let none = unclamped.rgb;
     println!(
         "clamp per sample: gain {:.4}  relative rms {:.4}",
         gain_of(&per_sample).0,

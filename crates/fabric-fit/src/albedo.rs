@@ -225,10 +225,12 @@ impl Objective {
         let a: [[f64; 4]; 3] =
             std::array::from_fn(|c| albedo_columns(c).map(|i| CONTINUOUS[i].get(p)));
         let level = self.clamp().map(|l| l / gain.max(1e-12));
+        // A basis sample's channel `c` at these albedos, unclamped.
+        let channel = |c: usize, x: [f64; 4]| -> f64 { (0..4).map(|j| a[c][j] * x[j]).sum() };
         // A sample's or pixel's three channels, clamped where the sensor clamps.
         let value = |x: [f64; 4]| -> [f64; 3] {
             std::array::from_fn(|c| {
-                let v: f64 = (0..4).map(|j| a[c][j] * x[j]).sum();
+                let v = channel(c, x);
                 level.map_or(v, |cl| v.min(cl))
             })
         };
@@ -237,7 +239,7 @@ impl Objective {
         let k = self.lf_cluster() as usize;
         let lf: Vec<[f64; 3]> = match level {
             None => b.basis.lf.iter().map(|&x| value(x)).collect(),
-            Some(_) => b
+            Some(cl) => b
                 .basis
                 .lf_samples
                 .chunks(spp)
@@ -246,14 +248,12 @@ impl Objective {
                     for run in px.chunks(k) {
                         let mut m = [0.0; 3];
                         for q in run {
-                            let v: [f64; 3] = std::array::from_fn(|c| {
-                                (0..4).map(|j| a[c][j] * q[j] as f64).sum()
-                            });
-                            (0..3).for_each(|c| m[c] += v[c]);
+                            let x = q.map(|v| v as f64);
+                            (0..3).for_each(|c| m[c] += channel(c, x));
                         }
                         for c in 0..3 {
                             let mean = m[c] / run.len() as f64;
-                            sum[c] += level.map_or(mean, |cl| mean.min(cl)) * run.len() as f64;
+                            sum[c] += mean.min(cl) * run.len() as f64;
                         }
                     }
                     sum.map(|s| s / spp as f64)

@@ -387,13 +387,14 @@ fn render_pixel<R: Partials>(
                 }
             }
         }
-        Samples::Cached(g) if g.cluster > 1 && sample_clamp.is_some() => {
-            let cl = sample_clamp.unwrap_or(f64::INFINITY);
-            for run in g.pixel(ix, iy).chunks(g.cluster as usize) {
-                add_cluster(sh, run, cl, &mut out, &mut hits, cache);
+        Samples::Cached(g) => match sample_clamp.filter(|_| g.cluster > 1) {
+            Some(cl) => {
+                for run in g.pixel(ix, iy).chunks(g.cluster as usize) {
+                    add_cluster(sh, run, cl, &mut out, &mut hits, cache);
+                }
             }
-        }
-        Samples::Cached(g) => g.pixel(ix, iy).iter().flatten().for_each(&mut add),
+            None => g.pixel(ix, iy).iter().flatten().for_each(&mut add),
+        },
     }
     let inv = 1.0 / n as f64;
     out.coverage = hits as f64 * inv;
