@@ -33,6 +33,12 @@ use serde::Serialize;
 /// Distances of the crops from the photo's centre, as fractions of its side, one round each.
 pub const REACHES: [f64; 4] = [0.0625, 0.167, 0.29, 0.4];
 
+/// The nearest reach tried where the first of [`REACHES`] does not line up: the first
+/// reach's crops take a density error of about 1.5 % (3 pixels at 192 from the centre at
+/// 3072²); at a quarter of that reach, 6 %. On held-out photos 37 and 43 the refinement had
+/// moved a weft density 2.5 % and 4.4 % off, and no round stood (docs/results.md).
+const MIN_REACH: f64 = REACHES[0] / 4.0;
+
 /// Side of each crop, as a fraction of the photo's side (96 pixels at 3072²).
 const CROP_FRACTION: f64 = 1.0 / 32.0;
 
@@ -71,7 +77,7 @@ pub struct PhaseFit {
     /// Crops lined up in the last round that stood, and their RMS disagreement (yarns).
     pub crops: usize,
     pub rms_yarns: f64,
-    /// Rounds that stood, of [`REACHES`].
+    /// Rounds that stood: of [`REACHES`], and any nearer ones tried first.
     pub rounds: usize,
 }
 
@@ -103,7 +109,10 @@ pub fn phase_fit(
     // Every round's observations stand: what the photo shows at a pixel does not depend on
     // the model that found it.
     let mut obs: Vec<Observation> = Vec::new();
-    for (round, reach) in REACHES.iter().enumerate() {
+    let mut reaches: Vec<f64> = REACHES.iter().rev().copied().collect();
+    let mut rounds = 0;
+    while let Some(reach) = reaches.pop() {
+        let reach = &reach;
         let moved = moved_camera(scene, state.dz_mm, state.dx_mm, 0.0);
         let ps = moved.prepare()?;
         let mut q = p.clone();
@@ -125,13 +134,20 @@ pub fn phase_fit(
                 solved = solve_robust(scene, &mut obs, kept, &state, false)?;
             }
         }
-        let Some((next, fit)) = solved else {
+        let stands = solved
+            .as_ref()
+            .is_some_and(|(_, fit)| fit.worst <= MAX_RESIDUAL_YARNS);
+        let Some((next, fit)) = solved.filter(|_| stands) else {
+            obs.truncate(kept);
+            if best.is_none() && reach / 2.0 >= MIN_REACH {
+                // Nothing stood yet: the densities may be off by more than this reach's
+                // crops can take. Half the reach, then this one again.
+                reaches.extend([*reach, reach / 2.0]);
+                continue;
+            }
             break;
         };
-        if !(fit.worst <= MAX_RESIDUAL_YARNS) {
-            obs.truncate(kept);
-            break;
-        }
+        rounds += 1;
         state = next;
         best = Some(PhaseFit {
             densities: state.densities,
@@ -145,7 +161,7 @@ pub fn phase_fit(
             distance_solved: with_distance || best.as_ref().is_some_and(|b| b.distance_solved),
             crops: obs.len(),
             rms_yarns: fit.rms,
-            rounds: round + 1,
+            rounds,
         });
     }
     Ok(best)
@@ -462,7 +478,8 @@ mod tests {
     /// A render taken as the photo, its camera 0.3 mm farther and 0.08 mm to the right of
     /// where the fit's scene says: from densities off by +0.4 % and −0.3 %, both densities
     /// come back within 0.05 % and the camera's moves within a few hundredths of a
-    /// millimetre. A photo with no yarns gives nothing.
+    /// millimetre; from a weft 4 % off, the same by way of nearer crops. A photo with no
+    /// yarns gives nothing.
     #[test]
     fn densities_and_the_camera_come_back_from_the_phase() {
         let side = 3072u32;
@@ -491,6 +508,22 @@ mod tests {
         assert!((found.distance_change_mm - 0.3).abs() < 0.05, "{found:?}");
         assert!((found.sideways_change_mm - 0.08).abs() < 0.03, "{found:?}");
         assert_eq!(found.rounds, REACHES.len());
+
+        // A weft 4 % off drifts the first reach's crops beyond what they take: nearer
+        // rounds first, then the same answer.
+        let mut far = p.clone();
+        far.weft.density *= 0.96;
+        let found = phase_fit(&photo, &scene, None, &far, 1.0, 0)
+            .unwrap()
+            .expect("the lattice lines up from nearer crops");
+        eprintln!("{found:?}");
+        for a in 0..2 {
+            assert!(
+                (found.densities[a] / want[a] - 1.0).abs() < 5e-4,
+                "{found:?}"
+            );
+        }
+        assert!(found.rounds > REACHES.len(), "{found:?}");
 
         let flat = Photo::from_linear(side, vec![[0.2, 0.2, 0.2]; (side * side) as usize]);
         assert!(phase_fit(&flat, &scene, None, &start, 1.0, 0)
