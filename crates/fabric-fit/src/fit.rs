@@ -946,7 +946,17 @@ fn lattice_phase_stage(
     }
     let mut bare = fit_scene.clone();
     let clamp = bare.image.clamp.take();
-    report.found = crate::lattice_phase::phase_fit(photo, &bare, clamp, p, chosen.gain, opts.seed)?;
+    report.found =
+        match crate::lattice_phase::phase_fit(photo, &bare, clamp, p, chosen.gain, opts.seed) {
+            Ok(found) => found,
+            Err(e) => {
+                // The stage only checks the answer: its failure leaves the answer as it was.
+                log.warn(format!(
+                    "the lattice's phase could not be read ({e}): the densities stay"
+                ));
+                None
+            }
+        };
     let Some(found) = report.found.clone() else {
         return Ok((fit_scene, objective, chosen, report));
     };

@@ -39,6 +39,13 @@ pub const REACHES: [f64; 4] = [0.0625, 0.167, 0.29, 0.4];
 /// moved a weft density 2.5 % and 4.4 % off, and no round stood (docs/results.md).
 const MIN_REACH: f64 = REACHES[0] / 4.0;
 
+/// The most a round may move a density from where the stage started (relative): the
+/// nearest crops take about 6 %, so a solution farther off is one the crops do not
+/// determine. On a striped render (`scripts/eval-colours.sh`, seed 8008, photo 10) a
+/// round's solve put the weft at 2 · 10⁻⁶⁴ yarns per inch, and the next round's render
+/// ended the fit with an error.
+const MAX_DENSITY_CHANGE: f64 = 0.1;
+
 /// Side of each crop, as a fraction of the photo's side (96 pixels at 3072²).
 const CROP_FRACTION: f64 = 1.0 / 32.0;
 
@@ -134,9 +141,10 @@ pub fn phase_fit(
                 solved = solve_robust(scene, &mut obs, kept, &state, false)?;
             }
         }
-        let stands = solved
-            .as_ref()
-            .is_some_and(|(_, fit)| fit.worst <= MAX_RESIDUAL_YARNS);
+        let start = [p.warp.density, p.weft.density];
+        let stands = solved.as_ref().is_some_and(|(next, fit)| {
+            fit.worst <= MAX_RESIDUAL_YARNS && within_reach(&next.densities, &start)
+        });
         let Some((next, fit)) = solved.filter(|_| stands) else {
             obs.truncate(kept);
             if best.is_none() && reach / 2.0 >= MIN_REACH {
@@ -165,6 +173,15 @@ pub fn phase_fit(
         });
     }
     Ok(best)
+}
+
+/// Whether every density of a round's solution is finite and within [`MAX_DENSITY_CHANGE`]
+/// of the densities the stage started from.
+fn within_reach(densities: &[f64; 2], start: &[f64; 2]) -> bool {
+    densities
+        .iter()
+        .zip(start)
+        .all(|(d, s)| (d / s - 1.0).abs() <= MAX_DENSITY_CHANGE)
 }
 
 /// The unknowns: densities, the camera's move back and right, and the lattice's phase at
@@ -474,6 +491,16 @@ fn solve_linear(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
 mod tests {
     use super::*;
     use fabric_model::{render, Scene};
+
+    #[test]
+    fn a_round_stands_only_near_where_it_started() {
+        let start = [100.0, 80.0];
+        assert!(within_reach(&[105.0, 74.0], &start));
+        assert!(!within_reach(&[100.0, 1.8e-64], &start));
+        assert!(!within_reach(&[111.0, 80.0], &start));
+        assert!(!within_reach(&[f64::NAN, 80.0], &start));
+        assert!(!within_reach(&[100.0, f64::INFINITY], &start));
+    }
 
     /// A render taken as the photo, its camera 0.3 mm farther and 0.08 mm to the right of
     /// where the fit's scene says: from densities off by +0.4 % and −0.3 %, both densities
