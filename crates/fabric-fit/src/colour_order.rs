@@ -17,7 +17,10 @@
 //!    [`MIN_AGREEMENT`] of the yarn pairs P apart share their colour and no other period
 //!    agrees more by [`PERIOD_TIE`]; each position of the
 //!    period takes its yarns' majority colour. No period: no order (a stripe wider than half
-//!    the view cannot be told from a gradient).
+//!    the view cannot be told from a gradient). A colour that shows only as single yarns
+//!    between runs of two different colours is a yarn read across a stripe's edge
+//!    ([`edge_colour`]): it is dropped, its yarns given the nearest other colour, and the
+//!    period read again.
 //! 4. **Albedos** ([`solve_order_albedos`]): with the order in place every pixel is still
 //!    linear in the albedos of every colour of both systems; per channel, one scale per
 //!    further colour (of its k_d and k_s alike, colour 0 held) is least squares on the
@@ -225,7 +228,9 @@ fn colours_of(yarns: &[SeenYarn]) -> (Vec<usize>, Vec<[f64; 3]>, f64) {
 }
 
 /// The colour order of one system's `yarns` (module steps 2 and 3): `None` with one colour,
-/// too few yarns, or no period.
+/// too few yarns, or no period. A colour that shows only as single yarns between two runs
+/// of other colours ([`edge_colour`]) is dropped, its yarns given the nearest other
+/// colour, and the order read again.
 pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
     // Yarns barely seen (the view's edge) carry noise, not colour.
     let most = yarns.iter().map(|y| y.pixels).max()?;
@@ -237,11 +242,28 @@ pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
     if yarns.len() < MIN_YARNS {
         return None;
     }
-    let (labels, centres, separation) = colours_of(&yarns);
-    let k = centres.len();
-    if k < 2 {
-        return None;
+    let (mut labels, mut centres, mut separation) = colours_of(&yarns);
+    loop {
+        if centres.len() < 2 {
+            return None;
+        }
+        let (reading, by_count) = order_of(&yarns, &labels, &centres, separation)?;
+        let Some(edge) = edge_colour(&reading.sequence) else {
+            return Some(reading);
+        };
+        (labels, centres, separation) = without_colour(&yarns, &centres, by_count[edge as usize]);
     }
+}
+
+/// Module step 3 for yarns clustered as `labels` around `centres`: the order, and the
+/// clusters in the order's colour numbering (most common first).
+fn order_of(
+    yarns: &[SeenYarn],
+    labels: &[usize],
+    centres: &[[f64; 3]],
+    separation: f64,
+) -> Option<(OrderReading, Vec<usize>)> {
+    let k = centres.len();
     // Colour 0 is the most common.
     let mut by_count: Vec<usize> = (0..k).collect();
     by_count.sort_by_key(|&c| std::cmp::Reverse(labels.iter().filter(|&&l| l == c).count()));
@@ -250,7 +272,7 @@ pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
         .collect();
     let label_of: std::collections::BTreeMap<i64, usize> = yarns
         .iter()
-        .zip(&labels)
+        .zip(labels)
         .map(|(y, &l)| (y.yarn, rank[l]))
         .collect();
     let (first, last) = (yarns[0].yarn, yarns[yarns.len() - 1].yarn);
@@ -295,13 +317,62 @@ pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
         .iter()
         .map(|&c| std::array::from_fn(|a| centres[c][a].exp() / mean[a].max(1e-6)))
         .collect();
-    Some(OrderReading {
-        sequence,
-        relative,
-        yarns: yarns.len(),
-        agreement,
-        separation,
+    Some((
+        OrderReading {
+            sequence,
+            relative,
+            yarns: yarns.len(),
+            agreement,
+            separation,
+        },
+        by_count,
+    ))
+}
+
+/// A colour of the cyclic `sequence` each of whose runs is one yarn between runs of two
+/// different colours: a yarn read across a stripe's edge, half in each, not a colour of its
+/// own (a single accent yarn lies between runs of one colour). On a striped render
+/// (`scripts/eval-colours.sh`, photo 9) a 34-yarn order of three colours read as
+/// 0×10/3×1/2×11/3×1/1×10.
+pub fn edge_colour(sequence: &[u16]) -> Option<u16> {
+    let n = sequence.len();
+    let colours = sequence.iter().copied().max()? + 1;
+    (0..colours).find(|&c| {
+        let at: Vec<usize> = (0..n).filter(|&i| sequence[i] == c).collect();
+        !at.is_empty()
+            && at.iter().all(|&i| {
+                let before = sequence[(i + n - 1) % n];
+                let after = sequence[(i + 1) % n];
+                before != c && after != c && before != after
+            })
     })
+}
+
+/// `yarns` clustered around `centres` less cluster `drop`: each yarn's label the nearest
+/// remaining centre, and the least distance between those.
+fn without_colour(
+    yarns: &[SeenYarn],
+    centres: &[[f64; 3]],
+    drop: usize,
+) -> (Vec<usize>, Vec<[f64; 3]>, f64) {
+    let kept: Vec<[f64; 3]> = (0..centres.len())
+        .filter(|&c| c != drop)
+        .map(|c| centres[c])
+        .collect();
+    let labels = yarns
+        .iter()
+        .map(|y| {
+            let p = log_colour(y.rgb);
+            (0..kept.len())
+                .min_by(|&a, &b| sq_distance(&p, &kept[a]).total_cmp(&sq_distance(&p, &kept[b])))
+                .unwrap_or(0)
+        })
+        .collect();
+    let separation = (0..kept.len())
+        .flat_map(|a| (a + 1..kept.len()).map(move |b| (a, b)))
+        .map(|(a, b)| distance(&kept[a], &kept[b]))
+        .fold(f64::INFINITY, f64::min);
+    (labels, kept, separation)
 }
 
 /// `p` with `orders` (warp, weft) in place, each colour started at the system's albedos
@@ -712,6 +783,22 @@ mod tests {
         };
         let r = read_order(&yarns_of(long, 120, 0.02)).unwrap();
         assert_eq!((r.sequence.len(), r.colours()), (21, 2), "{:?}", r.sequence);
+        // Three colours, each run's end yarn half in each neighbour: three colours, not
+        // four; a single accent yarn between runs of one colour stays a colour.
+        // (The colours of a striped render's read weft, eval-colours photo 9.)
+        let (green, blue, magenta) = ([0.35, 0.77, 0.42], [0.58, 0.61, 0.75], [0.56, 0.12, 0.33]);
+        let half = |a: [f64; 3], b: [f64; 3]| std::array::from_fn(|c| 0.5 * (a[c] + b[c]));
+        let edges = |j: i64| match j.rem_euclid(34) {
+            0..=9 => green,
+            10 => half(green, magenta),
+            11..=21 => magenta,
+            22 => half(magenta, blue),
+            _ => blue,
+        };
+        let r = read_order(&yarns_of(edges, 200, 0.01)).unwrap();
+        assert_eq!((r.sequence.len(), r.colours()), (34, 3), "{:?}", r.sequence);
+        assert_eq!(edge_colour(&[0, 0, 3, 2, 2, 3, 1, 1]), Some(3));
+        assert_eq!(edge_colour(&[0, 0, 0, 1, 0, 0, 2, 2]), None);
         let gradient = |j: i64| dark.map(|v| v * (1.0 + 0.01 * j as f64));
         assert!(read_order(&yarns_of(gradient, 60, 0.0)).is_none());
         // Too few yarns: no reading.
