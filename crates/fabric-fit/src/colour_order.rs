@@ -208,10 +208,7 @@ fn colours_of(yarns: &[SeenYarn]) -> (Vec<usize>, Vec<[f64; 3]>, f64) {
         let sizes: Vec<usize> = (0..k)
             .map(|c| next.0.iter().filter(|&&l| l == c).count())
             .collect();
-        let least = (0..k)
-            .flat_map(|a| (a + 1..k).map(move |b| (a, b)))
-            .map(|(a, b)| distance(&next.1[a], &next.1[b]))
-            .fold(f64::INFINITY, f64::min);
+        let least = least_separation(&next.1);
         // Apart by more than the yarns' own spread: noise split in two stays one colour.
         let apart = least >= MIN_SEPARATION.max(SPREADS_APART * next.2.sqrt());
         // Three colours merged into two are neither tight nor apart: larger K is still tried.
@@ -368,11 +365,17 @@ fn without_colour(
                 .unwrap_or(0)
         })
         .collect();
-    let separation = (0..kept.len())
-        .flat_map(|a| (a + 1..kept.len()).map(move |b| (a, b)))
-        .map(|(a, b)| distance(&kept[a], &kept[b]))
-        .fold(f64::INFINITY, f64::min);
+    let separation = least_separation(&kept);
     (labels, kept, separation)
+}
+
+/// The least distance between two of `centres` (infinite for fewer than two).
+fn least_separation(centres: &[[f64; 3]]) -> f64 {
+    let k = centres.len();
+    (0..k)
+        .flat_map(|a| (a + 1..k).map(move |b| (a, b)))
+        .map(|(a, b)| distance(&centres[a], &centres[b]))
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// `p` with `orders` (warp, weft) in place, each colour started at the system's albedos

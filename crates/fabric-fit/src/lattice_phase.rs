@@ -116,21 +116,21 @@ pub fn phase_fit(
     // Every round's observations stand: what the photo shows at a pixel does not depend on
     // the model that found it.
     let mut obs: Vec<Observation> = Vec::new();
+    let start = [p.warp.density, p.weft.density];
     let mut reaches: Vec<f64> = REACHES.iter().rev().copied().collect();
     let mut rounds = 0;
     while let Some(reach) = reaches.pop() {
-        let reach = &reach;
         let moved = moved_camera(scene, state.dz_mm, state.dx_mm, 0.0);
         let ps = moved.prepare()?;
         let mut q = p.clone();
         q.warp.density = state.densities[0];
         q.weft.density = state.densities[1];
-        let seen = observe(photo, &ps, clamp, &q, gain, seed, *reach)?;
+        let seen = observe(photo, &ps, clamp, &q, gain, seed, reach)?;
         let kept = obs.len();
         // The centre is seen once.
         let centre = obs.first().map(|o| o.pixel);
         obs.extend(seen.into_iter().filter(|o| Some(o.pixel) != centre));
-        let mut with_distance = cylinder && *reach >= DISTANCE_REACH;
+        let mut with_distance = cylinder && reach >= DISTANCE_REACH;
         let mut solved = solve_robust(scene, &mut obs, kept, &state, with_distance)?;
         let mut attempted_se = f64::NAN;
         if let Some((_, fit)) = solved.as_ref().filter(|_| with_distance) {
@@ -141,7 +141,6 @@ pub fn phase_fit(
                 solved = solve_robust(scene, &mut obs, kept, &state, false)?;
             }
         }
-        let start = [p.warp.density, p.weft.density];
         let stands = solved.as_ref().is_some_and(|(next, fit)| {
             fit.worst <= MAX_RESIDUAL_YARNS && within_reach(&next.densities, &start)
         });
@@ -150,7 +149,7 @@ pub fn phase_fit(
             if best.is_none() && reach / 2.0 >= MIN_REACH {
                 // Nothing stood yet: the densities may be off by more than this reach's
                 // crops can take. Half the reach, then this one again.
-                reaches.extend([*reach, reach / 2.0]);
+                reaches.extend([reach, reach / 2.0]);
                 continue;
             }
             break;
