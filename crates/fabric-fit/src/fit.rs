@@ -36,9 +36,9 @@ use crate::photo::{luminance, photo_scene, Photo};
 use crate::register::{moved_camera, register, register_with, Registration};
 use crate::reparam::Layout;
 pub use crate::report::{
-    Budget, CandidateReport, ColourOrderReport, CropAlignment, DraftReport, LatticePhaseReport,
-    Plan, Quality, ReadLattice, Report, RotationInfo, StartInfo, TextureRestartReport, Timings,
-    TruthCheck, Verdict,
+    Budget, CandidateReport, ColourOrderReport, CropAlignment, DraftReport, HighReliefReport,
+    LatticePhaseReport, Plan, Quality, ReadLattice, Report, RotationInfo, StartInfo,
+    TextureRestartReport, Timings, TruthCheck, Verdict,
 };
 use crate::spectrum::{
     estimate_rotation_within, fit_densities, measure, patch_geometry, ModelPatch,
@@ -559,6 +559,8 @@ fn fit_at_turn(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitRes
         keep_candidates(&objective, &layout, &starts, plan.candidates)
     };
     let first_start = starts[0].params.clone();
+    // Each candidate's start, for the texture restarts' start at high relief.
+    let start_params: Vec<FabricParams> = starts.iter().map(|s| s.params.clone()).collect();
     let mut objective = objective;
     let (results, mut crop_alignment) = refine_candidates(
         &mut objective,
@@ -609,7 +611,13 @@ fn fit_at_turn(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitRes
     let (chosen, restarts) = timed(
         &mut log,
         |t| &mut t.texture_restarts_s,
-        |log| texture_restarts(&objective, &layout, chosen, opts, &plan, log),
+        |log| {
+            let start = start_params
+                .iter()
+                .find(|p| p.pattern == chosen.params.pattern)
+                .unwrap_or(&first_start);
+            texture_restarts(&objective, &layout, chosen, Some(start), opts, &plan, log)
+        },
     )?;
     let (chosen, draft) = if opts.no_refine || opts.pattern.is_some() || !plan.read_draft {
         (chosen, None)
@@ -1859,6 +1867,9 @@ fn swap_restarts(
 /// to the end.
 pub const GEOMETRY_RUNS: usize = 1;
 
+/// How many of the grid's best variants `report.json` lists (`texture_restarts.grid`).
+pub const GRID_REPORTED: usize = 8;
+
 /// The density scan's step ([`density_scan`]), relative.
 pub const DENSITY_SCAN_STEP: f64 = 0.01;
 
@@ -1896,6 +1907,7 @@ fn texture_restarts(
     objective: &Objective,
     layout: &Layout,
     chosen: Refined,
+    start: Option<&FabricParams>,
     opts: &FitOptions,
     plan: &Plan,
     log: &mut Log,
@@ -1917,8 +1929,14 @@ fn texture_restarts(
         texture_floor: floor,
         loss_before: chosen.terms.total,
         variants,
+        grid: scored
+            .iter()
+            .take(GRID_REPORTED)
+            .map(|(l, n, _)| (n.clone(), *l))
+            .collect(),
         runs: Vec::new(),
         continued: None,
+        high_relief: None,
         adopted: false,
     };
     // The best grid variant, the density scan's point and (below) every other noise level
@@ -1955,9 +1973,21 @@ fn texture_restarts(
                 }),
         );
     }
+    // The start at high relief runs side by side with the short runs, for as long as the
+    // refinement itself, and gets a tail of its own: a run that long against runs of four
+    // steps would win the choice below on length alone (held-out photo 18).
+    let high = start
+        .and_then(|p| high_relief_start(objective, &refine_layout, &chosen, p, opts, plan, log));
+    let shorts = starts.len();
+    starts.extend(high);
+    let mut runs = short_runs(objective, &refine_layout, &starts, chosen.gain, opts.method);
+    // The high start, where there is one, is the last point and its run the last run.
+    let high = (starts.len() > shorts).then(|| {
+        let run = runs.pop().expect("a run per point");
+        (starts.pop().expect("the high start"), run)
+    });
     let mut best: Option<(String, Refined)> = None;
     let mut spent = (0, 0);
-    let runs = short_runs(objective, &refine_layout, &starts, chosen.gain, opts.method);
     for (start, r) in starts.into_iter().zip(runs) {
         let r = r?;
         spent = (spent.0 + r.iterations, spent.1 + r.evaluations);
@@ -1971,24 +2001,130 @@ fn texture_restarts(
             best = Some((start.name, r));
         }
     }
-    let Some((name, head)) = best else {
-        return Ok((chosen, Some(report)));
-    };
-    // The continued run's own counts come back with its tail.
-    spent = (spent.0 - head.iterations, spent.1 - head.evaluations);
     let pattern = chosen.params.pattern.name().to_string();
-    let tail = refine_tail(objective, layout, &pattern, head, opts, plan, log)?;
-    report.continued = Some((name, tail.terms.total));
-    let mut out = if tail.terms.total < chosen.terms.total {
-        report.adopted = true;
-        at_point(&chosen, &tail, tail.clone())
-    } else {
-        at_point(&tail, &chosen, chosen.clone())
+    // The high start's tail only where its run ended below every short run: elsewhere on
+    // the 19 held-out photos that open the gate its tail never won.
+    let short_best = best.as_ref().map_or(f64::INFINITY, |b| b.1.terms.total);
+    let high = match high {
+        Some((start, run)) => Some((start, run?)),
+        None => None,
     };
+    let mut out = chosen;
+    if let Some((name, head)) = best {
+        // The continued run's own counts come back with its tail.
+        spent = (spent.0 - head.iterations, spent.1 - head.evaluations);
+        let tail = refine_tail(objective, layout, &pattern, head, opts, plan, log)?;
+        report.continued = Some((name, tail.terms.total));
+        out = lower_of(out, tail, &mut report.adopted);
+    }
+    if let Some((start, run)) = high {
+        let ran = run.terms.total;
+        let tail = if ran < short_best {
+            let tail = refine_tail(objective, layout, &pattern, run, opts, plan, log)?;
+            let last = tail.terms.total;
+            out = lower_of(out, tail, &mut report.adopted);
+            Some(last)
+        } else {
+            spent = (spent.0 + run.iterations, spent.1 + run.evaluations);
+            None
+        };
+        report.high_relief = Some(HighReliefReport {
+            start_loss: start.loss,
+            run_loss: ran,
+            final_loss: tail,
+        });
+    }
     out.iterations += spent.0;
     out.evaluations += spent.1;
     Ok((out, Some(report)))
 }
+
+/// The lower of the answer so far and a restart's tail (the counts and warnings of both);
+/// `adopted` set where the tail is lower.
+fn lower_of(answer: Refined, tail: Refined, adopted: &mut bool) -> Refined {
+    if tail.terms.total < answer.terms.total {
+        *adopted = true;
+        at_point(&answer, &tail, tail.clone())
+    } else {
+        at_point(&tail, &answer, answer.clone())
+    }
+}
+
+/// The candidate's start again with both yarns' relief at [`HIGH_RELIEF`] (the answer's
+/// pattern and densities, held parameters kept), its noise level chosen and its albedos
+/// solved over the start's grid, for a run of the refinement's own length. FabricNet's
+/// relief regresses to the middle of Table 2's range: held-out photos 4 and 37, shiny yarns
+/// of relief 1.7–2.0, started at 1.1–1.5 and ended in a basin of relief about 1 with their
+/// specular albedos 0.3–0.7 low, which no restart from that answer left (the grid's
+/// β = 2 point of both yarns, at the answer's Q, ran to 0.032 against the truth's 0.003);
+/// started at relief 2 the refinement found both (docs/results.md). None where the relief
+/// is given or the start's loss is not finite.
+fn high_relief_start(
+    objective: &Objective,
+    layout: &Layout,
+    chosen: &Refined,
+    start: &FabricParams,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Option<RestartPoint> {
+    let mut p = start.clone();
+    p.pattern = chosen.params.pattern.clone();
+    p.warp.density = chosen.params.warp.density;
+    p.weft.density = chosen.params.weft.density;
+    let mut moved = false;
+    for s in [System::Warp, System::Weft] {
+        let i = index_of(s, Quantity::HeightfieldScale);
+        if !opts.hold.iter().any(|h| h.0 == i) {
+            CONTINUOUS[i].set(&mut p, HIGH_RELIEF);
+            moved = true;
+        }
+    }
+    for &(i, v) in &opts.hold {
+        CONTINUOUS[i].set(&mut p, v);
+    }
+    if !moved {
+        return None;
+    }
+    let loss = loss_at(objective, layout, &p);
+    if !loss.is_finite() {
+        return None;
+    }
+    let (loss, params) = if opts.noise_level.is_some() || plan.start_noise_grid.is_empty() {
+        let solved = solved_albedos(objective, &p, 1.0, &opts.hold)?;
+        (loss_at(objective, layout, &solved), solved)
+    } else {
+        // The restarts' stage counts this time, not the start's noise search.
+        let counted = log.timings.noise_search_s;
+        let levels = search_start_noise_level(
+            objective,
+            layout,
+            &p,
+            loss,
+            &plan.start_noise_grid,
+            &opts.hold,
+            log,
+        );
+        log.timings.noise_search_s = counted;
+        let q = match levels.ok()? {
+            StartLevels {
+                solved: Some(solved),
+                ..
+            } => solved,
+            StartLevels { as_they_came, .. } => as_they_came,
+        };
+        (loss_at(objective, layout, &q), q)
+    };
+    Some(RestartPoint {
+        loss,
+        name: format!("the start at relief {HIGH_RELIEF}"),
+        params,
+        iterations: plan.iterations,
+    })
+}
+
+/// The relief of both yarns in [`high_relief_start`]: the top of Table 2's range (0.1–2).
+pub const HIGH_RELIEF: f64 = 2.0;
 
 /// The grid variants of `at` ([`crate::texture_restarts::variants`]), each with its albedos
 /// solved on its basis images and judged there, best first; and how many were tried.
@@ -3620,7 +3756,7 @@ mod tests {
         );
         let opts = options();
         let (r, report) =
-            texture_restarts(&obj, &layout, at.clone(), &opts, &plan, &mut log).unwrap();
+            texture_restarts(&obj, &layout, at.clone(), None, &opts, &plan, &mut log).unwrap();
         let report = report.expect("the gate opens");
         assert!(
             report.adopted && r.terms.total < at.terms.total,
@@ -3635,13 +3771,62 @@ mod tests {
             "{:?} floor {floor}",
             at_truth.terms
         );
-        let (r, report) =
-            texture_restarts(&obj, &layout, at_truth.clone(), &opts, &plan, &mut log).unwrap();
+        let (r, report) = texture_restarts(
+            &obj,
+            &layout,
+            at_truth.clone(),
+            None,
+            &opts,
+            &plan,
+            &mut log,
+        )
+        .unwrap();
         assert!(report.is_none() && r.params == at_truth.params);
         let fast = Budget::Fast.plan();
         let (_, report) =
-            texture_restarts(&obj, &layout, at.clone(), &opts, &fast, &mut log).unwrap();
+            texture_restarts(&obj, &layout, at.clone(), None, &opts, &fast, &mut log).unwrap();
         assert!(report.is_none());
+    }
+
+    #[test]
+    fn the_high_relief_start_keeps_the_answers_lattice_and_what_is_held() {
+        let (obj, truth) = resolved_twill();
+        let layout = without_gain(&default_layout(true));
+        let plan = Budget::Default.plan();
+        let mut log = quiet_log();
+        let mut off = truth.clone();
+        off.warp.density *= 1.01;
+        let at = refine(&obj, &layout, &off, 1.0, Method::GaussNewton, 0, None).unwrap();
+        let mut start = FabricParams::defaults(PatternSpec::Builtin(BuiltinPattern::Plain));
+        start.warp.density = 40.0;
+        let point = high_relief_start(&obj, &layout, &at, &start, &options(), &plan, &mut log)
+            .expect("a start");
+        let p = &point.params;
+        assert_eq!(p.pattern, at.params.pattern);
+        assert_eq!(
+            [p.warp.density, p.weft.density],
+            [at.params.warp.density, at.params.weft.density]
+        );
+        assert_eq!(
+            [p.warp.heightfield_scale, p.weft.heightfield_scale],
+            [HIGH_RELIEF; 2]
+        );
+        assert!(point.loss.is_finite() && point.iterations == plan.iterations);
+        // A relief the user gave stays; with both given there is nothing to start.
+        let warp = index_of(System::Warp, Quantity::HeightfieldScale);
+        let weft = index_of(System::Weft, Quantity::HeightfieldScale);
+        let one = FitOptions {
+            hold: vec![(warp, 0.4)],
+            ..options()
+        };
+        let point = high_relief_start(&obj, &layout, &at, &start, &one, &plan, &mut log).unwrap();
+        assert_eq!(point.params.warp.heightfield_scale, 0.4);
+        assert_eq!(point.params.weft.heightfield_scale, HIGH_RELIEF);
+        let both = FitOptions {
+            hold: vec![(warp, 0.4), (weft, 0.6)],
+            ..options()
+        };
+        assert!(high_relief_start(&obj, &layout, &at, &start, &both, &plan, &mut log).is_none());
     }
 
     #[test]
@@ -3665,7 +3850,7 @@ mod tests {
             at.terms
         );
         let (r, report) =
-            texture_restarts(&obj, &layout, at.clone(), &options(), &plan, &mut log).unwrap();
+            texture_restarts(&obj, &layout, at.clone(), None, &options(), &plan, &mut log).unwrap();
         let report = report.expect("the gate opens");
         let levels = report
             .runs
@@ -3681,7 +3866,7 @@ mod tests {
             ..options()
         };
         let (_, report) =
-            texture_restarts(&obj, &layout, at.clone(), &given, &plan, &mut log).unwrap();
+            texture_restarts(&obj, &layout, at.clone(), None, &given, &plan, &mut log).unwrap();
         let report = report.expect("the gate opens");
         assert!(report
             .runs
