@@ -96,20 +96,8 @@ pub struct TextureRestartReport {
     pub runs: Vec<(String, f64, f64)>,
     /// The best short run, refined to the end: its name and final loss.
     pub continued: Option<(String, f64)>,
-    /// The candidate's start at high relief (`fit::high_relief_start`), where it was tried.
-    pub high_relief: Option<HighReliefReport>,
     /// Whether a restart replaced the answer (its final loss is lower).
     pub adopted: bool,
-}
-
-/// The start at high relief among the texture restarts: its loss at the start, after a run
-/// of the refinement's length, and after its tail (run only where that run ended below
-/// every short run).
-#[derive(Clone, Debug, Serialize)]
-pub struct HighReliefReport {
-    pub start_loss: f64,
-    pub run_loss: f64,
-    pub final_loss: Option<f64>,
 }
 
 /// Where the model's texture crop was moved to, relative to the photo's, the last time it
