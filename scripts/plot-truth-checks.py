@@ -62,7 +62,7 @@ def main():
     ax_n.set_yticklabels([])
     ax_v.set_xlabel("photos")
     ax_v.set_title("verdict of the truth check")
-    ax_v.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8)
+    ax_v.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=3, fontsize=8)
     ax_n.set_xscale("log")
     ticks = [1, 2, 3, 5, 10, 20, 50]
     ax_n.set_xticks(ticks)
