@@ -1914,7 +1914,7 @@ fn texture_restarts(
     plan: &Plan,
     log: &mut Log,
 ) -> Result<(Refined, Option<TextureRestartReport>)> {
-    use crate::texture_restarts::{NOISE_LEVEL_GATE, TEXTURE_FLOOR_FACTOR};
+    use crate::texture_restarts::TEXTURE_FLOOR_FACTOR;
     if opts.no_refine || !plan.texture_restarts {
         return Ok((chosen, None));
     }
@@ -1940,40 +1940,15 @@ fn texture_restarts(
         continued: None,
         adopted: false,
     };
-    // The best grid variant, the density scan's point and (below) every other noise level
-    // each get a short run: their losses before it do not tell which basin is deeper
-    // (held-out photo 4: the grid's 0.060 ended at 0.030, the scan's 0.059 at 0.056).
-    let short = |(loss, name, params): (f64, String, FabricParams)| RestartPoint {
-        loss,
-        name,
-        params,
-        iterations: plan.start_iterations,
-    };
-    let mut starts: Vec<RestartPoint> = scored.into_iter().take(GEOMETRY_RUNS).map(short).collect();
-    starts.extend(
-        density_scan(
-            objective,
-            &refine_layout,
-            &chosen,
-            &opts.hold,
-            DENSITY_SCAN_STEPS,
-        )
-        .map(short),
+    let mut starts = restart_points(
+        objective,
+        &refine_layout,
+        &chosen,
+        scored,
+        &held,
+        opts,
+        plan,
     );
-    // Every level gets its run: judged at the answer's geometry, which has adapted to its
-    // own Q, the true level ranked fourth or lower on held-out photo 21.
-    if opts.noise_level.is_none() && chosen.terms.texture > NOISE_LEVEL_GATE {
-        starts.extend(
-            noise_level_points(objective, &chosen, &held, &plan.start_noise_grid)
-                .into_iter()
-                .map(|(loss, name, params)| RestartPoint {
-                    loss,
-                    name,
-                    params,
-                    iterations: NOISE_LEVEL_RUN_ITERATIONS,
-                }),
-        );
-    }
     // The start at high relief is one more short run beside the others. From relief 2 the
     // basin is many steps away, so after four it still trails (held-out photos 4 and 37:
     // 1.2 and 1.7 times the best short run, whose tail ended 7 and 20 times higher):
@@ -2015,25 +1990,7 @@ fn texture_restarts(
     if let (Some(name), Some(head)) = (high_name, high_run) {
         if head.terms.total < HIGH_RELIEF_RATIO * bar {
             spent = (spent.0 - head.iterations, spent.1 - head.evaluations);
-            let rest = plan.iterations.saturating_sub(plan.start_iterations);
-            let more = refine(
-                objective,
-                &refine_layout,
-                &head.params,
-                head.gain,
-                opts.method,
-                rest,
-                None,
-            )?;
-            let tail = refine_tail(
-                objective,
-                layout,
-                &pattern,
-                merge(head, more),
-                opts,
-                plan,
-                log,
-            )?;
+            let tail = high_start_to_the_end(objective, layout, &pattern, head, opts, plan, log)?;
             if tail.terms.total < out.terms.total {
                 report.continued = Some((name, tail.terms.total));
             }
@@ -2043,6 +2000,81 @@ fn texture_restarts(
     out.iterations += spent.0;
     out.evaluations += spent.1;
     Ok((out, Some(report)))
+}
+
+/// The short runs' points of [`texture_restarts`] but the high start: the
+/// [`GEOMETRY_RUNS`] best of the grid's `scored` variants, the density scan's point and,
+/// where the texture term is above [`crate::texture_restarts::NOISE_LEVEL_GATE`] and Q is
+/// not given, every other noise level.
+fn restart_points(
+    objective: &Objective,
+    layout: &Layout,
+    chosen: &Refined,
+    scored: Vec<(f64, String, FabricParams)>,
+    held: &[usize],
+    opts: &FitOptions,
+    plan: &Plan,
+) -> Vec<RestartPoint> {
+    // Each gets a short run: their losses before it do not tell which basin is deeper
+    // (held-out photo 4: the grid's 0.060 ended at 0.030, the scan's 0.059 at 0.056).
+    let short = |(loss, name, params): (f64, String, FabricParams)| RestartPoint {
+        loss,
+        name,
+        params,
+        iterations: plan.start_iterations,
+    };
+    let mut points: Vec<RestartPoint> = scored.into_iter().take(GEOMETRY_RUNS).map(short).collect();
+    points
+        .extend(density_scan(objective, layout, chosen, &opts.hold, DENSITY_SCAN_STEPS).map(short));
+    // Every level gets its run: judged at the answer's geometry, which has adapted to its
+    // own Q, the true level ranked fourth or lower on held-out photo 21.
+    if opts.noise_level.is_none()
+        && chosen.terms.texture > crate::texture_restarts::NOISE_LEVEL_GATE
+    {
+        points.extend(
+            noise_level_points(objective, chosen, held, &plan.start_noise_grid)
+                .into_iter()
+                .map(|(loss, name, params)| RestartPoint {
+                    loss,
+                    name,
+                    params,
+                    iterations: NOISE_LEVEL_RUN_ITERATIONS,
+                }),
+        );
+    }
+    points
+}
+
+/// The high start's short run `head` given the rest of the refinement's iterations, then
+/// its tail ([`refine_tail`]).
+fn high_start_to_the_end(
+    objective: &Objective,
+    layout: &Layout,
+    pattern: &str,
+    head: Refined,
+    opts: &FitOptions,
+    plan: &Plan,
+    log: &mut Log,
+) -> Result<Refined> {
+    let rest = plan.iterations.saturating_sub(plan.start_iterations);
+    let more = refine(
+        objective,
+        &without_gain(layout),
+        &head.params,
+        head.gain,
+        opts.method,
+        rest,
+        None,
+    )?;
+    refine_tail(
+        objective,
+        layout,
+        pattern,
+        merge(head, more),
+        opts,
+        plan,
+        log,
+    )
 }
 
 /// The start at high relief is refined to the end where its short run ended within this
