@@ -2112,23 +2112,19 @@ fn high_relief_start(
     plan: &Plan,
     log: &mut Log,
 ) -> Option<RestartPoint> {
+    let reliefs = [System::Warp, System::Weft].map(|s| index_of(s, Quantity::HeightfieldScale));
+    if reliefs.iter().all(|i| opts.hold.iter().any(|h| h.0 == *i)) {
+        return None;
+    }
     let mut p = start.clone();
     p.pattern = chosen.params.pattern.clone();
     p.warp.density = chosen.params.warp.density;
     p.weft.density = chosen.params.weft.density;
-    let mut moved = false;
-    for s in [System::Warp, System::Weft] {
-        let i = index_of(s, Quantity::HeightfieldScale);
-        if !opts.hold.iter().any(|h| h.0 == i) {
-            CONTINUOUS[i].set(&mut p, HIGH_RELIEF);
-            moved = true;
-        }
+    for i in reliefs {
+        CONTINUOUS[i].set(&mut p, HIGH_RELIEF);
     }
     for &(i, v) in &opts.hold {
         CONTINUOUS[i].set(&mut p, v);
-    }
-    if !moved {
-        return None;
     }
     let loss = loss_at(objective, layout, &p);
     if !loss.is_finite() {
@@ -2150,13 +2146,8 @@ fn high_relief_start(
             log,
         );
         log.timings.noise_search_s = counted;
-        let q = match levels.ok()? {
-            StartLevels {
-                solved: Some(solved),
-                ..
-            } => solved,
-            StartLevels { as_they_came, .. } => as_they_came,
-        };
+        let levels = levels.ok()?;
+        let q = levels.solved.unwrap_or(levels.as_they_came);
         (loss_at(objective, layout, &q), q)
     };
     Some(RestartPoint {

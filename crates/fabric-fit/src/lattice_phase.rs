@@ -542,7 +542,6 @@ mod tests {
         let found = phase_fit(&photo, &scene, None, &far, 1.0, 0)
             .unwrap()
             .expect("the lattice lines up from nearer crops");
-        eprintln!("{found:?}");
         for a in 0..2 {
             assert!(
                 (found.densities[a] / want[a] - 1.0).abs() < 5e-4,
