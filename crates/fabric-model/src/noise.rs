@@ -12,11 +12,13 @@ use crate::pattern::CellInfo;
 const TEA_ROUNDS: u32 = 8;
 
 /// Tiny Encryption Algorithm on a 64-bit block with a fixed key: a fast, well-mixed hash.
+/// A `const fn`, so that tables of its values ([`LEVEL_RANDOM`]) are built at compile time.
 #[inline]
-pub fn tea(mut v0: u32, mut v1: u32) -> (u32, u32) {
+pub const fn tea(mut v0: u32, mut v1: u32) -> (u32, u32) {
     const KEY: [u32; 4] = [0xa341_316c, 0xc801_3ea4, 0xad90_777d, 0x7e95_761e];
     let mut sum: u32 = 0;
-    for _ in 0..TEA_ROUNDS {
+    let mut round = 0;
+    while round < TEA_ROUNDS {
         sum = sum.wrapping_add(0x9e37_79b9);
         v0 = v0.wrapping_add(
             (v1 << 4).wrapping_add(KEY[0]) ^ v1.wrapping_add(sum) ^ (v1 >> 5).wrapping_add(KEY[1]),
@@ -24,13 +26,14 @@ pub fn tea(mut v0: u32, mut v1: u32) -> (u32, u32) {
         v1 = v1.wrapping_add(
             (v0 << 4).wrapping_add(KEY[2]) ^ v0.wrapping_add(sum) ^ (v0 >> 5).wrapping_add(KEY[3]),
         );
+        round += 1;
     }
     (v0, v1)
 }
 
 /// `R(seed)`: a uniform number in (0, 1] (never 0, so `-ln R` is finite).
 #[inline]
-pub fn unit_random(seed: u64) -> f64 {
+pub const fn unit_random(seed: u64) -> f64 {
     let (a, _) = tea(seed as u32, (seed >> 32) as u32);
     (a as f64 + 1.0) / 4_294_967_296.0
 }
@@ -91,9 +94,41 @@ const YARN_STEP: f64 = 37.414_213_562_373_1;
 fn normal_random(x: f64, kind: crate::pattern::YarnKind) -> f64 {
     let salt = kind.index() as u32 + 1;
     let p = perlin_1d(x, salt);
-    let level = crate::real::floor_i64(PERLIN_SCALE * p) as u64;
-    unit_random(level ^ ((salt as u64) << 40) ^ 0x5eed_0000_0000_0001)
+    let level = crate::real::floor_i64(PERLIN_SCALE * p);
+    let i = level + LEVELS_BELOW;
+    if (0..LEVEL_COUNT as i64).contains(&i) {
+        LEVEL_RANDOM[kind.index()][i as usize]
+    } else {
+        level_random(level, salt)
+    }
 }
+
+/// `R` of one integer level `⌊C·P⌋` of yarn system `salt` (1: warp, 2: weft).
+const fn level_random(level: i64, salt: u32) -> f64 {
+    unit_random(level as u64 ^ ((salt as u64) << 40) ^ 0x5eed_0000_0000_0001)
+}
+
+/// Levels below zero in [`LEVEL_RANDOM`]: |P| ≤ 1/2, so ⌊C·P⌋ lies in [−C/2, C/2].
+const LEVELS_BELOW: i64 = PERLIN_SCALE as i64 / 2;
+/// Number of levels ⌊C·P⌋ can take.
+const LEVEL_COUNT: usize = PERLIN_SCALE as usize + 1;
+
+/// [`level_random`] of every level each yarn system can reach, at compile time: one of the
+/// four hashes of a segment's noise becomes a table read, with the same bits
+/// (`level_table_is_the_hash`).
+const LEVEL_RANDOM: [[f64; LEVEL_COUNT]; 2] = {
+    let mut t = [[0.0; LEVEL_COUNT]; 2];
+    let mut k = 0;
+    while k < 2 {
+        let mut i = 0;
+        while i < LEVEL_COUNT {
+            t[k][i] = level_random(i as i64 - LEVELS_BELOW, k as u32 + 1);
+            i += 1;
+        }
+        k += 1;
+    }
+    t
+};
 
 /// The per-segment noise of one yarn float.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -171,6 +206,24 @@ mod tests {
         }
         assert_eq!(tea(1, 2), (v0, v1));
         assert_ne!(tea(1, 2), tea(2, 1));
+    }
+
+    #[test]
+    fn level_table_is_the_hash() {
+        for k in 0..2 {
+            for i in 0..LEVEL_COUNT {
+                let level = i as i64 - LEVELS_BELOW;
+                let direct =
+                    unit_random(level as u64 ^ ((k as u64 + 1) << 40) ^ 0x5eed_0000_0000_0001);
+                assert_eq!(LEVEL_RANDOM[k][i].to_bits(), direct.to_bits());
+            }
+        }
+        // Every level P reaches is in the table.
+        for i in 0..100_000 {
+            let p = perlin_1d(i as f64 * 0.0137 + 0.5, 1 + i % 2);
+            let level = (PERLIN_SCALE * p).floor() as i64;
+            assert!((-LEVELS_BELOW..=LEVELS_BELOW).contains(&level), "{p}");
+        }
     }
 
     #[test]

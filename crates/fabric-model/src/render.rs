@@ -490,13 +490,14 @@ fn render_into<R: Partials>(
     jacobian: Option<&mut [[[f32; CONTINUOUS_COUNT]; 3]]>,
 ) {
     let w = st.width as usize;
-    let row = |iy: usize,
+    // One noise cache per rayon job, kept across its rows (NoiseCache: it never changes a pixel).
+    let row = |cache: &mut NoiseCache,
+               iy: usize,
                rgb: &mut [[f32; 3]],
                cov: &mut [f32],
                mut jac: Option<&mut [[[f32; CONTINUOUS_COUNT]; 3]]>| {
-        let mut cache = NoiseCache::default();
         for ix in 0..w {
-            let p = render_pixel(sh, scene, samples, st, ix as u32, iy as u32, &mut cache);
+            let p = render_pixel(sh, scene, samples, st, ix as u32, iy as u32, cache);
             rgb[ix] = p.value.map(|v| v as f32);
             cov[ix] = p.coverage as f32;
             if let Some(j) = jac.as_deref_mut() {
@@ -512,10 +513,14 @@ fn render_into<R: Partials>(
         .zip(coverage.par_chunks_mut(w))
         .enumerate();
     match jacobian {
-        None => rows.for_each(|(iy, (r, c))| row(iy, r, c, None)),
+        None => rows.for_each_init(NoiseCache::default, |cache, (iy, (r, c))| {
+            row(cache, iy, r, c, None)
+        }),
         Some(jac) => rows
             .zip(jac.par_chunks_mut(w))
-            .for_each(|((iy, (r, c)), j)| row(iy, r, c, Some(j))),
+            .for_each_init(NoiseCache::default, |cache, ((iy, (r, c)), j)| {
+                row(cache, iy, r, c, Some(j))
+            }),
     }
 }
 
@@ -592,12 +597,12 @@ pub fn render_lobes_cached(
     Ok(geometry
         .points
         .par_chunks(n)
-        .flat_map_iter(|row| {
-            let mut cache = NoiseCache::default();
+        .map_init(NoiseCache::default, |cache, row| {
             row.iter()
-                .map(|pt| pt.as_ref().map(|pt| lobes(&sh, pt, &mut cache)))
+                .map(|pt| pt.as_ref().map(|pt| lobes(&sh, pt, cache)))
                 .collect::<Vec<_>>()
         })
+        .flatten_iter()
         .collect())
 }
 

@@ -209,10 +209,39 @@ pub struct ShadingPoint {
     pub irradiance: f64,
 }
 
-/// Caches the last segment's noise: neighbouring samples mostly share a float.
-#[derive(Default)]
+/// Remembers the noise of the segments a render has seen: neighbouring samples mostly share
+/// a float, and neighbouring rows the same floats, while each segment's noise costs four
+/// hashes and a logarithm. The last segment, then a direct-mapped table on the segment key.
+/// The noise is a pure function of the segment, so what the cache holds never changes a
+/// pixel: a render is the same whichever thread renders which rows.
 pub struct NoiseCache {
     last: Option<(u64, SegmentNoise)>,
+    slots: Box<[NoiseSlot]>,
+}
+
+/// One remembered segment: its key, the noise level it was hashed at, its noise.
+#[derive(Clone, Copy)]
+struct NoiseSlot {
+    key: u64,
+    level: u32,
+    noise: SegmentNoise,
+}
+
+/// log2 of [`NoiseCache`]'s slots: 24 KiB, within a core's L1 and L2.
+const NOISE_SLOT_BITS: u32 = 10;
+
+impl Default for NoiseCache {
+    fn default() -> Self {
+        let empty = NoiseSlot {
+            key: 0,
+            level: u32::MAX,
+            noise: SegmentNoise::NONE,
+        };
+        Self {
+            last: None,
+            slots: vec![empty; 1 << NOISE_SLOT_BITS].into_boxed_slice(),
+        }
+    }
 }
 
 impl NoiseCache {
@@ -221,14 +250,27 @@ impl NoiseCache {
             return SegmentNoise::NONE;
         }
         let key = cell.segment_key();
-        match self.last {
-            Some((k, n)) if k == key => n,
-            _ => {
-                let n = SegmentNoise::of(cell, q);
-                self.last = Some((key, n));
-                n
+        if let Some((k, n)) = self.last {
+            if k == key {
+                return n;
             }
         }
+        // Fibonacci hashing: the key's high bits (kind, yarn) and low bits (float) mixed.
+        let i = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> (64 - NOISE_SLOT_BITS)) as usize;
+        let slot = &mut self.slots[i];
+        let n = if slot.key == key && slot.level == q {
+            slot.noise
+        } else {
+            let n = SegmentNoise::of(cell, q);
+            *slot = NoiseSlot {
+                key,
+                level: q,
+                noise: n,
+            };
+            n
+        };
+        self.last = Some((key, n));
+        n
     }
 }
 
@@ -300,5 +342,41 @@ pub fn lobes<R: Partials>(sh: &Shader<R>, pt: &ShadingPoint, cache: &mut NoiseCa
         colour: sh.colours[kind.index()].colour_of(yp.cell.yarn),
         specular: spec,
         diffuse: diff,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Whatever the cache holds (the last segment, a slot, a slot another key or level
+    /// took), it answers what the hash gives.
+    #[test]
+    fn the_noise_cache_answers_the_hash() {
+        let mut cache = NoiseCache::default();
+        let cells: Vec<CellInfo> = (0..20_000i64)
+            .map(|i| CellInfo {
+                top: if i % 3 == 0 {
+                    YarnKind::Weft
+                } else {
+                    YarnKind::Warp
+                },
+                yarn: (i * 7919) % 1500 - 700,
+                float_start: (i * 104_729) % 4001 - 2000,
+                float_len: 3,
+            })
+            .collect();
+        for round in 0..3 {
+            for (i, c) in cells.iter().enumerate() {
+                let q = [7, 7, 3][round] + (i % 2) as u32;
+                assert_eq!(
+                    cache.get(c, q),
+                    SegmentNoise::of(c, q),
+                    "cell {i}, round {round}"
+                );
+                assert_eq!(cache.get(c, q), SegmentNoise::of(c, q));
+            }
+        }
+        assert_eq!(cache.get(&cells[0], 0), SegmentNoise::NONE);
     }
 }
