@@ -30,6 +30,7 @@ use fabric_model::{
 };
 use rayon::prelude::*;
 use serde::Serialize;
+use std::collections::VecDeque;
 use std::sync::Mutex;
 
 /// Relative step of the densities' finite differences: a small fraction of a yarn's width
@@ -177,18 +178,24 @@ pub struct Objective {
     pub render_seed: u64,
     /// The shading points of the views' samples (all spp and Jacobian spp), made once.
     geometry: Vec<SampleGeometry>,
-    /// The views of the last value-only evaluation: Gauss–Newton evaluates the loss at a
-    /// trial point and, where it accepts the step, the Jacobian at the same point, whose
-    /// values are then these (a sixth of a Jacobian's renders).
-    last_views: Mutex<Option<Views>>,
+    /// The last value renders of the views ([`RENDER_MEMO`], oldest first). The fit comes
+    /// back to points it has rendered: Gauss–Newton evaluates the loss at a trial point and,
+    /// where it accepts the step, the Jacobian there (a sixth of a Jacobian's renders); the
+    /// stages after a refinement evaluate its answer again. A render is a pure function of
+    /// the parameters and the view's settings (its clamp and seed included), so a
+    /// remembered one is the same bits.
+    renders: Mutex<VecDeque<RememberedRender>>,
 }
 
-/// The two views' values at `params` and `gain` (the gain sets the clamp).
-struct Views {
+/// How many value renders [`Objective`] remembers: a Jacobian's four density renders and
+/// the views of a few points (of 384 KiB each at most: the 128² crop).
+const RENDER_MEMO: usize = 16;
+
+/// A value render of one view: the parameters and settings it was made at, its pixels.
+struct RememberedRender {
     params: FabricParams,
-    gain: f64,
-    lf: Vec<[f64; 3]>,
-    crop: Vec<[f64; 3]>,
+    settings: RenderSettings,
+    values: Vec<[f64; 3]>,
 }
 
 /// The crop's colour statistics: the three channel means, then the six entries of the colour
@@ -369,7 +376,7 @@ impl Objective {
             colour_scale,
             render_seed: seed,
             geometry,
-            last_views: Mutex::new(None),
+            renders: Mutex::new(VecDeque::new()),
         })
     }
 
@@ -415,7 +422,8 @@ impl Objective {
                 self.geometry.push(SampleGeometry::new(&self.scene, &st)?);
             }
         }
-        *self.last_views.lock().unwrap() = None;
+        // The crop's window is part of each render's key; the memory is cleared all the same.
+        self.renders.lock().unwrap().clear();
         Ok(())
     }
 
@@ -469,31 +477,6 @@ impl Objective {
         }
     }
 
-    /// The last value-only evaluation's views, where a Jacobian is asked for at the same
-    /// point and gain (and with fewer samples than the values: otherwise one render gives
-    /// both).
-    fn cached_views(
-        &self,
-        p: &FabricParams,
-        gain: f64,
-        jac: bool,
-        div: u32,
-    ) -> Option<(Vec<[f64; 3]>, Vec<[f64; 3]>)> {
-        if !jac || div <= 1 || self.settings.precise {
-            return None;
-        }
-        // Taken, not copied: a later value evaluation at this point renders again anyway.
-        let mut last = self.last_views.lock().unwrap();
-        if last
-            .as_ref()
-            .is_some_and(|v| v.params == *p && v.gain == gain)
-        {
-            last.take().map(|v| (v.lf, v.crop))
-        } else {
-            None
-        }
-    }
-
     fn view_with(
         &self,
         p: &FabricParams,
@@ -519,11 +502,16 @@ impl Objective {
         let cached = self.geometry_of(st);
         Ok(match (jac, self.settings.precise) {
             (false, false) => {
+                if let Some(values) = self.remembered(p, st) {
+                    return Ok((values, None));
+                }
                 let img = match cached {
                     Some(g) => render_cached(p, &self.scene, g, st.clamp)?,
                     None => render(p, &self.scene, st, None)?,
                 };
-                (img.rgb.iter().map(|v| v.map(|x| x as f64)).collect(), None)
+                let values: Vec<[f64; 3]> = img.rgb.iter().map(|v| v.map(|x| x as f64)).collect();
+                self.remember(p, st, &values);
+                (values, None)
             }
             (true, false) => {
                 let img = match cached {
@@ -593,6 +581,31 @@ impl Objective {
     }
 
     /// The cached sample geometry of view `st` (its clamp aside), where it was made.
+    /// A remembered value render of `st` at `p`, made the most recent.
+    fn remembered(&self, p: &FabricParams, st: &RenderSettings) -> Option<Vec<[f64; 3]>> {
+        let mut renders = self.renders.lock().unwrap();
+        let i = renders
+            .iter()
+            .position(|r| r.settings == *st && r.params == *p)?;
+        let r = renders.remove(i)?;
+        let values = r.values.clone();
+        renders.push_back(r);
+        Some(values)
+    }
+
+    /// Remember a value render, forgetting the oldest beyond [`RENDER_MEMO`].
+    fn remember(&self, p: &FabricParams, st: &RenderSettings, values: &[[f64; 3]]) {
+        let mut renders = self.renders.lock().unwrap();
+        if renders.len() == RENDER_MEMO {
+            renders.pop_front();
+        }
+        renders.push_back(RememberedRender {
+            params: p.clone(),
+            settings: *st,
+            values: values.to_vec(),
+        });
+    }
+
     fn geometry_of(&self, st: &RenderSettings) -> Option<&SampleGeometry> {
         let unclamped = RenderSettings { clamp: None, ..*st };
         self.geometry.iter().find(|g| *g.settings() == unclamped)
@@ -752,30 +765,10 @@ impl Objective {
         // Low frequency. Clamped samples carry no derivative; the gain's column counts them
         // as if they were not clamped (the render returns only their mean), which slows
         // Gauss–Newton's gain step on saturated highlights but leaves the loss exact.
-        let cached = self.cached_views(p, gain, jac, div);
         let lf_st = self.clamped(&self.lf, gain, true);
         let crop_st = self.clamped(&self.crop, gain, false);
-        let (lf_v, lf_d, crop_v, crop_d) = match cached {
-            Some((lf, crop)) => (
-                lf,
-                self.render_view(p, &Self::fewer(&lf_st, div), true)?.1,
-                crop,
-                self.render_view(p, &Self::fewer(&crop_st, div), true)?.1,
-            ),
-            None => {
-                let (lf, lf_d) = self.view_with(p, &lf_st, jac, div)?;
-                let (crop, crop_d) = self.view_with(p, &crop_st, jac, div)?;
-                (lf, lf_d, crop, crop_d)
-            }
-        };
-        if !jac {
-            *self.last_views.lock().unwrap() = Some(Views {
-                params: p.clone(),
-                gain,
-                lf: lf_v.clone(),
-                crop: crop_v.clone(),
-            });
-        }
+        let (lf_v, lf_d) = self.view_with(p, &lf_st, jac, div)?;
+        let (crop_v, crop_d) = self.view_with(p, &crop_st, jac, div)?;
         let (v, d) = (lf_v, lf_d);
         for &i in &self.lf_mask {
             for c in 0..3 {
@@ -1019,7 +1012,7 @@ mod tests {
         let want = fresh.evaluate(&layout, &p, 1.2, true).unwrap();
         let obj = Objective::new(&photo, &ps, settings, &p, 1).unwrap();
         let value = obj.evaluate(&layout, &p, 1.2, false).unwrap();
-        assert!(obj.last_views.lock().unwrap().is_some());
+        assert_eq!(obj.renders.lock().unwrap().len(), 2);
         let got = obj.evaluate(&layout, &p, 1.2, true).unwrap();
         assert_eq!(value.residuals, want.residuals);
         assert_eq!(got.residuals, want.residuals);
@@ -1028,6 +1021,15 @@ mod tests {
         let other = obj.evaluate(&layout, &p, 0.7, true).unwrap();
         let other_fresh = fresh.evaluate(&layout, &p, 0.7, true).unwrap();
         assert_eq!(other.residuals, other_fresh.residuals);
+        // The memory keeps the last renders only; a point forgotten renders the same again.
+        for k in 0..RENDER_MEMO {
+            let mut q = p.clone();
+            q.warp.roughness *= 1.0 + 0.01 * (k + 1) as f64;
+            obj.evaluate(&layout, &q, 1.2, false).unwrap();
+        }
+        assert_eq!(obj.renders.lock().unwrap().len(), RENDER_MEMO);
+        let again = obj.evaluate(&layout, &p, 1.2, false).unwrap();
+        assert_eq!(again.residuals, value.residuals);
     }
 
     /// The full loss's gradient Jᵀr against central finite differences, every coordinate.
