@@ -171,7 +171,9 @@ fn fundamental(peaks: &[(f64, f64)], n: usize) -> Option<(f64, f64)> {
             / total
     };
     let (lo, hi, steps) = (1.5f64, nf / 2.5, 6000);
+    // The grid's points side by side: 6000 × the peaks' cosines, one thread's 20 ms.
     let grid: Vec<(f64, f64)> = (0..steps)
+        .into_par_iter()
         .map(|i| {
             let f = (lo.ln() + (hi / lo).ln() * i as f64 / (steps - 1) as f64).exp();
             (f, agreement(f))

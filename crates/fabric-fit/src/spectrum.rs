@@ -422,13 +422,19 @@ pub fn estimate_rotation_within(m: &Marginals, limit_deg: f64) -> (f64, f64) {
     let s0 = score(0.0).max(1e-300);
     let mut best = (0.0, s0);
     let limit = limit_deg.clamp(0.25, 45.0);
+    // The quarter-degree steps from −limit, as one sum each, scored side by side (each a
+    // few thousand exponentials) and taken in order: the first highest wins, as before.
+    let mut steps = Vec::new();
     let mut deg = -limit + 0.25;
     while deg <= limit {
-        let s = score(deg);
+        steps.push(deg);
+        deg += 0.25;
+    }
+    let scores: Vec<f64> = steps.par_iter().map(|&d| score(d)).collect();
+    for (&deg, &s) in steps.iter().zip(&scores) {
         if s > best.1 {
             best = (deg, s);
         }
-        deg += 0.25;
     }
     // Golden-section polish within ±0.25°.
     let (mut a, mut b) = (best.0 - 0.25, best.0 + 0.25);
