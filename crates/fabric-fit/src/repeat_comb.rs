@@ -171,7 +171,7 @@ fn fundamental(peaks: &[(f64, f64)], n: usize) -> Option<(f64, f64)> {
             / total
     };
     let (lo, hi, steps) = (1.5f64, nf / 2.5, 6000);
-    // The grid's points side by side: 6000 × the peaks' cosines, one thread's 20 ms.
+    // The grid's points side by side (each a cosine per peak), collected in order.
     let grid: Vec<(f64, f64)> = (0..steps)
         .into_par_iter()
         .map(|i| {

@@ -422,8 +422,8 @@ pub fn estimate_rotation_within(m: &Marginals, limit_deg: f64) -> (f64, f64) {
     let s0 = score(0.0).max(1e-300);
     let mut best = (0.0, s0);
     let limit = limit_deg.clamp(0.25, 45.0);
-    // The quarter-degree steps from −limit, as one sum each, scored side by side (each a
-    // few thousand exponentials) and taken in order: the first highest wins, as before.
+    // The quarter-degree steps from −limit scored side by side (each a few thousand
+    // exponentials), then taken in order: the first highest wins, as before.
     let mut steps = Vec::new();
     let mut deg = -limit + 0.25;
     while deg <= limit {
