@@ -92,9 +92,11 @@ pub struct TextureRestartReport {
     /// `GRID_REPORTED`): name and loss.
     pub grid: Vec<(String, f64)>,
     /// The points given short runs (the best grid variant, the density scan's point, each
-    /// other noise level): name, loss before, loss after the short run.
+    /// other noise level, the start at high relief): name, loss before, loss after the
+    /// short run.
     pub runs: Vec<(String, f64, f64)>,
-    /// The best short run, refined to the end: its name and final loss.
+    /// The short run refined to the end: the best other run, or the start at high relief
+    /// where its own tail ended below the answer so far; its name and final loss.
     pub continued: Option<(String, f64)>,
     /// Whether a restart replaced the answer (its final loss is lower).
     pub adopted: bool,

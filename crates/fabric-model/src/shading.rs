@@ -210,7 +210,7 @@ pub struct ShadingPoint {
 }
 
 /// Remembers the noise of the segments a render has seen: neighbouring samples mostly share
-/// a float, and neighbouring rows the same floats, while each segment's noise costs four
+/// a float, and neighbouring rows the same floats, while each segment's noise costs three
 /// hashes and a logarithm. The last segment, then a direct-mapped table on the segment key.
 /// The noise is a pure function of the segment, so what the cache holds never changes a
 /// pixel: a render is the same whichever thread renders which rows.
@@ -227,7 +227,7 @@ struct NoiseSlot {
     noise: SegmentNoise,
 }
 
-/// log2 of [`NoiseCache`]'s slots: 24 KiB, within a core's L1 and L2.
+/// log2 of [`NoiseCache`]'s slots: 32 KiB of 32-byte slots, within a core's L2.
 const NOISE_SLOT_BITS: u32 = 10;
 
 impl Default for NoiseCache {
