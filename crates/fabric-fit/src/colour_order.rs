@@ -196,38 +196,44 @@ fn has_mixture(centres: &[[f64; 3]]) -> bool {
     })
 }
 
-/// The colours of `yarns`: as many as the criteria of the module's step 2 keep, their
-/// labels per yarn and centres (log), and the least centre distance.
-fn colours_of(yarns: &[SeenYarn]) -> (Vec<usize>, Vec<[f64; 3]>, f64) {
+/// The colours of `yarns` as the criteria of the module's step 2 keep them, one
+/// clustering per number of colours kept, fewest first (one colour first): each yarn's
+/// label, the centres (log), and the least centre distance.
+fn colourings_of(yarns: &[SeenYarn]) -> Vec<(Vec<usize>, Vec<[f64; 3]>, f64)> {
     let points: Vec<[f64; 3]> = yarns.iter().map(|y| log_colour(y.rgb)).collect();
     let weights: Vec<f64> = yarns.iter().map(|y| (y.pixels as f64).sqrt()).collect();
-    let mut best = kmeans(&points, &weights, 1);
-    let mut separation = f64::INFINITY;
+    let one = kmeans(&points, &weights, 1);
+    let mut kept = vec![(one.0, one.1, f64::INFINITY)];
+    let mut scatter = one.2;
     for k in 2..=MAX_COLOURS.min(yarns.len() / 2) {
         let next = kmeans(&points, &weights, k);
         let sizes: Vec<usize> = (0..k)
             .map(|c| next.0.iter().filter(|&&l| l == c).count())
             .collect();
         let least = least_separation(&next.1);
-        // Apart by more than the yarns' own spread: noise split in two stays one colour.
-        let apart = least >= MIN_SEPARATION.max(SPREADS_APART * next.2.sqrt());
+        // Apart by more than the yarns' own spread: noise split in two stays one colour. The
+        // spread is per channel (the scatter sums three), as the separation is measured.
+        let apart = least >= MIN_SEPARATION.max(SPREADS_APART * (next.2 / 3.0).sqrt());
         // Three colours merged into two are neither tight nor apart: larger K is still tried.
-        if next.2 < SCATTER_KEPT * best.2
+        if next.2 < SCATTER_KEPT * scatter
             && apart
             && sizes.iter().all(|&n| n >= 2)
             && !has_mixture(&next.1)
         {
-            best = next;
-            separation = least;
+            scatter = next.2;
+            kept.push((next.0, next.1, least));
         }
     }
-    (best.0, best.1, separation)
+    kept
 }
 
 /// The colour order of one system's `yarns` (module steps 2 and 3): `None` with one colour,
-/// too few yarns, or no period. A colour that shows only as single yarns between two runs
-/// of other colours ([`edge_colour`]) is dropped, its yarns given the nearest other
-/// colour, and the order read again.
+/// too few yarns, or no period. The most colours kept whose order repeats stand: where the
+/// yarns of one colour vary along the view (shading the one-colour model does not make,
+/// yarns two pixels wide aliased against the pixels), a further cluster may split a colour
+/// without a period, where fewer colours have one. A colour that shows only as single
+/// yarns between two runs of other colours ([`edge_colour`]) is dropped, its yarns given
+/// the nearest other colour, and the order read again.
 pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
     // Yarns barely seen (the view's edge) carry noise, not colour.
     let most = yarns.iter().map(|y| y.pixels).max()?;
@@ -239,16 +245,30 @@ pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
     if yarns.len() < MIN_YARNS {
         return None;
     }
-    let (mut labels, mut centres, mut separation) = colours_of(&yarns);
+    colourings_of(&yarns)
+        .into_iter()
+        .rev()
+        .find_map(|(labels, centres, separation)| order_with(&yarns, labels, centres, separation))
+}
+
+/// The order of `yarns` clustered as `labels` around `centres`, its edge colours dropped
+/// one at a time ([`read_order`]).
+fn order_with(
+    yarns: &[SeenYarn],
+    labels: Vec<usize>,
+    centres: Vec<[f64; 3]>,
+    separation: f64,
+) -> Option<OrderReading> {
+    let (mut labels, mut centres, mut separation) = (labels, centres, separation);
     loop {
         if centres.len() < 2 {
             return None;
         }
-        let (reading, by_count) = order_of(&yarns, &labels, &centres, separation)?;
+        let (reading, by_count) = order_of(yarns, &labels, &centres, separation)?;
         let Some(edge) = edge_colour(&reading.sequence) else {
             return Some(reading);
         };
-        (labels, centres, separation) = without_colour(&yarns, &centres, by_count[edge as usize]);
+        (labels, centres, separation) = without_colour(yarns, &centres, by_count[edge as usize]);
     }
 }
 
@@ -808,6 +828,40 @@ mod tests {
         assert!(read_order(&yarns_of(gingham, 6, 0.0)).is_none());
     }
 
+    /// Orders as striped renders' yarns read (`scripts/eval-colours.sh`, photos 2 and 11):
+    /// three colours under a shading of ±10 % along the view that the one-colour model did
+    /// not make (their spread is per channel, as their separation); two colours whose yarns,
+    /// two or three pixels wide, fall darker and lighter as they beat with the pixel grid, where four
+    /// clusters split each colour in two without a period and the two colours stand.
+    #[test]
+    fn orders_survive_shading_and_aliasing() {
+        let (a, b, c) = ([1.3, 0.6, 1.4], [1.3, 0.28, 0.7], [0.72, 1.04, 0.93]);
+        let shaded = |j: i64| {
+            let colour = match j.rem_euclid(28) {
+                0..=3 => b,
+                4..=13 | 23..=27 => a,
+                _ => c,
+            };
+            let shade = 1.0 + 0.1 * (j as f64 * std::f64::consts::TAU / 160.0).sin();
+            colour.map(|v| v * shade)
+        };
+        let r = read_order(&yarns_of(shaded, 160, 0.04)).expect("three colours");
+        assert_eq!((r.sequence.len(), r.colours()), (28, 3), "{:?}", r.sequence);
+        let aliased = |j: i64| {
+            // Which yarns fall darker follows the pixels, not the order: no period.
+            let odd = fabric_model::noise::splitmix64(j as u64) & 1 == 1;
+            match (j.rem_euclid(25) < 12, odd) {
+                (true, false) => [0.43, 0.22, 1.08],
+                (true, true) => [0.31, 0.074, 1.05],
+                (false, false) => [0.72, 1.37, 0.43],
+                (false, true) => [0.6, 1.34, 0.22],
+            }
+        };
+        let r = read_order(&yarns_of(aliased, 400, 0.02)).expect("two colours");
+        assert_eq!((r.sequence.len(), r.colours()), (25, 2), "{:?}", r.sequence);
+        assert_eq!(r.sequence.iter().filter(|&&x| x == 1).count(), 12);
+    }
+
     /// A gingham render read at the one-colour fabric's lattice (its colours the yarns'
     /// mean): both systems' orders come back, the same up to a shift; a plain-coloured
     /// render gives none.
@@ -853,6 +907,44 @@ mod tests {
             .unwrap();
         let seen = reader.seen_yarns(densities).unwrap();
         assert!(read_order(&seen[0]).is_none() && read_order(&seen[1]).is_none());
+    }
+
+    /// A warp order on a weft-faced satin, whose warps float on one cell in five (a blue
+    /// 60 % stronger on every other run): read where each warp is on top it comes back, and
+    /// the wefts (one colour) read none. Read over each warp's whole column, a warp showed
+    /// a fifth of that contrast beside the wefts' mean, under the colours' least separation,
+    /// and no order was read (docs/results.md, "yarn colour orders").
+    #[test]
+    fn an_order_on_the_hidden_yarns_is_read_where_they_float() {
+        use crate::draft::tests::centre_photo_of;
+        use fabric_model::params::PatternSpec;
+        use fabric_model::pattern::BuiltinPattern;
+        let mut p = FabricParams::example_twill();
+        p.pattern = PatternSpec::Builtin(BuiltinPattern::Satin90);
+        p.warp.density = 90.0;
+        p.weft.density = 80.0;
+        p.warp.diffuse = [0.5, 0.45, 0.4];
+        p.weft.diffuse = [0.55, 0.5, 0.45];
+        let one_colour = p.clone();
+        p.warp.set_colour_order(
+            vec![YarnColour {
+                diffuse: [0.5, 0.45, 0.65],
+                specular: p.warp.specular,
+            }],
+            &[(0, 5), (1, 4)],
+        );
+        p.validate().unwrap();
+        let (photo, ps) = centre_photo_of(&p, 1536, 1024);
+        let reader = DraftReader::with_view(&photo, &ps, &one_colour, 8, 1, 80, 1024)
+            .unwrap()
+            .unwrap();
+        let seen = reader.seen_yarns([90.0, 80.0]).unwrap();
+        let r = read_order(&seen[0]).expect("the warps' order");
+        let mut read = p.warp.clone();
+        read.colour_order = r.runs();
+        read.colours = vec![p.warp.colours[0].clone(); r.colours() - 1];
+        assert!(same_order_up_to_shift(&read, &p.warp), "{:?}", r.sequence);
+        assert!(read_order(&seen[1]).is_none(), "{:?}", read_order(&seen[1]));
     }
 
     /// From the stripes' colour halved, the solve gives it back, channel by channel, at the

@@ -320,12 +320,15 @@ pub struct SeenYarn {
 
 impl DraftReader<'_> {
     /// Every yarn of the view in the lattice of `densities` (yarns/inch; the model's phase),
-    /// warps then wefts: a warp's colour is the mean over the view's pixels in its column of
-    /// cells, a weft's over its row, each pixel divided by the model's local brightness (about
-    /// a cell, so that stripes of two or more yarns stay). Which yarn is on top is not asked:
-    /// a warp's column shows it where it floats and the wefts' mean elsewhere, so the warps'
-    /// colours vary with the warp's order only (read from crossings, stripes of other
-    /// colours would mislead the model's one-colour prototypes).
+    /// warps then wefts: a warp's colour is the mean over the view's pixels of its column
+    /// where the fitted pattern puts it on top, a weft's over its row's cells where the weft
+    /// is, each pixel divided by the model's local brightness (about a cell, so that stripes
+    /// of two or more yarns stay). Who is on top comes from the fitted pattern, not from the
+    /// photo's crossings: read from crossings, stripes of other colours would mislead the
+    /// model's one-colour prototypes. Over a whole column instead, a yarn that floats on a
+    /// fifth of its cells (a weft-faced satin's warps) showed a fifth of its colour's
+    /// contrast and the wefts' mean elsewhere, and its order was not read (docs/results.md,
+    /// "yarn colour orders"). A yarn the pattern never puts on top in the view is not seen.
     pub fn seen_yarns(&self, densities: [f64; 2]) -> Result<[Vec<SeenYarn>; 2]> {
         let mut params = self.params.clone();
         params.warp.density = densities[0];
@@ -349,16 +352,21 @@ impl DraftReader<'_> {
             .map(|v| luminance(v.map(|x| (x as f64).min(clamp))))
             .collect();
         let local = box_mean(&lum, n, self.radius);
+        let pattern = params.pattern.compile()?;
         let mut sums: [std::collections::BTreeMap<i64, ([f64; 3], usize)>; 2] = Default::default();
         for p in self.view.iter().filter(|p| model.coverage[p.index] >= 1.0) {
             let l = local[p.index].max(1e-6);
             let x = p.s_mm * densities[0] / MM_PER_INCH;
             let y = p.t_mm * densities[1] / MM_PER_INCH;
-            for (a, cell) in [floor_i64(x), floor_i64(y)].into_iter().enumerate() {
-                let e = sums[a].entry(cell).or_insert(([0.0; 3], 0));
-                (0..3).for_each(|c| e.0[c] += p.rgb[c] / l);
-                e.1 += 1;
-            }
+            let (j, k) = (floor_i64(x), floor_i64(y));
+            // The pixel shows the yarn on top at its crossing, and counts for it alone.
+            let (a, yarn) = match pattern.cell(j, k).top {
+                YarnKind::Warp => (0, j),
+                YarnKind::Weft => (1, k),
+            };
+            let e = sums[a].entry(yarn).or_insert(([0.0; 3], 0));
+            (0..3).for_each(|c| e.0[c] += p.rgb[c] / l);
+            e.1 += 1;
         }
         Ok(sums.map(|m| {
             m.into_iter()

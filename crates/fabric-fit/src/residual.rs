@@ -38,9 +38,18 @@ pub struct Unexplained {
 /// Large-scale shading: RMS of the blurred log-brightness residual.
 pub const SHADING_RMS: f64 = 0.08;
 /// Stripes: the strongest period's amplitude (log brightness, RMS) ...
-pub const STRIPE_AMPLITUDE: f64 = 0.03;
-/// ... holding at least this share of its profile's variance.
-pub const STRIPE_SHARE: f64 = 0.3;
+///
+/// On the held-out renders without stripes (`scripts/eval-fit.sh`, 20 photos) the largest
+/// was 0.007 where the fit agreed with the truth, 0.023 on one that missed it; on striped
+/// renders (`scripts/eval-colours.sh`, 12 photos) 0.023 to 0.52. An order on the yarns a
+/// weft-faced weave hides shows only where they float: 0.023 to 0.039 at a quarter or a
+/// fifth of the cells, which 0.03 missed (docs/results.md, "yarn colour orders").
+pub const STRIPE_AMPLITUDE: f64 = 0.015;
+/// ... holding at least this share of its profile's variance. A stripe of three or four
+/// colours is no sinusoid: its fundamental held 0.15 to 0.29 of the profile's variance on
+/// the striped renders that 0.3 missed, where the profiles without stripes spread theirs
+/// (below 0.23 on the held-out renders, at amplitudes far under the one above).
+pub const STRIPE_SHARE: f64 = 0.12;
 /// Gaps: how much further below its median the photo's darkest 2 % go than the render's
 /// (fractions of the median). On the 20 held-out renders (yarns filling their cells) the
 /// excess is at most 0.06; on renders with gaps, under the full-width answer, 0.03 to 0.5
