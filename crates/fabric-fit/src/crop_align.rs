@@ -271,4 +271,67 @@ mod tests {
         let none = crop_offset(&other, &ps, &st, &photo).unwrap();
         assert!(none.is_none(), "{none:?}");
     }
+
+    /// A striped fabric (a dark warp every other three) lines up with a model that has
+    /// its stripes and not with the one-colour model of the same lattice: why the fit reads
+    /// the lattice's phase again once the colour orders entered (`fit::phase_with_orders`).
+    #[test]
+    fn stripes_line_up_only_with_the_stripes_in_the_model() {
+        use fabric_model::params::YarnColour;
+        let side = 3072u32;
+        let mut s = Scene::default_cylinder();
+        s.camera.width = side;
+        s.camera.height = side;
+        let ps = s.prepare().unwrap();
+        let mut one_colour = FabricParams::example_twill();
+        one_colour.warp.density = 55.0;
+        one_colour.weft.density = 70.0;
+        one_colour.warp.diffuse = [0.5; 3];
+        one_colour.weft.diffuse = [0.5; 3];
+        let mut striped = one_colour.clone();
+        striped.warp.set_colour_order(
+            vec![YarnColour {
+                diffuse: [0.03; 3],
+                specular: [0.05; 3],
+            }],
+            &[(0, 3), (1, 3)],
+        );
+        striped.validate().unwrap();
+        let n = 64u32;
+        let x0 = (side - n) as f64 / 2.0;
+        let st = RenderSettings {
+            window: Window {
+                x0,
+                y0: x0,
+                x1: x0 + n as f64,
+                y1: x0 + n as f64,
+            },
+            width: n,
+            height: n,
+            spp: 8,
+            seed: 3,
+            clamp: None,
+        };
+        let truth = [0.4, -0.7];
+        let photo_st = RenderSettings {
+            window: shifted(&st.window, truth[0], truth[1], 0.0),
+            spp: 16,
+            seed: 11,
+            ..st
+        };
+        let photo: Vec<[f64; 3]> = render(&striped, &ps, &photo_st, None)
+            .unwrap()
+            .rgb
+            .iter()
+            .map(|v| v.map(|x| x as f64))
+            .collect();
+        let found = crop_offset(&striped, &ps, &st, &photo)
+            .unwrap()
+            .expect("lined up with the stripes");
+        for a in 0..2 {
+            assert!((found.offset[a] - truth[a]).abs() < 0.1, "{found:?}");
+        }
+        let none = crop_offset(&one_colour, &ps, &st, &photo).unwrap();
+        assert!(none.is_none(), "{none:?}");
+    }
 }

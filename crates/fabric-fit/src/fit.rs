@@ -21,7 +21,8 @@
 //! 8. [`hold_unconstrained`]: hold what the photo cannot tell, if that costs no fit;
 //! 10. [`quality`]: how the answer compares with the photo; where its residual shows
 //!     stripes, 9a. [`colour_orders_stage`]: the yarns' colour orders (`colour_order.rs`),
-//!     and the quality again for an answer with them;
+//!     and the quality again for an answer with them; 9a′. [`phase_with_orders`]: where
+//!     they entered and the lattice's phase had not stood, the phase again with them;
 //! 9. [`check_truth`]: on a synthetic photo, the objective at the truth (of the final
 //!    answer, so after the quality stage).
 
@@ -696,6 +697,19 @@ fn fit_at_turn(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitRes
         &plan,
         &mut log,
     )?;
+    let (fit_scene, objective, chosen, lattice_phase_again, measured) = phase_with_orders(
+        photo,
+        fit_scene,
+        objective,
+        &layout,
+        chosen,
+        measured,
+        (colour_orders.as_ref(), lattice_phase.as_ref()),
+        opts,
+        &plan,
+        &mut crop_alignment,
+        &mut log,
+    )?;
     let (chosen, gaps, (mut quality, renders)) = gaps_stage(
         photo,
         &fit_scene,
@@ -770,6 +784,7 @@ fn fit_at_turn(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitRes
             draft,
             texture_restarts: restarts,
             lattice_phase,
+            lattice_phase_again,
             gain_at_prior: gain_moved,
             colour_orders,
             gaps,
@@ -3318,6 +3333,65 @@ pub fn render_preview(
         ..RenderSettings::full(ps, (per_pixel.ceil() as u32).max(4), seed)
     };
     Ok(render(params, ps, &st, None)?)
+}
+
+/// Stage 9a′, where the colour orders entered and the lattice's phase had not stood: the
+/// phase again with the orders in place, and the quality measured again where it is taken.
+/// A one-colour model does not resemble a striped photo pixel for pixel, so no crop had
+/// lined up (the phase stood on 1 of 6 striped renders whose orders were then read,
+/// docs/results.md, "the hidden yarns' orders"); with the stripes in the model it may.
+#[allow(clippy::too_many_arguments)]
+fn phase_with_orders(
+    photo: &Photo,
+    fit_scene: Scene,
+    objective: Objective,
+    layout: &Layout,
+    chosen: Refined,
+    measured: (Quality, Renders),
+    (orders, phase): (Option<&ColourOrderReport>, Option<&LatticePhaseReport>),
+    opts: &FitOptions,
+    plan: &Plan,
+    crop_alignment: &mut Option<CropAlignment>,
+    log: &mut Log,
+) -> Result<(
+    Scene,
+    Objective,
+    Refined,
+    Option<LatticePhaseReport>,
+    (Quality, Renders),
+)> {
+    let entered = orders.is_some_and(|o| o.entered);
+    let stood = phase.is_some_and(|r| r.adopted);
+    if !entered || stood || phase.is_none() {
+        return Ok((fit_scene, objective, chosen, None, measured));
+    }
+    let (scene, objective, chosen, report) = timed(
+        log,
+        |t| &mut t.lattice_phase_s,
+        |log| {
+            lattice_phase_stage(
+                photo,
+                fit_scene,
+                objective,
+                layout,
+                chosen,
+                opts,
+                plan,
+                crop_alignment,
+                log,
+            )
+        },
+    )?;
+    let measured = if report.adopted {
+        timed(
+            log,
+            |t| &mut t.quality_s,
+            |_| quality_at(photo, &scene, &chosen, opts.seed),
+        )?
+    } else {
+        measured
+    };
+    Ok((scene, objective, chosen, Some(report), measured))
 }
 
 /// Stage 9a, where the one-colour answer's residual shows stripes or checks

@@ -347,6 +347,10 @@ pub struct Report {
     /// Stage 7c, where it ran.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lattice_phase: Option<LatticePhaseReport>,
+    /// The lattice's phase again with the colour orders in place, where they entered and it
+    /// had not stood (`fit::phase_with_orders`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lattice_phase_again: Option<LatticePhaseReport>,
     /// Stage 11: the gain before and after the answer moved along the gain–albedo line to
     /// the prior's centre (`exposure.rs`, docs/fit.md §5g), where it moved.
     #[serde(skip_serializing_if = "Option::is_none")]
