@@ -686,6 +686,7 @@ fn fit_at_turn(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitRes
         |t| &mut t.quality_s,
         |_| quality_at(photo, &fit_scene, &chosen, opts.seed),
     )?;
+    let one_colour = chosen.clone();
     let (chosen, colour_orders, measured) = colour_orders_stage(
         photo,
         &fit_scene,
@@ -697,12 +698,12 @@ fn fit_at_turn(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitRes
         &plan,
         &mut log,
     )?;
-    let (fit_scene, objective, chosen, lattice_phase_again, measured) = phase_with_orders(
+    let again = phase_with_orders(
         photo,
         fit_scene,
         objective,
         &layout,
-        chosen,
+        (&one_colour, chosen),
         measured,
         (colour_orders.as_ref(), lattice_phase.as_ref()),
         opts,
@@ -710,6 +711,10 @@ fn fit_at_turn(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitRes
         &mut crop_alignment,
         &mut log,
     )?;
+    let (fit_scene, objective, chosen, measured) =
+        (again.scene, again.objective, again.chosen, again.measured);
+    let lattice_phase_again = again.phase;
+    let colour_orders = again.orders.or(colour_orders);
     let (chosen, gaps, (mut quality, renders)) = gaps_stage(
         photo,
         &fit_scene,
@@ -983,48 +988,16 @@ fn lattice_phase_stage(
     let Some(found) = report.found.clone() else {
         return Ok((fit_scene, objective, chosen, report));
     };
-    let scene = moved_camera(
-        &fit_scene,
-        found.distance_change_mm,
-        found.sideways_change_mm,
-        0.0,
-    );
-    let start = with_free_densities(p, found.densities, &opts.hold);
-    // Unlike the registration's, this stage may not be taken, so the old objective stays
-    // until it is decided: two objectives at once, 284 MB peak on held-out photo 2 against
-    // 269 MB before (docs/results.md).
-    let (moved, alignment) = objective_in(
+    let (scene, moved, alignment, at) = at_phase(
         photo,
-        &scene,
-        &start,
-        &start,
+        &fit_scene,
+        &found,
         &chosen,
+        layout,
+        opts,
         plan,
-        opts.seed,
         *crop_alignment,
         log,
-    )?;
-    // The other parameters had made up for the old densities: a short polish with the
-    // densities held lets them go back. The gain is held too: albedos and gain trade
-    // freely, and with it free the gain drifted to 0.89 on a held-out render of gain 1,
-    // every albedo 11 % too bright (docs/results.md).
-    let without_densities = Layout {
-        free: layout
-            .free
-            .iter()
-            .copied()
-            .filter(|&i| !matches!(CONTINUOUS[i].quantity, Quantity::Density))
-            .collect(),
-        gain: false,
-    };
-    let at = refine(
-        &moved,
-        &without_densities,
-        &start,
-        chosen.gain,
-        opts.method,
-        LATTICE_PHASE_POLISH_ITERATIONS,
-        None,
     )?;
     report.loss_after = at.terms.total;
     if !(at.terms.total <= chosen.terms.total * (1.0 + LATTICE_PHASE_LOSS_TOLERANCE)) {
@@ -1034,6 +1007,75 @@ fn lattice_phase_stage(
     *crop_alignment = alignment;
     drop(objective);
     Ok((scene, moved, continued(&chosen, at), report))
+}
+
+/// `chosen` at the lattice's phase `found`: the scene with the camera moved, its objective
+/// (the crop lined up again where the plan lines crops up) and the crop alignment to report,
+/// and `chosen` at the phase's densities after a short polish with the densities held.
+#[allow(clippy::too_many_arguments)]
+fn at_phase(
+    photo: &Photo,
+    fit_scene: &Scene,
+    found: &crate::lattice_phase::PhaseFit,
+    chosen: &Refined,
+    layout: &Layout,
+    opts: &FitOptions,
+    plan: &Plan,
+    crop_alignment: Option<CropAlignment>,
+    log: &mut Log,
+) -> Result<(Scene, Objective, Option<CropAlignment>, Refined)> {
+    let scene = moved_camera(
+        fit_scene,
+        found.distance_change_mm,
+        found.sideways_change_mm,
+        0.0,
+    );
+    let start = with_free_densities(&chosen.params, found.densities, &opts.hold);
+    // Unlike the registration's, the phase may not be taken, so the old objective stays
+    // until it is decided: two objectives at once, 284 MB peak on held-out photo 2 against
+    // 269 MB before (docs/results.md).
+    let (moved, alignment) = objective_in(
+        photo,
+        &scene,
+        &start,
+        &start,
+        chosen,
+        plan,
+        opts.seed,
+        crop_alignment,
+        log,
+    )?;
+    // The other parameters had made up for the old densities: a short polish with the
+    // densities held lets them go back. The gain is held too: albedos and gain trade
+    // freely, and with it free the gain drifted to 0.89 on a held-out render of gain 1,
+    // every albedo 11 % too bright (docs/results.md).
+    let polished = Layout {
+        gain: false,
+        ..without_densities(layout)
+    };
+    let at = refine(
+        &moved,
+        &polished,
+        &start,
+        chosen.gain,
+        opts.method,
+        LATTICE_PHASE_POLISH_ITERATIONS,
+        None,
+    )?;
+    Ok((scene, moved, alignment, at))
+}
+
+/// `layout` without the densities.
+fn without_densities(layout: &Layout) -> Layout {
+    Layout {
+        free: layout
+            .free
+            .iter()
+            .copied()
+            .filter(|&i| !matches!(CONTINUOUS[i].quantity, Quantity::Density))
+            .collect(),
+        gain: layout.gain,
+    }
 }
 
 /// The objective in `scene` (`probe` its coverage render's fabric), its crop lined up at
@@ -3335,37 +3377,55 @@ pub fn render_preview(
     Ok(render(params, ps, &st, None)?)
 }
 
+/// What [`phase_with_orders`] leaves: the scene, objective and answer the fit goes on
+/// with, the quality measured on it, the phase's report where it ran, and the orders' report
+/// where they were read again.
+struct AfterOrders {
+    scene: Scene,
+    objective: Objective,
+    chosen: Refined,
+    measured: (Quality, Renders),
+    phase: Option<LatticePhaseReport>,
+    orders: Option<ColourOrderReport>,
+}
+
 /// Stage 9a′, where the colour orders entered and the lattice's phase had not stood: the
 /// phase again with the orders in place, and the quality measured again where it is taken.
 /// A one-colour model does not resemble a striped photo pixel for pixel, so no crop had
-/// lined up (the phase stood on 1 of 6 striped renders whose orders were then read,
-/// docs/results.md, "the hidden yarns' orders"); with the stripes in the model it may.
+/// lined up (`crop_align::tests::stripes_line_up_only_with_the_stripes_in_the_model`);
+/// with the stripes in the model they may. Where the phase is found but the answer does not
+/// take it, the orders had been read at the old lattice (a 34-yarn order at a weft 3 % off
+/// read as 33 yarns, docs/results.md) and may not suit the phase's: they are read again
+/// from the one-colour answer `before` at the phase, and that answer stands where its loss
+/// is within the phase's tolerance of the answer's.
 #[allow(clippy::too_many_arguments)]
 fn phase_with_orders(
     photo: &Photo,
     fit_scene: Scene,
     objective: Objective,
     layout: &Layout,
-    chosen: Refined,
+    (before, chosen): (&Refined, Refined),
     measured: (Quality, Renders),
     (orders, phase): (Option<&ColourOrderReport>, Option<&LatticePhaseReport>),
     opts: &FitOptions,
     plan: &Plan,
     crop_alignment: &mut Option<CropAlignment>,
     log: &mut Log,
-) -> Result<(
-    Scene,
-    Objective,
-    Refined,
-    Option<LatticePhaseReport>,
-    (Quality, Renders),
-)> {
+) -> Result<AfterOrders> {
     let entered = orders.is_some_and(|o| o.entered);
     let stood = phase.is_some_and(|r| r.adopted);
+    let unchanged = |scene, objective, chosen, measured, phase| AfterOrders {
+        scene,
+        objective,
+        chosen,
+        measured,
+        phase,
+        orders: None,
+    };
     if !entered || stood || phase.is_none() {
-        return Ok((fit_scene, objective, chosen, None, measured));
+        return Ok(unchanged(fit_scene, objective, chosen, measured, None));
     }
-    let (scene, objective, chosen, report) = timed(
+    let (scene, objective, chosen, mut report) = timed(
         log,
         |t| &mut t.lattice_phase_s,
         |log| {
@@ -3382,16 +3442,65 @@ fn phase_with_orders(
             )
         },
     )?;
-    let measured = if report.adopted {
-        timed(
+    if report.adopted {
+        let measured = timed(
             log,
             |t| &mut t.quality_s,
             |_| quality_at(photo, &scene, &chosen, opts.seed),
-        )?
-    } else {
-        measured
+        )?;
+        return Ok(unchanged(scene, objective, chosen, measured, Some(report)));
+    }
+    let Some(found) = report.found.clone() else {
+        return Ok(unchanged(scene, objective, chosen, measured, Some(report)));
     };
-    Ok((scene, objective, chosen, Some(report), measured))
+    let (moved_scene, moved, alignment, at) = timed(
+        log,
+        |t| &mut t.lattice_phase_s,
+        |log| {
+            at_phase(
+                photo,
+                &scene,
+                &found,
+                before,
+                layout,
+                opts,
+                plan,
+                *crop_alignment,
+                log,
+            )
+        },
+    )?;
+    // The densities stay the phase's: the loss does not pin them (free, the orders'
+    // refinement took a striped render's densities from the phase's 0.2 % off to 0.8 %,
+    // `scripts/eval-colours.sh` photo 9).
+    let held_densities = without_densities(layout);
+    let ps = output_scene(&moved_scene, at.gain).prepare()?;
+    let (read_again, orders_report) = timed(
+        log,
+        |t| &mut t.colour_order_s,
+        |_| fit_colour_orders(photo, &ps, &moved, &held_densities, &at, opts.seed),
+    )?;
+    let Some(better) = read_again
+        .filter(|b| b.terms.total <= chosen.terms.total * (1.0 + LATTICE_PHASE_LOSS_TOLERANCE))
+    else {
+        return Ok(unchanged(scene, objective, chosen, measured, Some(report)));
+    };
+    report.loss_after = better.terms.total;
+    report.adopted = true;
+    *crop_alignment = alignment;
+    let measured = timed(
+        log,
+        |t| &mut t.quality_s,
+        |_| quality_at(photo, &moved_scene, &better, opts.seed),
+    )?;
+    Ok(AfterOrders {
+        scene: moved_scene,
+        objective: moved,
+        chosen: continued(&chosen, better),
+        measured,
+        phase: Some(report),
+        orders: Some(orders_report),
+    })
 }
 
 /// Stage 9a, where the one-colour answer's residual shows stripes or checks
