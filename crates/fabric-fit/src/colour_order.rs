@@ -235,12 +235,18 @@ fn colourings_of(yarns: &[SeenYarn]) -> Vec<(Vec<usize>, Vec<[f64; 3]>, f64)> {
 /// yarns between two runs of other colours ([`edge_colour`]) is dropped, its yarns given
 /// the nearest other colour, and the order read again.
 pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
-    // Yarns barely seen (the view's edge) carry noise, not colour.
+    // Yarns barely seen (the view's edge) carry noise, not colour; a yarn that returns
+    // almost no light (the fabric's edge, a hole) is no colour either, and one such yarn
+    // took a cluster of its own at every K, which its single member then refused.
     let most = yarns.iter().map(|y| y.pixels).max()?;
+    let brightest = |y: &SeenYarn| y.rgb.iter().copied().fold(0.0, f64::max);
+    let mut levels: Vec<f64> = yarns.iter().map(brightest).collect();
+    levels.sort_by(f64::total_cmp);
+    let median = levels[levels.len() / 2];
     let yarns: Vec<SeenYarn> = yarns
         .iter()
         .copied()
-        .filter(|y| y.pixels * 4 >= most)
+        .filter(|y| y.pixels * 4 >= most && brightest(y) >= 0.05 * median)
         .collect();
     if yarns.len() < MIN_YARNS {
         return None;
@@ -945,6 +951,24 @@ mod tests {
         read.colours = vec![p.warp.colours[0].clone(); r.colours() - 1];
         assert!(same_order_up_to_shift(&read, &p.warp), "{:?}", r.sequence);
         assert!(read_order(&seen[1]).is_none(), "{:?}", read_order(&seen[1]));
+    }
+
+    /// A yarn that returns no light (the fabric's edge in the view) is no colour: with it,
+    /// farthest-point seeding gave it a cluster of its own at every K, which one yarn
+    /// cannot keep, and a gingham read as one colour.
+    #[test]
+    fn a_dark_yarn_is_no_colour() {
+        let gingham = |j: i64| {
+            if j == -30 {
+                [0.0; 3]
+            } else if j.rem_euclid(8) < 5 {
+                [0.1, 0.12, 0.4]
+            } else {
+                [0.8, 0.8, 0.75]
+            }
+        };
+        let r = read_order(&yarns_of(gingham, 60, 0.04)).expect("the gingham's order");
+        assert_eq!(r.sequence, vec![0, 0, 0, 0, 0, 1, 1, 1]);
     }
 
     /// From the stripes' colour halved, the solve gives it back, channel by channel, at the

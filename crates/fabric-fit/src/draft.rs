@@ -322,8 +322,8 @@ impl DraftReader<'_> {
     /// Every yarn of the view in the lattice of `densities` (yarns/inch; the model's phase),
     /// warps then wefts: a warp's colour is the mean over the view's pixels of its column
     /// where the fitted pattern puts it on top, a weft's over its row's cells where the weft
-    /// is, each pixel divided by the model's local brightness (about a cell, so that stripes
-    /// of two or more yarns stay). Who is on top comes from the fitted pattern, not from the
+    /// is, each within the middle half of the yarn's width and divided by the model's local
+    /// brightness (about a cell, so that stripes of two or more yarns stay). Who is on top comes from the fitted pattern, not from the
     /// photo's crossings: read from crossings, stripes of other colours would mislead the
     /// model's one-colour prototypes. Over a whole column instead, a yarn that floats on a
     /// fifth of its cells (a weft-faced satin's warps) showed a fifth of its colour's
@@ -359,11 +359,17 @@ impl DraftReader<'_> {
             let x = p.s_mm * densities[0] / MM_PER_INCH;
             let y = p.t_mm * densities[1] / MM_PER_INCH;
             let (j, k) = (floor_i64(x), floor_i64(y));
-            // The pixel shows the yarn on top at its crossing, and counts for it alone.
-            let (a, yarn) = match pattern.cell(j, k).top {
-                YarnKind::Warp => (0, j),
-                YarnKind::Weft => (1, k),
+            // The pixel shows the yarn on top at its crossing, and counts for it alone, where
+            // its centre lies in the middle half of that yarn's width: nearer the yarn's
+            // edge its footprint takes in the next yarn, and where yarns are two or three
+            // pixels apart that mix beats with the pixel grid.
+            let (a, yarn, across) = match pattern.cell(j, k).top {
+                YarnKind::Warp => (0, j, x - j as f64),
+                YarnKind::Weft => (1, k, y - k as f64),
             };
+            if (across - 0.5).abs() >= 0.25 {
+                continue;
+            }
             let e = sums[a].entry(yarn).or_insert(([0.0; 3], 0));
             (0..3).for_each(|c| e.0[c] += p.rgb[c] / l);
             e.1 += 1;
