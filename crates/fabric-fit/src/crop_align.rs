@@ -214,21 +214,12 @@ mod tests {
         assert_eq!(parabola_peak(0.0, 0.0, 0.0), (0.0, 0.0));
     }
 
-    /// A render taken as the photo, its window moved by a known sub-pixel offset: the
-    /// offset comes back within a twentieth of a pixel, and a fabric of another lattice
-    /// does not line up at all. The yarns are 10–13 pixels apart, so that no other yarn's
-    /// peak lies within the range (a whole yarn off would leave the band energies as they
-    /// are: the ambiguity is harmless in a fit, not in this test).
-    #[test]
-    fn finds_a_known_sub_pixel_offset() {
+    /// The default cylinder at 3072², and the settings of a 64² crop at its centre (8 spp).
+    fn centre_crop() -> (fabric_model::PreparedScene, RenderSettings) {
         let side = 3072u32;
         let mut s = Scene::default_cylinder();
         s.camera.width = side;
         s.camera.height = side;
-        let ps = s.prepare().unwrap();
-        let mut p = FabricParams::example_twill();
-        p.warp.density = 55.0;
-        p.weft.density = 70.0;
         let n = 64u32;
         let x0 = (side - n) as f64 / 2.0;
         let st = RenderSettings {
@@ -244,19 +235,44 @@ mod tests {
             seed: 3,
             clamp: None,
         };
-        let truth = [0.62, -1.35];
+        (s.prepare().unwrap(), st)
+    }
+
+    /// `p` over the crop of `st` moved by `offset` pixels, at 16 spp and another seed: the
+    /// photo's crop.
+    fn photo_at(
+        p: &FabricParams,
+        ps: &fabric_model::PreparedScene,
+        st: &RenderSettings,
+        offset: [f64; 2],
+    ) -> Vec<[f64; 3]> {
         let photo_st = RenderSettings {
-            window: shifted(&st.window, truth[0], truth[1], 0.0),
+            window: shifted(&st.window, offset[0], offset[1], 0.0),
             spp: 16,
             seed: 11,
-            ..st
+            ..*st
         };
-        let photo: Vec<[f64; 3]> = render(&p, &ps, &photo_st, None)
+        render(p, ps, &photo_st, None)
             .unwrap()
             .rgb
             .iter()
             .map(|v| v.map(|x| x as f64))
-            .collect();
+            .collect()
+    }
+
+    /// A render taken as the photo, its window moved by a known sub-pixel offset: the
+    /// offset comes back within a twentieth of a pixel, and a fabric of another lattice
+    /// does not line up at all. The yarns are 10–13 pixels apart, so that no other yarn's
+    /// peak lies within the range (a whole yarn off would leave the band energies as they
+    /// are: the ambiguity is harmless in a fit, not in this test).
+    #[test]
+    fn finds_a_known_sub_pixel_offset() {
+        let (ps, st) = centre_crop();
+        let mut p = FabricParams::example_twill();
+        p.warp.density = 55.0;
+        p.weft.density = 70.0;
+        let truth = [0.62, -1.35];
+        let photo = photo_at(&p, &ps, &st, truth);
         let found = crop_offset(&p, &ps, &st, &photo)
             .unwrap()
             .expect("lined up");
@@ -278,11 +294,7 @@ mod tests {
     #[test]
     fn stripes_line_up_only_with_the_stripes_in_the_model() {
         use fabric_model::params::YarnColour;
-        let side = 3072u32;
-        let mut s = Scene::default_cylinder();
-        s.camera.width = side;
-        s.camera.height = side;
-        let ps = s.prepare().unwrap();
+        let (ps, st) = centre_crop();
         let mut one_colour = FabricParams::example_twill();
         one_colour.warp.density = 55.0;
         one_colour.weft.density = 70.0;
@@ -297,34 +309,8 @@ mod tests {
             &[(0, 3), (1, 3)],
         );
         striped.validate().unwrap();
-        let n = 64u32;
-        let x0 = (side - n) as f64 / 2.0;
-        let st = RenderSettings {
-            window: Window {
-                x0,
-                y0: x0,
-                x1: x0 + n as f64,
-                y1: x0 + n as f64,
-            },
-            width: n,
-            height: n,
-            spp: 8,
-            seed: 3,
-            clamp: None,
-        };
         let truth = [0.4, -0.7];
-        let photo_st = RenderSettings {
-            window: shifted(&st.window, truth[0], truth[1], 0.0),
-            spp: 16,
-            seed: 11,
-            ..st
-        };
-        let photo: Vec<[f64; 3]> = render(&striped, &ps, &photo_st, None)
-            .unwrap()
-            .rgb
-            .iter()
-            .map(|v| v.map(|x| x as f64))
-            .collect();
+        let photo = photo_at(&striped, &ps, &st, truth);
         let found = crop_offset(&striped, &ps, &st, &photo)
             .unwrap()
             .expect("lined up with the stripes");
