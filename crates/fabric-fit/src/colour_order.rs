@@ -261,11 +261,10 @@ pub fn read_order(yarns: &[SeenYarn]) -> Option<OrderReading> {
 /// one at a time ([`read_order`]).
 fn order_with(
     yarns: &[SeenYarn],
-    labels: Vec<usize>,
-    centres: Vec<[f64; 3]>,
-    separation: f64,
+    mut labels: Vec<usize>,
+    mut centres: Vec<[f64; 3]>,
+    mut separation: f64,
 ) -> Option<OrderReading> {
-    let (mut labels, mut centres, mut separation) = (labels, centres, separation);
     loop {
         if centres.len() < 2 {
             return None;
@@ -767,6 +766,14 @@ fn box_quadratic_descent(h: &[Vec<f64>], b: &[f64], a: &mut [f64], lo: f64, hi: 
 mod tests {
     use super::*;
 
+    /// Whether reading `r` is the order of `truth` up to a shift of the yarns.
+    fn reads_as(r: &OrderReading, truth: &YarnParams) -> bool {
+        let mut read = truth.clone();
+        read.colour_order = r.runs();
+        read.colours = vec![truth.colours[0].clone(); r.colours() - 1];
+        same_order_up_to_shift(&read, truth)
+    }
+
     fn yarns_of(colour: impl Fn(i64) -> [f64; 3], n: i64, noise: f64) -> Vec<SeenYarn> {
         (-n / 2..n / 2)
             .map(|j| {
@@ -836,9 +843,10 @@ mod tests {
 
     /// Orders as striped renders' yarns read (`scripts/eval-colours.sh`, photos 2 and 11):
     /// three colours under a shading of ±10 % along the view that the one-colour model did
-    /// not make (their spread is per channel, as their separation); two colours whose yarns,
-    /// two or three pixels wide, fall darker and lighter as they beat with the pixel grid, where four
-    /// clusters split each colour in two without a period and the two colours stand.
+    /// not make (their spread is per channel, as their separation); two colours whose
+    /// yarns, two or three pixels wide, fall darker and lighter as they beat with the pixel
+    /// grid, where four clusters split each colour in two without a period and the two
+    /// colours stand.
     #[test]
     fn orders_survive_shading_and_aliasing() {
         let (a, b, c) = ([1.3, 0.6, 1.4], [1.3, 0.28, 0.7], [0.72, 1.04, 0.93]);
@@ -898,14 +906,7 @@ mod tests {
         let seen = reader.seen_yarns(densities).unwrap();
         for (a, y) in [&p.warp, &p.weft].into_iter().enumerate() {
             let r = read_order(&seen[a]).unwrap_or_else(|| panic!("system {a}: no order"));
-            let mut read = y.clone();
-            read.colour_order = r.runs();
-            read.colours = vec![y.colours[0].clone(); r.colours() - 1];
-            assert!(
-                same_order_up_to_shift(&read, y),
-                "system {a}: {:?}",
-                r.sequence
-            );
+            assert!(reads_as(&r, y), "system {a}: {:?}", r.sequence);
         }
         let (photo, ps) = centre_photo_of(&one_colour, 1536, 1024);
         let reader = DraftReader::with_view(&photo, &ps, &one_colour, 8, 1, 60, 1024)
@@ -946,10 +947,7 @@ mod tests {
             .unwrap();
         let seen = reader.seen_yarns([90.0, 80.0]).unwrap();
         let r = read_order(&seen[0]).expect("the warps' order");
-        let mut read = p.warp.clone();
-        read.colour_order = r.runs();
-        read.colours = vec![p.warp.colours[0].clone(); r.colours() - 1];
-        assert!(same_order_up_to_shift(&read, &p.warp), "{:?}", r.sequence);
+        assert!(reads_as(&r, &p.warp), "{:?}", r.sequence);
         assert!(read_order(&seen[1]).is_none(), "{:?}", read_order(&seen[1]));
     }
 

@@ -323,12 +323,13 @@ impl DraftReader<'_> {
     /// warps then wefts: a warp's colour is the mean over the view's pixels of its column
     /// where the fitted pattern puts it on top, a weft's over its row's cells where the weft
     /// is, each within the middle half of the yarn's width and divided by the model's local
-    /// brightness (about a cell, so that stripes of two or more yarns stay). Who is on top comes from the fitted pattern, not from the
-    /// photo's crossings: read from crossings, stripes of other colours would mislead the
-    /// model's one-colour prototypes. Over a whole column instead, a yarn that floats on a
-    /// fifth of its cells (a weft-faced satin's warps) showed a fifth of its colour's
-    /// contrast and the wefts' mean elsewhere, and its order was not read (docs/results.md,
-    /// "yarn colour orders"). A yarn the pattern never puts on top in the view is not seen.
+    /// brightness (about a cell, so that stripes of two or more yarns stay). Who is on top
+    /// comes from the fitted pattern, not from the photo's crossings: read from crossings,
+    /// stripes of other colours would mislead the model's one-colour prototypes. Over a
+    /// whole column instead, a yarn that floats on a fifth of its cells (a weft-faced
+    /// satin's warps) showed a fifth of its colour's contrast and the wefts' mean elsewhere,
+    /// and its order was not read (docs/results.md, "yarn colour orders"). A yarn the
+    /// pattern never puts on top in the view is not seen.
     pub fn seen_yarns(&self, densities: [f64; 2]) -> Result<[Vec<SeenYarn>; 2]> {
         let mut params = self.params.clone();
         params.warp.density = densities[0];

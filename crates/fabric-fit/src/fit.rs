@@ -638,16 +638,22 @@ fn fit_at_turn(photo: &Photo, scene: &Scene, opts: &FitOptions) -> Result<FitRes
     let (fit_scene, objective, chosen, lattice_phase) = if opts.no_refine || !plan.lattice_phase {
         (fit_scene, objective, chosen, None)
     } else {
-        let (s, o, c, r) = lattice_phase_stage(
-            photo,
-            fit_scene,
-            objective,
-            &layout,
-            chosen,
-            opts,
-            &plan,
-            &mut crop_alignment,
+        let (s, o, c, r) = timed(
             &mut log,
+            |t| &mut t.lattice_phase_s,
+            |log| {
+                lattice_phase_stage(
+                    photo,
+                    fit_scene,
+                    objective,
+                    &layout,
+                    chosen,
+                    opts,
+                    &plan,
+                    &mut crop_alignment,
+                    log,
+                )
+            },
         )?;
         (s, o, c, Some(r))
     };
@@ -940,38 +946,6 @@ const LATTICE_PHASE_POLISH_ITERATIONS: u64 = 4;
 /// densities; a density given by `--hold` keeps the stage out.
 #[allow(clippy::too_many_arguments)]
 fn lattice_phase_stage(
-    photo: &Photo,
-    fit_scene: Scene,
-    objective: Objective,
-    layout: &Layout,
-    chosen: Refined,
-    opts: &FitOptions,
-    plan: &Plan,
-    crop_alignment: &mut Option<CropAlignment>,
-    log: &mut Log,
-) -> Result<(Scene, Objective, Refined, LatticePhaseReport)> {
-    timed(
-        log,
-        |t| &mut t.lattice_phase_s,
-        |log| {
-            lattice_phase_untimed(
-                photo,
-                fit_scene,
-                objective,
-                layout,
-                chosen,
-                opts,
-                plan,
-                crop_alignment,
-                log,
-            )
-        },
-    )
-}
-
-/// [`lattice_phase_stage`] without its timing.
-#[allow(clippy::too_many_arguments)]
-fn lattice_phase_untimed(
     photo: &Photo,
     fit_scene: Scene,
     objective: Objective,
@@ -3451,16 +3425,22 @@ fn phase_with_orders(
     if !entered || stood || phase.is_none() {
         return Ok(unchanged(fit_scene, objective, chosen, measured, None));
     }
-    let (scene, objective, chosen, mut report) = lattice_phase_stage(
-        photo,
-        fit_scene,
-        objective,
-        layout,
-        chosen,
-        opts,
-        plan,
-        crop_alignment,
+    let (scene, objective, chosen, mut report) = timed(
         log,
+        |t| &mut t.lattice_phase_s,
+        |log| {
+            lattice_phase_stage(
+                photo,
+                fit_scene,
+                objective,
+                layout,
+                chosen,
+                opts,
+                plan,
+                crop_alignment,
+                log,
+            )
+        },
     )?;
     if report.adopted {
         let measured = timed(

@@ -580,7 +580,6 @@ impl Objective {
         Ok(render_lobes_cached(p, g)?)
     }
 
-    /// The cached sample geometry of view `st` (its clamp aside), where it was made.
     /// A remembered value render of `st` at `p`, made the most recent.
     fn remembered(&self, p: &FabricParams, st: &RenderSettings) -> Option<Vec<[f64; 3]>> {
         let mut renders = self.renders.lock().unwrap();
@@ -606,6 +605,7 @@ impl Objective {
         });
     }
 
+    /// The cached sample geometry of view `st` (its clamp aside), where it was made.
     fn geometry_of(&self, st: &RenderSettings) -> Option<&SampleGeometry> {
         let unclamped = RenderSettings { clamp: None, ..*st };
         self.geometry.iter().find(|g| *g.settings() == unclamped)
